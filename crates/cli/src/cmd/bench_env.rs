@@ -1,0 +1,8 @@
+//! `uavirs bench_env` (placeholder until its issue lands).
+
+#[derive(Debug, clap::Args)]
+pub struct Args {}
+
+pub fn run(_args: Args) -> anyhow::Result<()> {
+    super::not_yet("bench_env")
+}

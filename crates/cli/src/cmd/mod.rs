@@ -1,0 +1,17 @@
+//! One module per `uavirs` subcommand; each exposes `Args` (clap) and `run`.
+
+pub mod bench_env;
+pub mod bench_net;
+pub mod bench_update;
+pub mod config;
+pub mod eval;
+pub mod experiment;
+pub mod physics;
+pub mod plot;
+pub mod simulate;
+pub mod train;
+
+/// The error of a subcommand that a later change will provide.
+pub fn not_yet(what: &str) -> anyhow::Result<()> {
+    anyhow::bail!("`{what}` is not implemented in this build yet")
+}

@@ -1,0 +1,8 @@
+//! `uavirs train` (placeholder until its issue lands).
+
+#[derive(Debug, clap::Args)]
+pub struct Args {}
+
+pub fn run(_args: Args) -> anyhow::Result<()> {
+    super::not_yet("train")
+}

@@ -1,0 +1,215 @@
+//! Training configuration (SPEC §8 defaults) and the run config that pairs it with a scenario.
+//!
+//! [`RunConfig`] is what the learner sends to workers on registration and what its hash
+//! identifies, so every number that changes what a worker does lives here.
+
+use serde::{Deserialize, Serialize};
+
+/// The algorithms of SPEC §8, selectable by name.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Algo {
+    Hmca,
+    Masac,
+    Maddpg,
+    Mappo,
+    Sal,
+    Random,
+}
+
+impl Algo {
+    pub const ALL: [Algo; 6] = [
+        Algo::Hmca,
+        Algo::Masac,
+        Algo::Maddpg,
+        Algo::Mappo,
+        Algo::Sal,
+        Algo::Random,
+    ];
+    pub fn name(self) -> &'static str {
+        match self {
+            Algo::Hmca => "hmca",
+            Algo::Masac => "masac",
+            Algo::Maddpg => "maddpg",
+            Algo::Mappo => "mappo",
+            Algo::Sal => "sal",
+            Algo::Random => "random",
+        }
+    }
+}
+
+impl std::fmt::Display for Algo {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for Algo {
+    type Err = crate::RlError;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Algo::ALL
+            .into_iter()
+            .find(|a| a.name() == s.to_ascii_lowercase())
+            .ok_or_else(|| {
+                crate::RlError::Config(format!(
+                    "unknown algorithm '{s}' (expected one of hmca, masac, maddpg, mappo, sal, random)"
+                ))
+            })
+    }
+}
+
+/// Hyper-parameters of SPEC §8 (paper §V-A), all overridable from TOML.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrainConfig {
+    pub algo: Algo,
+    /// N_E: training episodes (the gravity schedule's denominator too).
+    pub episodes: u64,
+    pub hidden: usize,
+    pub batch: usize,
+    pub lr: f64,
+    pub gamma: f64,
+    pub tau: f64,
+    /// Fixed SAC temperature α (used unless `auto_alpha`).
+    pub alpha: f64,
+    pub auto_alpha: bool,
+    /// Attention key dimension d_k (one head).
+    pub attention_dim: usize,
+    pub replay_capacity: usize,
+    /// Updates start once the replay holds this many joint transitions.
+    pub learning_starts: usize,
+    /// N_U: updates per inserted joint transition.
+    pub replay_ratio: f64,
+    /// σ_0 of gravity exploration (m/s).
+    pub gravity_sigma: f64,
+    /// MADDPG Gaussian exploration noise std (in normalised action units).
+    pub maddpg_noise: f64,
+    /// MAPPO: rollout length in joint transitions before an update.
+    pub mappo_rollout: usize,
+    pub mappo_epochs: usize,
+    pub mappo_minibatch: usize,
+    pub mappo_clip: f64,
+    pub mappo_gae_lambda: f64,
+    pub mappo_entropy: f64,
+    /// MAPPO: the largest (learner version − behaviour version) accepted; older data is dropped.
+    pub mappo_max_staleness: u64,
+    /// Publish actor weights every this many updates.
+    pub publish_every: u64,
+    /// Checkpoint every this many episodes (0: only at the end).
+    pub checkpoint_every: u64,
+    pub seed: u64,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            algo: Algo::Hmca,
+            episodes: 2000,
+            hidden: 256,
+            batch: 256,
+            lr: 3e-4,
+            gamma: 0.95,
+            tau: 0.005,
+            alpha: 0.01,
+            auto_alpha: false,
+            attention_dim: 64,
+            replay_capacity: 1_000_000,
+            learning_starts: 1000,
+            replay_ratio: 1.0,
+            gravity_sigma: 2.0,
+            maddpg_noise: 0.1,
+            mappo_rollout: 2000,
+            mappo_epochs: 5,
+            mappo_minibatch: 500,
+            mappo_clip: 0.2,
+            mappo_gae_lambda: 0.95,
+            mappo_entropy: 0.01,
+            mappo_max_staleness: 1,
+            publish_every: 100,
+            checkpoint_every: 50,
+            seed: 0,
+        }
+    }
+}
+
+impl TrainConfig {
+    pub fn validate(&self) -> Result<(), crate::RlError> {
+        let bad = |m: &str| Err(crate::RlError::Config(m.to_string()));
+        if self.episodes == 0 {
+            return bad("episodes must be at least 1");
+        }
+        if self.hidden == 0 || self.batch == 0 || self.attention_dim == 0 {
+            return bad("hidden, batch and attention_dim must be positive");
+        }
+        for (name, v) in [
+            ("lr", self.lr),
+            ("gamma", self.gamma),
+            ("tau", self.tau),
+            ("alpha", self.alpha),
+            ("replay_ratio", self.replay_ratio),
+            ("gravity_sigma", self.gravity_sigma),
+            ("maddpg_noise", self.maddpg_noise),
+            ("mappo_clip", self.mappo_clip),
+            ("mappo_gae_lambda", self.mappo_gae_lambda),
+            ("mappo_entropy", self.mappo_entropy),
+        ] {
+            if !v.is_finite() || v < 0.0 {
+                return Err(crate::RlError::Config(format!(
+                    "{name} must be a finite non-negative number, got {v}"
+                )));
+            }
+        }
+        if !(0.0..=1.0).contains(&self.gamma) || !(0.0..=1.0).contains(&self.tau) {
+            return bad("gamma and tau must lie in [0, 1]");
+        }
+        if self.lr == 0.0 {
+            return bad("lr must be positive");
+        }
+        if self.replay_capacity < self.batch || self.learning_starts > self.replay_capacity {
+            return bad("replay_capacity must hold at least one batch and learning_starts");
+        }
+        if self.mappo_rollout == 0 || self.mappo_minibatch == 0 || self.mappo_epochs == 0 {
+            return bad("mappo_rollout, mappo_minibatch and mappo_epochs must be positive");
+        }
+        if self.publish_every == 0 {
+            return bad("publish_every must be at least 1");
+        }
+        Ok(())
+    }
+}
+
+/// Everything that defines a run: the scenario (physics, decision process) and the training
+/// hyper-parameters. Loaded from one TOML file with `[scenario]` and `[train]` tables.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RunConfig {
+    pub scenario: uavirs_env::ScenarioConfig,
+    pub train: TrainConfig,
+}
+
+impl RunConfig {
+    pub fn from_toml_str(text: &str) -> Result<Self, crate::RlError> {
+        let cfg: RunConfig =
+            toml::from_str(text).map_err(|e| crate::RlError::Config(e.to_string()))?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+    pub fn to_toml_string(&self) -> String {
+        toml::to_string_pretty(self).expect("config serialises to TOML")
+    }
+    pub fn validate(&self) -> Result<(), crate::RlError> {
+        self.scenario
+            .validate()
+            .map_err(|e| crate::RlError::Config(e.to_string()))?;
+        self.train.validate()
+    }
+    /// Stable 64-bit FNV-1a hash of the canonical TOML: the identity a worker must match.
+    pub fn hash(&self) -> u64 {
+        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+        for b in self.to_toml_string().bytes() {
+            h ^= u64::from(b);
+            h = h.wrapping_mul(0x0100_0000_01b3);
+        }
+        h
+    }
+}

@@ -1,0 +1,17 @@
+//! Typed errors of the learning crate.
+
+#[derive(Debug, thiserror::Error)]
+pub enum RlError {
+    #[error("invalid training config: {0}")]
+    Config(String),
+    #[error("shape mismatch: {0}")]
+    Shape(String),
+    #[error("policy weights rejected: {0}")]
+    Weights(String),
+    #[error("checkpoint {path}: {reason}")]
+    Checkpoint { path: String, reason: String },
+    #[error(transparent)]
+    Candle(#[from] candle_core::Error),
+    #[error(transparent)]
+    Io(#[from] std::io::Error),
+}

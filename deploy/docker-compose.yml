@@ -1,0 +1,92 @@
+# uavirs: one learner, N workers. Works with Debian's docker-compose (1.29), the
+# `docker compose` plugin (v2) and `docker stack deploy` (Swarm) alike, so it sticks to the
+# common subset of the 3.x file format:
+#   - `restart:` is what compose uses, `deploy:` what Swarm uses (compose v1 ignores it);
+#   - the run config file is handed to the containers as a top-level `secrets:` entry (it is
+#     not secret): compose bind-mounts it read-only at /run/secrets/uavirs.toml and Swarm ships
+#     it to whichever node runs the learner. A
+#     `configs:` entry would be the natural choice, but Debian's docker-compose 1.29 ignores
+#     `configs:` entirely. Swarm secrets are immutable: to change the config of a running
+#     stack, remove the stack (or rename the secret) and deploy again;
+#   - `depends_on` has no `condition:` (3.x and Swarm do not support it): workers retry the
+#     connection with back-off until the learner answers.
+#
+# Single host:   docker-compose -f deploy/docker-compose.yml up -d --scale worker=3
+# Swarm:         docker stack deploy -c deploy/docker-compose.yml uavirs
+# Multi-host:    learner host:  docker-compose -f deploy/docker-compose.yml up -d learner
+#                worker hosts:  LEARNER_ADDR=<learner-host>:50051 \
+#                               docker-compose -f deploy/docker-compose.yml up -d --no-deps --scale worker=4 worker
+# Every knob is an environment variable (or a line in .env next to this file); see
+# docs/notes/deploy.md for the full list.
+version: "3.8"
+
+services:
+  learner:
+    image: uavirs-learner:${UAVIRS_TAG:-latest}
+    command:
+      - serve
+      - --listen=0.0.0.0:50051
+      - --metrics-addr=0.0.0.0:9090
+      - --config=/run/secrets/uavirs.toml
+      - --out=/data/run
+      # Resume from the checkpoint on the volume when there is one (a restarted or
+      # rescheduled learner carries on), start fresh otherwise.
+      - --resume=/data/run
+    environment:
+      RUST_LOG: ${RUST_LOG:-info}
+    ports:
+      - "${UAVIRS_GRPC_PORT:-50051}:50051"
+      - "${UAVIRS_METRICS_PORT:-9090}:9090"
+    volumes:
+      - checkpoints:/data
+    secrets:
+      - source: uavirs_config
+        target: uavirs.toml
+    healthcheck:
+      # The standard gRPC health service, asked by the learner binary itself (the image has
+      # no shell and no curl).
+      test: ["CMD", "/usr/local/bin/learner", "health", "--addr", "127.0.0.1:50051"]
+      interval: 10s
+      timeout: 5s
+      retries: 3
+      start_period: 20s
+    restart: unless-stopped
+    stop_grace_period: 30s
+    deploy:
+      replicas: 1
+      placement:
+        # Pin the learner to the node that holds its checkpoint volume:
+        #   docker node update --label-add uavirs.learner=true <node>
+        constraints:
+          - node.labels.uavirs.learner == true
+      restart_policy:
+        condition: any
+        delay: 2s
+
+  worker:
+    image: uavirs-worker:${UAVIRS_TAG:-latest}
+    command:
+      - --learner-addr=${LEARNER_ADDR:-learner:50051}
+      - --envs=${UAVIRS_WORKER_ENVS:-1}
+    # No --config: a worker takes the run config from the learner when it registers, so
+    # worker hosts need nothing but the image and the learner's address.
+    environment:
+      RUST_LOG: ${RUST_LOG:-info}
+    depends_on:
+      - learner
+    restart: unless-stopped
+    deploy:
+      replicas: ${UAVIRS_WORKERS:-3}
+      placement:
+        preferences:
+          - spread: node.id
+      restart_policy:
+        condition: any
+        delay: 2s
+
+volumes:
+  checkpoints: {}
+
+secrets:
+  uavirs_config:
+    file: ${UAVIRS_CONFIG:-./config.example.toml}

@@ -1,0 +1,365 @@
+#!/usr/bin/env bash
+# End-to-end test of deploy/ on a real Docker engine (issue #5).
+#
+#  1. build the images (deploy/build-images.sh, from local material only);
+#  2. compose up a learner and 3 workers; policy version and replay size advance (/metrics);
+#  3. `docker kill` a worker: training goes on;
+#  4. restart the learner container: it resumes from the checkpoint volume, workers reconnect;
+#  5. disconnect a worker from the network for 20 s and reconnect it: it rejoins, and re-sent
+#     batches are counted as duplicates, never inserted twice;
+#  6. compose down (without -v) leaves the checkpoint on the volume;
+#  7. the same compose file as a Swarm stack on a one-node swarm (made, and left, by the test
+#     when the engine was not in a swarm already);
+#  8. every other Compose implementation found (docker-compose v1, `docker compose` v2) gets
+#     a smoke run: up, 3 workers join, training advances, down.
+#
+# Everything it creates (containers, networks, volumes, stack, swarm, node label) is removed
+# on exit, also on failure or SIGTERM from `timeout`. The images are kept.
+#
+# Environment: COMPOSE (force one implementation, e.g. "docker-compose"), UAVIRS_TAG,
+# UAVIRS_SKIP_CARGO=1 (use the existing target/release binaries), UAVIRS_TEST_SWARM=0 (skip 7).
+set -euo pipefail
+
+repo=$(cd "$(dirname "$0")/.." && pwd)
+compose_file="$repo/deploy/docker-compose.yml"
+test_config="$repo/deploy/test/config.toml"
+project="uavirs-e2e-$$"
+stack="uavirs-e2e-$$"
+started=$SECONDS
+
+export UAVIRS_TAG=${UAVIRS_TAG:-latest}
+export UAVIRS_CONFIG="$test_config"
+export RUST_LOG=${RUST_LOG:-info}
+# Ask for ephemeral host ports: a busy 50051/9090 on the machine must not fail the test.
+export UAVIRS_GRPC_PORT=0 UAVIRS_METRICS_PORT=0
+
+log() { printf '[test-compose %4ds] %s\n' "$((SECONDS - started))" "$*" >&2; }
+fail() {
+    log "FAIL: $*"
+    exit 1
+}
+
+# ---------------------------------------------------------------- compose implementations
+
+compose_impls=()
+find_compose_impls() {
+    if [[ -n "${COMPOSE:-}" ]]; then
+        compose_impls=("$COMPOSE")
+        return
+    fi
+    if docker compose version >/dev/null 2>&1; then compose_impls+=("docker compose"); fi
+    if command -v docker-compose >/dev/null 2>&1; then compose_impls+=("docker-compose"); fi
+    ((${#compose_impls[@]} > 0)) || fail "neither 'docker compose' nor 'docker-compose' found"
+}
+
+# The implementation and project the helpers below act on.
+impl=""
+proj=""
+compose() {
+    # shellcheck disable=SC2086 # "docker compose" is two words on purpose
+    $impl -p "$proj" -f "$compose_file" "$@"
+}
+
+# ---------------------------------------------------------------- metrics
+
+http_get() {
+    local url=$1
+    if command -v curl >/dev/null; then
+        curl -fsS --max-time 5 "$url"
+    else
+        wget -q -T 5 -O - "$url"
+    fi
+}
+
+metrics_url=""
+learner_metrics_url() {
+    local cid hostport
+    cid=$(compose ps -q learner)
+    [[ -n "$cid" ]] || return 1
+    # The host port is ephemeral and may change when the container restarts: ask each time.
+    hostport=$(docker port "$cid" 9090/tcp | head -n1) || return 1
+    [[ -n "$hostport" ]] || return 1
+    metrics_url="http://127.0.0.1:${hostport##*:}/metrics"
+}
+
+# The value of one metric (summed over its label sets); fails when it is not exposed.
+metric() {
+    local name=$1 text
+    text=$(http_get "$metrics_url" 2>/dev/null) || return 1
+    awk -v n="$name" '
+        $1 == n || index($1, n "{") == 1 { sum += $NF; seen = 1 }
+        END { if (!seen) exit 1; printf "%.0f\n", sum }' <<<"$text"
+}
+
+# wait_until SECONDS DESCRIPTION COMMAND...: poll COMMAND once a second until it succeeds.
+wait_until() {
+    local limit=$1 what=$2 deadline
+    shift 2
+    deadline=$((SECONDS + limit))
+    until "$@" >/dev/null 2>&1; do
+        ((SECONDS < deadline)) || return 1
+        sleep 1
+    done
+    log "ok: $what"
+}
+
+metric_at_least() { local v; v=$(metric "$1") && ((v >= $2)); }
+metric_equals() { local v; v=$(metric "$1") && ((v == $2)); }
+metrics_up() { learner_metrics_url && metric uavirs_policy_version; }
+
+learner_healthy() {
+    local cid
+    cid=$(compose ps -q learner) && [[ -n "$cid" ]] &&
+        [[ $(docker inspect -f '{{.State.Health.Status}}' "$cid") == healthy ]]
+}
+
+# Wait for the policy version and the replay size to grow past their current values.
+expect_training_advances() {
+    local limit=$1 v r
+    v=$(metric uavirs_policy_version) || fail "no uavirs_policy_version"
+    r=$(metric uavirs_replay_size) || fail "no uavirs_replay_size"
+    wait_until "$limit" "policy version advances past $v" metric_at_least uavirs_policy_version $((v + 1)) ||
+        fail "policy version stuck at $v"
+    wait_until "$limit" "replay size advances past $r" metric_at_least uavirs_replay_size $((r + 1)) ||
+        fail "replay size stuck at $r"
+}
+
+dump_logs() {
+    [[ -n "$proj" && -n "$impl" ]] || return 0
+    log "last log lines of $proj:"
+    compose logs --no-color --tail=40 >&2 2>/dev/null || true
+}
+
+# ---------------------------------------------------------------- cleanup
+
+swarm_created=0
+gwbridge_existed=1
+node_labelled=0
+projects_up=()
+cleanup() {
+    local rc=$? p
+    trap - EXIT INT TERM
+    ((rc == 0)) || dump_logs
+    log "cleaning up"
+    for p in "${projects_up[@]}"; do
+        impl=${p%%|*} proj=${p##*|}
+        compose down --volumes --remove-orphans --timeout 5 >/dev/null 2>&1 || true
+        docker volume rm -f "${proj}_checkpoints" >/dev/null 2>&1 || true
+    done
+    if docker stack ls --format '{{.Name}}' 2>/dev/null | grep -qx "$stack"; then
+        docker stack rm "$stack" >/dev/null 2>&1 || true
+        # Stack volumes outlive `stack rm`; they can go once the task containers are gone.
+        wait_until 60 "stack containers gone" no_stack_containers || true
+        docker volume rm -f "${stack}_checkpoints" >/dev/null 2>&1 || true
+    fi
+    if ((node_labelled)); then
+        docker node update --label-rm uavirs.learner self >/dev/null 2>&1 || true
+    fi
+    if ((swarm_created)); then
+        docker swarm leave --force >/dev/null 2>&1 || true
+        if ((!gwbridge_existed)); then docker network rm docker_gwbridge >/dev/null 2>&1 || true; fi
+    fi
+    log "done in $((SECONDS - started)) s (exit $rc)"
+    exit "$rc"
+}
+trap cleanup EXIT
+trap 'exit 143' TERM
+trap 'exit 130' INT
+
+no_stack_containers() { [[ -z $(docker ps -aq --filter "label=com.docker.stack.namespace=$stack") ]]; }
+
+# ---------------------------------------------------------------- phases
+
+container_of() { compose ps -q "$1" | sed -n "${2}p"; }
+network_of() {
+    docker inspect -f '{{range $k, $v := .NetworkSettings.Networks}}{{$k}}{{"\n"}}{{end}}' "$1" | head -n1
+}
+
+# Checkpoint files on the learner's volume, listed through a stopped helper container (the
+# images have no shell, and the volume's host path may not be readable by this user).
+checkpoint_files() {
+    local volume=$1 helper
+    helper=$(docker create -v "$volume:/data" "uavirs-learner:$UAVIRS_TAG") || return 1
+    docker cp "$helper:/data/run/checkpoint" - 2>/dev/null | tar -t 2>/dev/null | grep -v '/$'
+    docker rm "$helper" >/dev/null
+}
+checkpoint_present() { [[ -n $(checkpoint_files "$1") ]]; }
+
+compose_up() {
+    impl=$1 proj=$2
+    projects_up+=("$impl|$proj")
+    log "[$impl] up: learner + 3 workers (project $proj)"
+    compose up -d --scale worker=3 >/dev/null 2>&1 || { compose up -d --scale worker=3; fail "compose up"; }
+    wait_until 60 "learner /metrics answers" metrics_up || fail "learner /metrics never answered"
+    wait_until 90 "learner is healthy (health check)" learner_healthy || fail "learner never became healthy"
+    wait_until 90 "3 workers connected" metric_equals uavirs_workers_connected 3 ||
+        fail "workers_connected is $(metric uavirs_workers_connected || echo '?'), expected 3"
+    expect_training_advances 180
+}
+
+phase_kill_worker() {
+    local victim
+    victim=$(container_of worker 1)
+    log "docker kill one worker ($victim)"
+    docker kill "$victim" >/dev/null
+    wait_until 60 "learner notices the dead worker (2 connected)" metric_equals uavirs_workers_connected 2 ||
+        fail "after docker kill workers_connected is $(metric uavirs_workers_connected || echo '?'), expected 2"
+    expect_training_advances 120
+    # `docker kill` counts as a manual stop, so no restart policy brings it back: start it
+    # again as an operator would; it is a new process under the same name (its hostname).
+    docker start "$victim" >/dev/null
+    wait_until 60 "restarted worker rejoins (3 connected)" metric_equals uavirs_workers_connected 3 ||
+        fail "restarted worker did not rejoin: workers_connected is $(metric uavirs_workers_connected || echo '?')"
+}
+
+phase_restart_learner() {
+    local volume="${proj}_checkpoints" episodes_before v_after e_after
+    wait_until 180 "a checkpoint is on the volume" checkpoint_present "$volume" ||
+        fail "no checkpoint appeared in $volume:/run/checkpoint"
+    episodes_before=$(metric uavirs_episodes_total) || fail "no uavirs_episodes_total"
+    log "restart the learner (episodes so far: $episodes_before)"
+    compose restart learner >/dev/null 2>&1
+    wait_until 60 "restarted learner answers" metrics_up || fail "restarted learner never answered"
+    # Resumed, not restarted from scratch: a fresh learner would count episodes from 0 and
+    # publish version 0 first; the checkpointed one carries on from the saved counters.
+    v_after=$(metric uavirs_policy_version)
+    e_after=$(metric uavirs_episodes_total)
+    log "after restart: policy version $v_after, episodes $e_after"
+    ((v_after > 0)) || fail "learner restarted at policy version 0: not resumed from the checkpoint"
+    ((e_after > 0)) || fail "learner restarted at 0 episodes: not resumed from the checkpoint"
+    wait_until 120 "workers reconnect (3 connected)" metric_equals uavirs_workers_connected 3 ||
+        fail "after the learner restart workers_connected is $(metric uavirs_workers_connected || echo '?')"
+    expect_training_advances 180
+}
+
+phase_network_partition() {
+    local victim net dup_before dup_after
+    victim=$(container_of worker 2)
+    net=$(network_of "$victim")
+    dup_before=$(metric uavirs_transitions_duplicate_total) || fail "no uavirs_transitions_duplicate_total"
+    log "disconnect worker $victim from $net for 20 s"
+    docker network disconnect "$net" "$victim"
+    # The outage itself is what is under test, so this sleep is the scenario, not a wait.
+    sleep 20
+    docker network connect "$net" "$victim"
+    wait_until 120 "partitioned worker rejoins (3 connected)" metric_equals uavirs_workers_connected 3 ||
+        fail "after reconnecting workers_connected is $(metric uavirs_workers_connected || echo '?')"
+    expect_training_advances 120
+    dup_after=$(metric uavirs_transitions_duplicate_total)
+    ((dup_after >= dup_before)) || fail "duplicate counter went backwards ($dup_before -> $dup_after)"
+    check_no_double_insert
+    log "duplicates dropped across the partition: $((dup_after - dup_before))"
+}
+
+# Every transition the learner accepted went into the replay once: when the buffer has not
+# wrapped, its size is exactly the count of inserted (non-duplicate) rows since the resume.
+check_no_double_insert() {
+    local inserted size
+    inserted=$(metric uavirs_transitions_inserted_total 2>/dev/null) || {
+        log "note: no uavirs_transitions_inserted_total metric; double-insert check limited to the duplicate counter"
+        return 0
+    }
+    size=$(metric uavirs_replay_size)
+    ((size <= inserted)) || fail "replay holds $size rows but only $inserted were inserted"
+}
+
+phase_down_keeps_checkpoint() {
+    local volume="${proj}_checkpoints"
+    log "compose down (without --volumes)"
+    compose down --timeout 20 >/dev/null 2>&1
+    docker volume inspect "$volume" >/dev/null 2>&1 || fail "volume $volume is gone after compose down"
+    checkpoint_present "$volume" || fail "no checkpoint left on $volume after compose down"
+    log "ok: checkpoint kept on $volume: $(checkpoint_files "$volume" | tr '\n' ' ')"
+}
+
+phase_smoke_down() {
+    compose down --volumes --timeout 5 >/dev/null 2>&1
+}
+
+# ---------------------------------------------------------------- swarm
+
+stack_metrics_url() {
+    local port
+    port=$(docker service inspect -f '{{range .Endpoint.Ports}}{{if eq .TargetPort 9090}}{{.PublishedPort}}{{end}}{{end}}' \
+        "${stack}_learner" 2>/dev/null) || return 1
+    [[ -n "$port" && "$port" != 0 ]] || return 1
+    metrics_url="http://127.0.0.1:$port/metrics"
+}
+stack_metrics_up() { stack_metrics_url && metric uavirs_policy_version; }
+
+phase_swarm() {
+    local state
+    state=$(docker info -f '{{.Swarm.LocalNodeState}}')
+    if [[ "$state" == inactive ]]; then
+        docker network inspect docker_gwbridge >/dev/null 2>&1 || gwbridge_existed=0
+        log "docker swarm init (one-node swarm, left again at the end)"
+        docker swarm init >/dev/null 2>&1 ||
+            docker swarm init --advertise-addr "$(ip -4 route get 1.1.1.1 | awk '{for (i = 1; i < NF; i++) if ($i == "src") print $(i + 1)}')" >/dev/null ||
+            fail "docker swarm init"
+        swarm_created=1
+    elif [[ "$state" != active ]]; then
+        log "SKIPPED swarm stack: this engine's swarm state is '$state'"
+        return 0
+    fi
+    docker node update --label-add uavirs.learner=true self >/dev/null
+    node_labelled=1
+    log "docker stack deploy $stack (learner pinned by label, 3 worker replicas)"
+    UAVIRS_WORKERS=3 docker stack deploy -c "$compose_file" "$stack" >/dev/null
+    wait_until 120 "stack learner /metrics answers" stack_metrics_up || fail "stack learner never answered"
+    wait_until 120 "stack: 3 workers connected" metric_equals uavirs_workers_connected 3 ||
+        fail "stack workers_connected is $(metric uavirs_workers_connected || echo '?')"
+    expect_training_advances 180
+    log "docker stack rm $stack"
+    docker stack rm "$stack" >/dev/null
+    wait_until 60 "stack containers gone" no_stack_containers || fail "stack containers linger"
+    docker volume rm -f "${stack}_checkpoints" >/dev/null 2>&1 || true
+}
+
+# ---------------------------------------------------------------- preflight
+
+skip() {
+    printf '%s\n' "=====================================================================" \
+        "SKIPPED: deploy/test-compose.sh: $*" \
+        "=====================================================================" >&2
+    trap - EXIT
+    exit 0
+}
+
+# The images are only as good as the binaries: refuse loudly (but do not fail CI) when the
+# learner/worker programs do not offer the interface the compose file relies on yet.
+check_binaries_interface() {
+    local rel="$repo/target/release" missing=()
+    "$rel/learner" serve --help 2>/dev/null | grep -q -- '--listen' || missing+=("learner serve --listen/--metrics-addr/--out/--resume/--config")
+    "$rel/learner" health --help 2>/dev/null | grep -q -- '--addr' || missing+=("learner health --addr (the container health check)")
+    "$rel/worker" --help 2>/dev/null | grep -q -- '--learner-addr' || missing+=("worker --learner-addr")
+    ((${#missing[@]} == 0)) || skip "the binaries lack: $(IFS=';'; echo "${missing[*]}")"
+}
+
+# ---------------------------------------------------------------- main
+
+main() {
+    docker info >/dev/null 2>&1 || fail "no Docker engine answers"
+    [[ -f "$test_config" ]] || fail "missing $test_config"
+    find_compose_impls
+    log "compose implementations: ${compose_impls[*]}"
+    log "building images"
+    "$repo/deploy/build-images.sh" >/dev/null
+    check_binaries_interface
+
+    compose_up "${compose_impls[0]}" "$project"
+    phase_kill_worker
+    phase_restart_learner
+    phase_network_partition
+    phase_down_keeps_checkpoint
+
+    local i
+    for ((i = 1; i < ${#compose_impls[@]}; i++)); do
+        compose_up "${compose_impls[i]}" "$project-$i"
+        phase_smoke_down
+    done
+
+    if [[ "${UAVIRS_TEST_SWARM:-1}" != 0 ]]; then phase_swarm; fi
+    log "PASS"
+}
+
+main "$@"

@@ -22,7 +22,7 @@ version: "3.8"
 
 services:
   learner:
-    image: uavirs-learner:${UAVIRS_TAG:-latest}
+    image: ${UAVIRS_LEARNER_IMAGE:-uavirs-learner}:${UAVIRS_TAG:-latest}
     command:
       - serve
       - --listen=0.0.0.0:50051
@@ -64,7 +64,7 @@ services:
         delay: 2s
 
   worker:
-    image: uavirs-worker:${UAVIRS_TAG:-latest}
+    image: ${UAVIRS_WORKER_IMAGE:-uavirs-worker}:${UAVIRS_TAG:-latest}
     command:
       - --learner-addr=${LEARNER_ADDR:-learner:50051}
       - --envs=${UAVIRS_WORKER_ENVS:-1}

@@ -8,5 +8,9 @@
 pub mod api;
 pub mod config;
 pub mod error;
+pub mod nets;
+pub mod optim;
+pub mod replay;
+pub mod gae;
 
 pub use error::RlError;

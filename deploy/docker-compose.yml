@@ -1,7 +1,9 @@
 # uavirs: one learner, N workers. Works with Debian's docker-compose (1.29), the
 # `docker compose` plugin (v2) and `docker stack deploy` (Swarm) alike, so it sticks to the
 # common subset of the 3.x file format:
-#   - `restart:` is what compose uses, `deploy:` what Swarm uses (compose v1 ignores it);
+#   - `restart:` is what compose uses, `deploy:` what Swarm uses; compose 1.29 also maps
+#     `deploy.restart_policy` onto the container (condition any = restart always), so the two
+#     say the same thing;
 #   - the run config file is handed to the containers as a top-level `secrets:` entry (it is
 #     not secret): compose bind-mounts it read-only at /run/secrets/uavirs.toml and Swarm ships
 #     it to whichever node runs the learner. A
@@ -34,9 +36,18 @@ services:
       - --resume=/data/run
     environment:
       RUST_LOG: ${RUST_LOG:-info}
+    # Published in `host` mode: in Swarm the ports open on the learner's node itself, not
+    # through the routing mesh, which needs the kernel's IPVS (absent on some hosts) and
+    # buys nothing for a single replica. Compose publishes them on the host as usual.
     ports:
-      - "${UAVIRS_GRPC_PORT:-50051}:50051"
-      - "${UAVIRS_METRICS_PORT:-9090}:9090"
+      - target: 50051
+        published: ${UAVIRS_GRPC_PORT:-50051}
+        protocol: tcp
+        mode: host
+      - target: 9090
+        published: ${UAVIRS_METRICS_PORT:-9090}
+        protocol: tcp
+        mode: host
     volumes:
       - checkpoints:/data
     secrets:
@@ -50,10 +61,13 @@ services:
       timeout: 5s
       retries: 3
       start_period: 20s
-    restart: unless-stopped
+    restart: always
     stop_grace_period: 30s
     deploy:
       replicas: 1
+      # Workers find the single learner by DNS (its task's address) rather than a virtual IP,
+      # which would also need IPVS. (docker-compose 1.29 warns that it ignores this key.)
+      endpoint_mode: dnsrr
       placement:
         # Pin the learner to the node that holds its checkpoint volume:
         #   docker node update --label-add uavirs.learner=true <node>
@@ -61,7 +75,6 @@ services:
           - node.labels.uavirs.learner == true
       restart_policy:
         condition: any
-        delay: 2s
 
   worker:
     image: ${UAVIRS_WORKER_IMAGE:-uavirs-worker}:${UAVIRS_TAG:-latest}
@@ -74,7 +87,7 @@ services:
       RUST_LOG: ${RUST_LOG:-info}
     depends_on:
       - learner
-    restart: unless-stopped
+    restart: always
     deploy:
       replicas: ${UAVIRS_WORKERS:-3}
       placement:
@@ -82,7 +95,6 @@ services:
           - spread: node.id
       restart_policy:
         condition: any
-        delay: 2s
 
 volumes:
   checkpoints: {}

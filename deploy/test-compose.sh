@@ -135,6 +135,7 @@ dump_logs() {
 swarm_created=0
 gwbridge_existed=1
 node_labelled=0
+node_id=""
 projects_up=()
 cleanup() {
     local rc=$? p
@@ -149,11 +150,11 @@ cleanup() {
     if docker stack ls --format '{{.Name}}' 2>/dev/null | grep -qx "$stack"; then
         docker stack rm "$stack" >/dev/null 2>&1 || true
         # Stack volumes outlive `stack rm`; they can go once the task containers are gone.
-        wait_until 60 "stack containers gone" no_stack_containers || true
+        wait_until 90 "stack containers gone" no_stack_containers || true
         docker volume rm -f "${stack}_checkpoints" >/dev/null 2>&1 || true
     fi
     if ((node_labelled)); then
-        docker node update --label-rm uavirs.learner self >/dev/null 2>&1 || true
+        docker node update --label-rm uavirs.learner "$node_id" >/dev/null 2>&1 || true
     fi
     if ((swarm_created)); then
         docker swarm leave --force >/dev/null 2>&1 || true
@@ -166,7 +167,11 @@ trap cleanup EXIT
 trap 'exit 143' TERM
 trap 'exit 130' INT
 
-no_stack_containers() { [[ -z $(docker ps -aq --filter "label=com.docker.stack.namespace=$stack") ]]; }
+# `stack rm` returns at once; its containers and network go some seconds later.
+no_stack_containers() {
+    [[ -z $(docker ps -aq --filter "label=com.docker.stack.namespace=$stack") ]] &&
+        [[ -z $(docker network ls -q --filter "label=com.docker.stack.namespace=$stack") ]]
+}
 
 # ---------------------------------------------------------------- phases
 
@@ -279,11 +284,13 @@ phase_smoke_down() {
 # ---------------------------------------------------------------- swarm
 
 stack_metrics_url() {
-    local port
-    port=$(docker service inspect -f '{{range .Endpoint.Ports}}{{if eq .TargetPort 9090}}{{.PublishedPort}}{{end}}{{end}}' \
-        "${stack}_learner" 2>/dev/null) || return 1
-    [[ -n "$port" && "$port" != 0 ]] || return 1
-    metrics_url="http://127.0.0.1:$port/metrics"
+    local cid hostport
+    # The learner publishes in host mode (no routing mesh): ask its task container.
+    cid=$(docker ps -q --filter "label=com.docker.swarm.service.name=${stack}_learner" | head -n1)
+    [[ -n "$cid" ]] || return 1
+    hostport=$(docker port "$cid" 9090/tcp | head -n1) || return 1
+    [[ -n "$hostport" ]] || return 1
+    metrics_url="http://127.0.0.1:${hostport##*:}/metrics"
 }
 stack_metrics_up() { stack_metrics_url && metric uavirs_policy_version; }
 
@@ -301,17 +308,19 @@ phase_swarm() {
         log "SKIPPED swarm stack: this engine's swarm state is '$state'"
         return 0
     fi
-    docker node update --label-add uavirs.learner=true self >/dev/null
+    node_id=$(docker info -f '{{.Swarm.NodeID}}')
+    docker node update --label-add uavirs.learner=true "$node_id" >/dev/null
     node_labelled=1
     log "docker stack deploy $stack (learner pinned by label, 3 worker replicas)"
-    UAVIRS_WORKERS=3 docker stack deploy -c "$compose_file" "$stack" >/dev/null
+    # --resolve-image never: the images are local; asking a registry for digests only fails.
+    UAVIRS_WORKERS=3 docker stack deploy --resolve-image never -c "$compose_file" "$stack" >/dev/null
     wait_until 120 "stack learner /metrics answers" stack_metrics_up || fail "stack learner never answered"
     wait_until 120 "stack: 3 workers connected" metric_equals uavirs_workers_connected 3 ||
         fail "stack workers_connected is $(metric uavirs_workers_connected || echo '?')"
     expect_training_advances 180
     log "docker stack rm $stack"
     docker stack rm "$stack" >/dev/null
-    wait_until 60 "stack containers gone" no_stack_containers || fail "stack containers linger"
+    wait_until 90 "stack containers gone" no_stack_containers || fail "stack containers linger"
     docker volume rm -f "${stack}_checkpoints" >/dev/null 2>&1 || true
 }
 

@@ -102,6 +102,8 @@ pub trait Policy: Send {
     ) -> Result<(), crate::RlError>;
     /// Replace the weights. Refuses weights of another algorithm or shape.
     fn load(&mut self, weights: &PolicyWeights) -> Result<(), crate::RlError>;
+    /// Reseed the exploration RNG (e.g. run seed mixed with a worker / stream id).
+    fn set_seed(&mut self, _seed: u64) {}
 }
 
 /// The learning side: replay (or rollout storage), networks, optimisers.

@@ -84,6 +84,8 @@ pub struct TrainConfig {
     pub gravity_sigma: f64,
     /// MADDPG Gaussian exploration noise std (in normalised action units).
     pub maddpg_noise: f64,
+    /// MADDPG actor pre-activation penalty weight (openai/maddpg's 1e-3; keeps Q from diverging).
+    pub maddpg_action_reg: f64,
     /// MAPPO: rollout length in joint transitions before an update.
     pub mappo_rollout: usize,
     pub mappo_epochs: usize,
@@ -118,6 +120,7 @@ impl Default for TrainConfig {
             replay_ratio: 1.0,
             gravity_sigma: 2.0,
             maddpg_noise: 0.1,
+            maddpg_action_reg: 1e-3,
             mappo_rollout: 2000,
             mappo_epochs: 5,
             mappo_minibatch: 500,
@@ -149,6 +152,7 @@ impl TrainConfig {
             ("replay_ratio", self.replay_ratio),
             ("gravity_sigma", self.gravity_sigma),
             ("maddpg_noise", self.maddpg_noise),
+            ("maddpg_action_reg", self.maddpg_action_reg),
             ("mappo_clip", self.mappo_clip),
             ("mappo_gae_lambda", self.mappo_gae_lambda),
             ("mappo_entropy", self.mappo_entropy),

@@ -3,14 +3,53 @@
 //! The crate knows nothing of networking. Its boundary is [`api`]: a [`api::Learner`] eats
 //! packed joint transitions and produces [`api::PolicyWeights`]; a [`api::Policy`] turns
 //! observations into actions. The single-process trainer and the distributed learner service
-//! drive exactly these two traits, so every algorithm is written once.
+//! drive exactly these two traits, so every algorithm is written once. Build them with
+//! [`make_learner`] and [`make_policy`].
 
 pub mod api;
+pub mod checkpoint;
 pub mod config;
 pub mod error;
-pub mod nets;
-pub mod optim;
-pub mod replay;
 pub mod gae;
+pub mod mappo;
+pub mod nets;
+pub mod offpolicy;
+pub mod optim;
+pub mod policy;
+pub mod random;
+pub mod replay;
 
 pub use error::RlError;
+
+use api::{Learner, Policy, TransitionLayout};
+use config::{Algo, RunConfig};
+
+/// The learner of `cfg.train.algo`.
+pub fn make_learner(cfg: &RunConfig, layout: TransitionLayout) -> Result<Box<dyn Learner>, RlError> {
+    cfg.train.validate()?;
+    Ok(match cfg.train.algo {
+        Algo::Hmca | Algo::Masac | Algo::Maddpg | Algo::Sal => {
+            Box::new(offpolicy::OffPolicyLearner::new(cfg, layout)?)
+        }
+        Algo::Mappo => Box::new(mappo::MappoLearner::new(cfg, layout)?),
+        Algo::Random => Box::new(random::RandomLearner::new(cfg, layout)?),
+    })
+}
+
+/// The rollout policy of `cfg.train.algo` (version 0: untrained).
+pub fn make_policy(cfg: &RunConfig, layout: TransitionLayout) -> Result<Box<dyn Policy>, RlError> {
+    cfg.train.validate()?;
+    Ok(match cfg.train.algo {
+        Algo::Random => Box::new(policy::RandomPolicy::new(cfg, layout)),
+        _ => Box::new(policy::ActorPolicy::new(cfg, layout)?),
+    })
+}
+
+/// The transition layout of a scenario.
+pub fn layout_of(scenario: &uavirs_env::ScenarioConfig) -> TransitionLayout {
+    TransitionLayout {
+        state_dim: scenario.state_dim(),
+        agents: scenario.num_uavs(),
+        action_dim: uavirs_env::ACTION_DIM,
+    }
+}

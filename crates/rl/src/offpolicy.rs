@@ -1,0 +1,495 @@
+//! The off-policy learners of SPEC §8: HMCA, MASAC, SAL (soft actor-critic family) and MADDPG.
+//!
+//! They differ only in the critic and the actor head:
+//! * `hmca`: self-attention critic (twin), tanh-Gaussian actors (gravity exploration is the
+//!   policy's business, see [`crate::policy`]);
+//! * `masac`: MLP centralised critic Q_m(s, a_1..a_N) (twin);
+//! * `sal`: independent critics Q_m(s, a_m) (twin);
+//! * `maddpg`: deterministic tanh actors, one MLP centralised critic, target actors.
+//!
+//! One update (Eqs. (25)–(28)): soft target y = r + γ (min_j Q̄_j(s', ā') − α log π̄(ā'|s')) with
+//! ā' from the TARGET actors, bootstrapping through the time limit (episode_end is no terminal);
+//! critic MSE; policy loss of agent m with its own fresh action and the others' replayed ones,
+//! through a detached critic (no critic weight gradients are computed); Polyak targets.
+
+use std::path::Path;
+
+use candle_core::{Device, Tensor};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use crate::RlError;
+use crate::api::{Learner, PolicyWeights, TransitionLayout, UpdateStats};
+use crate::config::{Algo, RunConfig, TrainConfig};
+use crate::nets::{self, ActorArch, AttentionCriticArch, MlpCriticArch, ParamSet};
+use crate::optim::{Adam, polyak};
+use crate::replay::{Batch, Replay};
+
+/// The critic architecture of an algorithm.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CriticArch {
+    Attention(AttentionCriticArch),
+    Mlp(MlpCriticArch),
+}
+
+impl CriticArch {
+    pub fn for_algo(cfg: &TrainConfig, layout: TransitionLayout) -> Result<Self, RlError> {
+        let twins = if cfg.algo == Algo::Maddpg { 1 } else { 2 };
+        let mlp = |centralised| {
+            CriticArch::Mlp(MlpCriticArch {
+                agents: layout.agents,
+                state_dim: layout.state_dim,
+                action_dim: layout.action_dim,
+                hidden: cfg.hidden,
+                twins,
+                centralised,
+            })
+        };
+        match cfg.algo {
+            Algo::Hmca => Ok(CriticArch::Attention(AttentionCriticArch {
+                agents: layout.agents,
+                state_dim: layout.state_dim,
+                action_dim: layout.action_dim,
+                hidden: cfg.hidden,
+                attention_dim: cfg.attention_dim,
+                twins,
+            })),
+            Algo::Masac | Algo::Maddpg => Ok(mlp(true)),
+            Algo::Sal => Ok(mlp(false)),
+            other => Err(RlError::Config(format!("{other} is not an off-policy actor-critic"))),
+        }
+    }
+
+    pub fn shapes(&self) -> nets::Shapes {
+        match self {
+            CriticArch::Attention(a) => a.shapes(),
+            CriticArch::Mlp(m) => m.shapes(),
+        }
+    }
+
+    pub fn twins(&self) -> usize {
+        match self {
+            CriticArch::Attention(a) => a.twins,
+            CriticArch::Mlp(m) => m.twins,
+        }
+    }
+
+    /// Q `[twins, agents, B]`; `same` when `own` and `others` are the same tensor.
+    pub fn q(
+        &self,
+        p: &[Tensor],
+        s: &Tensor,
+        own: &Tensor,
+        others: &Tensor,
+        same: bool,
+    ) -> candle_core::Result<Tensor> {
+        match self {
+            CriticArch::Attention(a) => Ok(a.forward(p, s, own, others)?.0),
+            CriticArch::Mlp(m) => m.forward(p, s, own, others, same),
+        }
+    }
+
+    /// min over twins → `[agents, B]`.
+    pub fn min_q(
+        &self,
+        p: &[Tensor],
+        s: &Tensor,
+        own: &Tensor,
+        others: &Tensor,
+        same: bool,
+    ) -> candle_core::Result<Tensor> {
+        let q = self.q(p, s, own, others, same)?;
+        let mut m = q.get(0)?;
+        for j in 1..self.twins() {
+            m = m.minimum(&q.get(j)?)?;
+        }
+        Ok(m)
+    }
+}
+
+/// Per-agent temperature: fixed, or tuned towards entropy −action_dim (SAC v2).
+#[derive(Debug, Clone)]
+struct Temperature {
+    log_alpha: Vec<f32>,
+    auto: bool,
+    target_entropy: f32,
+    lr: f32,
+    m: Vec<f32>,
+    v: Vec<f32>,
+    step: u64,
+}
+
+impl Temperature {
+    fn new(cfg: &TrainConfig, agents: usize, action_dim: usize) -> Self {
+        Self {
+            log_alpha: vec![(cfg.alpha.max(1e-12) as f32).ln(); agents],
+            auto: cfg.auto_alpha,
+            target_entropy: -(action_dim as f32),
+            lr: cfg.lr as f32,
+            m: vec![0.0; agents],
+            v: vec![0.0; agents],
+            step: 0,
+        }
+    }
+
+    fn alphas(&self) -> Vec<f32> {
+        self.log_alpha.iter().map(|l| l.exp()).collect()
+    }
+
+    /// One Adam step on L(log α_m) = −log α_m · mean_b(log π_m + H̄); gradient −mean(log π + H̄).
+    fn update(&mut self, mean_logp: &[f32]) {
+        if !self.auto {
+            return;
+        }
+        self.step += 1;
+        let (b1, b2) = (0.9f32, 0.999f32);
+        let t = self.step as i32;
+        for (i, lp) in mean_logp.iter().enumerate() {
+            let g = -(lp + self.target_entropy);
+            self.m[i] = b1 * self.m[i] + (1.0 - b1) * g;
+            self.v[i] = b2 * self.v[i] + (1.0 - b2) * g * g;
+            let mh = self.m[i] / (1.0 - b1.powi(t));
+            let vh = self.v[i] / (1.0 - b2.powi(t));
+            self.log_alpha[i] -= self.lr * mh / (vh.sqrt() + 1e-8);
+        }
+    }
+
+    fn to_flat(&self) -> Vec<f32> {
+        let mut out = self.log_alpha.clone();
+        out.extend_from_slice(&self.m);
+        out.extend_from_slice(&self.v);
+        out.push(self.step as f32);
+        out
+    }
+
+    fn load_flat(&mut self, flat: &[f32]) -> Result<(), RlError> {
+        let a = self.log_alpha.len();
+        if flat.len() != 3 * a + 1 {
+            return Err(RlError::Shape("temperature state has the wrong size".into()));
+        }
+        self.log_alpha.copy_from_slice(&flat[..a]);
+        self.m.copy_from_slice(&flat[a..2 * a]);
+        self.v.copy_from_slice(&flat[2 * a..3 * a]);
+        self.step = flat[3 * a] as u64;
+        Ok(())
+    }
+}
+
+/// The networks and optimiser state of an off-policy learner (everything but the replay).
+pub struct ActorCritic {
+    pub algo: Algo,
+    pub cfg: TrainConfig,
+    pub layout: TransitionLayout,
+    pub actor_arch: ActorArch,
+    pub critic_arch: CriticArch,
+    pub actor: ParamSet,
+    pub actor_target: ParamSet,
+    pub critic: ParamSet,
+    pub critic_target: ParamSet,
+    pub actor_opt: Adam,
+    pub critic_opt: Adam,
+    temperature: Temperature,
+    rng: ChaCha8Rng,
+    pub updates: u64,
+}
+
+/// A mini-batch as tensors: agent-major actions `[A, B, act]`, rewards `[A, B]`.
+pub struct BatchTensors {
+    pub s: Tensor,
+    pub a: Tensor,
+    pub r: Tensor,
+    pub s2: Tensor,
+}
+
+impl BatchTensors {
+    pub fn from_batch(b: &Batch, l: TransitionLayout) -> Result<Self, RlError> {
+        let dev = Device::Cpu;
+        let n = b.size;
+        let s = Tensor::from_slice(&b.states, (n, l.state_dim), &dev)?;
+        let s2 = Tensor::from_slice(&b.next_states, (n, l.state_dim), &dev)?;
+        let a = Tensor::from_slice(&b.actions, (n, l.agents, l.action_dim), &dev)?
+            .transpose(0, 1)?
+            .contiguous()?;
+        let r = Tensor::from_slice(&b.rewards, (n, l.agents), &dev)?.t()?.contiguous()?;
+        Ok(Self { s, a, r, s2 })
+    }
+}
+
+impl ActorCritic {
+    pub fn new(cfg: &RunConfig, layout: TransitionLayout) -> Result<Self, RlError> {
+        let t = &cfg.train;
+        let actor_arch = crate::policy::actor_arch(cfg, layout);
+        let critic_arch = CriticArch::for_algo(t, layout)?;
+        // Same seed as the policy's init, so version 0 of both agree.
+        let actor = ParamSet::init(&actor_arch.shapes(), t.seed)?;
+        let critic = ParamSet::init(&critic_arch.shapes(), t.seed.wrapping_add(1))?;
+        Ok(Self {
+            algo: t.algo,
+            cfg: t.clone(),
+            layout,
+            actor_arch,
+            critic_arch,
+            actor_target: actor.deep_clone()?,
+            critic_target: critic.deep_clone()?,
+            actor_opt: Adam::new(&actor, t.lr),
+            critic_opt: Adam::new(&critic, t.lr),
+            actor,
+            critic,
+            temperature: Temperature::new(t, layout.agents, layout.action_dim),
+            rng: ChaCha8Rng::seed_from_u64(t.seed ^ 0x1ea2_0002),
+            updates: 0,
+        })
+    }
+
+    fn sac(&self) -> bool {
+        self.actor_arch.gaussian
+    }
+
+    fn noise(&mut self, b: usize) -> Result<Tensor, RlError> {
+        let l = self.layout;
+        nets::normal_tensor(&mut self.rng, &[l.agents, b, l.action_dim])
+    }
+
+    /// Alphas as a `[A, 1]` tensor for broadcasting against `[A, B]`.
+    fn alpha_tensor(&self) -> Result<Tensor, RlError> {
+        let a = self.temperature.alphas();
+        Ok(Tensor::from_vec(a, (self.layout.agents, 1), &Device::Cpu)?)
+    }
+
+    /// The soft (or, MADDPG, plain) TD target `[A, B]`; computed on detached targets.
+    pub fn td_target(&mut self, bt: &BatchTensors) -> Result<Tensor, RlError> {
+        let b = bt.s.dim(0)?;
+        let pa = self.actor_target.detached();
+        let pc = self.critic_target.detached();
+        let gamma = self.cfg.gamma;
+        let next_v = if self.sac() {
+            let (mean, log_std) = self.actor_arch.mean_log_std(&pa, &bt.s2)?;
+            let eps = self.noise(b)?;
+            let (a2, logp2) = nets::tanh_gaussian_sample(&mean, &log_std, &eps)?;
+            let q2 = self.critic_arch.min_q(&pc, &bt.s2, &a2, &a2, true)?;
+            (q2 - logp2.broadcast_mul(&self.alpha_tensor()?)?)?
+        } else {
+            let a2 = self.actor_arch.deterministic(&pa, &bt.s2)?;
+            self.critic_arch.min_q(&pc, &bt.s2, &a2, &a2, true)?
+        };
+        // No (1 − done): the slot-T end is a time limit, so we bootstrap through it.
+        Ok((&bt.r + (next_v * gamma)?)?.detach())
+    }
+
+    /// Critic loss Σ_twins Σ_m mean_b (Q − y)², gradient step. Returns (loss, mean Q).
+    pub fn critic_step(&mut self, bt: &BatchTensors, y: &Tensor) -> Result<(f32, f32), RlError> {
+        let b = bt.s.dim(0)? as f64;
+        let q = self
+            .critic_arch
+            .q(&self.critic.tensors(), &bt.s, &bt.a, &bt.a, true)?;
+        let loss = (q.broadcast_sub(&y.unsqueeze(0)?)?.sqr()?.sum_all()? / b)?;
+        let grads = loss.backward()?;
+        self.critic_opt.step(&self.critic, &grads)?;
+        let mean_q = q.mean_all()?.to_scalar::<f32>()?;
+        Ok((loss.to_scalar::<f32>()?, mean_q))
+    }
+
+    /// The policy loss of all agents (Σ_m of each agent's loss) and mean log π per agent.
+    /// Critic weights are detached: only the actors get gradients.
+    pub fn actor_loss(&mut self, bt: &BatchTensors) -> Result<(Tensor, Vec<f32>), RlError> {
+        let b = bt.s.dim(0)?;
+        let pa = self.actor.tensors();
+        let pc = self.critic.detached();
+        if self.sac() {
+            let (mean, log_std) = self.actor_arch.mean_log_std(&pa, &bt.s)?;
+            let eps = self.noise(b)?;
+            let (a_new, logp) = nets::tanh_gaussian_sample(&mean, &log_std, &eps)?;
+            let q = self.critic_arch.min_q(&pc, &bt.s, &a_new, &bt.a, false)?;
+            let loss = ((logp.broadcast_mul(&self.alpha_tensor()?)? - q)?.sum_all()? / b as f64)?;
+            let mean_logp = logp.mean(1)?.to_vec1::<f32>()?;
+            Ok((loss, mean_logp))
+        } else {
+            let head = self.actor_arch.head(&pa, &bt.s)?;
+            let a_new = head.tanh()?;
+            let q = self.critic_arch.min_q(&pc, &bt.s, &a_new, &bt.a, false)?;
+            // A small pre-activation penalty keeps MADDPG's Q from diverging (openai/maddpg #19).
+            let reg = (head.sqr()?.mean_all()? * self.cfg.maddpg_action_reg)?;
+            let loss = ((q.sum_all()? / (-(b as f64)))? + reg)?;
+            Ok((loss, vec![0.0; self.layout.agents]))
+        }
+    }
+
+    /// One full update of all agents on one batch: critics, actors, temperature, targets.
+    pub fn update_on(&mut self, bt: &BatchTensors) -> Result<UpdateStats, RlError> {
+        let y = self.td_target(bt)?;
+        let (critic_loss, mean_q) = self.critic_step(bt, &y)?;
+        let (loss, mean_logp) = self.actor_loss(bt)?;
+        let grads = loss.backward()?;
+        self.actor_opt.step(&self.actor, &grads)?;
+        self.temperature.update(&mean_logp);
+        let tau = self.cfg.tau as f32;
+        polyak(&self.critic_target, &self.critic, tau)?;
+        polyak(&self.actor_target, &self.actor, tau)?;
+        self.updates += 1;
+        let alphas = self.temperature.alphas();
+        Ok(UpdateStats {
+            critic_loss,
+            actor_loss: loss.to_scalar::<f32>()?,
+            alpha: alphas.iter().sum::<f32>() / alphas.len() as f32,
+            mean_q,
+        })
+    }
+
+    pub fn export_policy(&self) -> Result<PolicyWeights, RlError> {
+        let meta = [
+            ("algo".to_string(), self.algo.name().to_string()),
+            ("version".to_string(), self.updates.to_string()),
+        ]
+        .into_iter()
+        .collect();
+        Ok(PolicyWeights {
+            version: self.updates,
+            algo: self.algo.name().to_string(),
+            bytes: self.actor.to_safetensors(Some(meta))?,
+        })
+    }
+
+    /// Networks as safetensors files, optimiser and temperature state in `optim.safetensors`.
+    pub fn save(&self, dir: &Path) -> Result<(), RlError> {
+        let files = [
+            ("actor", &self.actor),
+            ("actor_target", &self.actor_target),
+            ("critic", &self.critic),
+            ("critic_target", &self.critic_target),
+        ];
+        for (name, p) in files {
+            std::fs::write(dir.join(format!("{name}.safetensors")), p.to_safetensors(None)?)?;
+        }
+        let flat = [
+            ("actor_adam", self.actor_opt.to_flat()),
+            ("critic_adam", self.critic_opt.to_flat()),
+            ("temperature", self.temperature.to_flat()),
+        ];
+        std::fs::write(dir.join("optim.safetensors"), crate::checkpoint::flat_to_safetensors(&flat)?)?;
+        Ok(())
+    }
+
+    pub fn load(&mut self, dir: &Path) -> Result<(), RlError> {
+        let ck = |e: RlError| RlError::Checkpoint {
+            path: dir.display().to_string(),
+            reason: e.to_string(),
+        };
+        let files = [
+            ("actor", &self.actor),
+            ("actor_target", &self.actor_target),
+            ("critic", &self.critic),
+            ("critic_target", &self.critic_target),
+        ];
+        for (name, p) in files {
+            let bytes = std::fs::read(dir.join(format!("{name}.safetensors")))?;
+            p.load_safetensors(&bytes).map_err(ck)?;
+        }
+        let bytes = std::fs::read(dir.join("optim.safetensors"))?;
+        let flat = crate::checkpoint::flat_from_safetensors(&bytes).map_err(ck)?;
+        let get = |name: &str| {
+            flat.iter()
+                .find(|(n, _)| n == name)
+                .map(|(_, v)| v.as_slice())
+                .ok_or_else(|| ck(RlError::Shape(format!("optim state lacks '{name}'"))))
+        };
+        self.actor_opt.load_flat(get("actor_adam")?).map_err(ck)?;
+        self.critic_opt.load_flat(get("critic_adam")?).map_err(ck)?;
+        self.temperature.load_flat(get("temperature")?).map_err(ck)?;
+        Ok(())
+    }
+}
+
+/// Replay + [`ActorCritic`]: the [`Learner`] of `hmca`, `masac`, `maddpg` and `sal`.
+pub struct OffPolicyLearner {
+    pub net: ActorCritic,
+    replay: Replay,
+    batch: Batch,
+    rng: ChaCha8Rng,
+}
+
+impl OffPolicyLearner {
+    pub fn new(cfg: &RunConfig, layout: TransitionLayout) -> Result<Self, RlError> {
+        cfg.train.validate()?;
+        check_layout(cfg, layout)?;
+        Ok(Self {
+            net: ActorCritic::new(cfg, layout)?,
+            replay: Replay::new(layout, cfg.train.replay_capacity)?,
+            batch: Batch::new(layout, cfg.train.batch),
+            rng: ChaCha8Rng::seed_from_u64(cfg.train.seed ^ 0x5a3_0003),
+        })
+    }
+
+    pub fn replay(&self) -> &Replay {
+        &self.replay
+    }
+}
+
+/// A layout must have at least one agent and a state, and match the config's hidden sizes.
+pub fn check_layout(cfg: &RunConfig, layout: TransitionLayout) -> Result<(), RlError> {
+    let _ = cfg;
+    if layout.agents == 0 || layout.state_dim == 0 || layout.action_dim == 0 {
+        return Err(RlError::Shape(format!("degenerate transition layout {layout:?}")));
+    }
+    Ok(())
+}
+
+impl Learner for OffPolicyLearner {
+    fn layout(&self) -> TransitionLayout {
+        self.net.layout
+    }
+    fn on_policy(&self) -> bool {
+        false
+    }
+    fn insert(&mut self, rows: &[f32], _policy_version: u64) -> Result<usize, RlError> {
+        self.replay.insert(rows)
+    }
+    fn stored(&self) -> usize {
+        self.replay.len()
+    }
+    fn ready(&self) -> bool {
+        self.replay.len() >= self.net.cfg.learning_starts.max(1)
+    }
+    fn update(&mut self) -> Result<Option<UpdateStats>, RlError> {
+        if !self.ready() {
+            return Ok(None);
+        }
+        self.replay.sample(&mut self.rng, &mut self.batch)?;
+        let bt = BatchTensors::from_batch(&self.batch, self.net.layout)?;
+        self.net.update_on(&bt).map(Some)
+    }
+    fn updates(&self) -> u64 {
+        self.net.updates
+    }
+    fn export_policy(&self) -> Result<PolicyWeights, RlError> {
+        self.net.export_policy()
+    }
+    fn save(&self, dir: &Path, with_replay: bool) -> Result<(), RlError> {
+        std::fs::create_dir_all(dir)?;
+        self.net.save(dir)?;
+        if with_replay {
+            self.replay.save(&dir.join("replay.bin"))?;
+        }
+        crate::checkpoint::write_counters(
+            dir,
+            self.net.algo,
+            self.net.updates,
+            self.replay.inserted(),
+        )
+    }
+    fn load(&mut self, dir: &Path) -> Result<(), RlError> {
+        let c = crate::checkpoint::read_counters(dir)?;
+        if c.algo != self.net.algo.name() {
+            return Err(RlError::Checkpoint {
+                path: dir.display().to_string(),
+                reason: format!("checkpoint is for '{}', not '{}'", c.algo, self.net.algo),
+            });
+        }
+        self.net.load(dir)?;
+        self.net.updates = c.updates;
+        let replay = dir.join("replay.bin");
+        if replay.exists() {
+            self.replay.load(&replay)?;
+        }
+        Ok(())
+    }
+}

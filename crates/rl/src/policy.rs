@@ -1,0 +1,272 @@
+//! Rollout-side policies: the actor networks of every algorithm, and the uniform random one.
+//!
+//! [`ActorPolicy`] serves HMCA, MASAC, SAL and MAPPO (tanh-squashed Gaussian actors) and MADDPG
+//! (deterministic actors + Gaussian noise). Version 0 of an off-policy algorithm means
+//! "untrained": `Explore` then acts uniformly at random in [−1, 1] (SPEC §8 warm-up).
+
+use candle_core::{Device, Tensor};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use crate::RlError;
+use crate::api::{ActMode, Policy, PolicyWeights, TransitionLayout};
+use crate::config::{Algo, RunConfig};
+use crate::nets::{self, ActorArch, ParamSet};
+
+/// Gravity exploration (Eq. (29)) on the horizontal speed, action index 1.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Gravity {
+    pub scenario: uavirs_env::ScenarioConfig,
+    /// v_me: the minimum-power speed the noise centres on (m/s).
+    pub v_me: f64,
+    /// σ_0 (m/s).
+    pub sigma: f64,
+}
+
+/// Index of the horizontal speed in an agent's action [I, v, φ, l].
+pub const SPEED_INDEX: usize = 1;
+
+impl Gravity {
+    pub fn from_config(cfg: &RunConfig) -> Self {
+        Self {
+            v_me: cfg.scenario.min_power_speed(),
+            sigma: cfg.train.gravity_sigma,
+            scenario: cfg.scenario.clone(),
+        }
+    }
+
+    /// ṽ = clip(ζ v + (1 − ζ) v_0, 0, v_max), v_0 ~ N(v_me, σ_0²); returns ṽ as an action.
+    pub fn apply(&self, rng: &mut impl Rng, action: f32, progress: f32) -> f32 {
+        let zeta = f64::from(progress.clamp(0.0, 1.0));
+        let v = self.scenario.action_to_speed(action);
+        let noise: f64 = rng.sample(rand_distr::StandardNormal);
+        let v0 = self.v_me + self.sigma * noise;
+        let mixed = (zeta * v + (1.0 - zeta) * v0).clamp(0.0, self.scenario.max_speed());
+        self.scenario.speed_to_action(mixed)
+    }
+}
+
+/// The actor arch every algorithm's policy uses.
+pub fn actor_arch(cfg: &RunConfig, layout: TransitionLayout) -> ActorArch {
+    ActorArch {
+        agents: layout.agents,
+        state_dim: layout.state_dim,
+        hidden: cfg.train.hidden,
+        action_dim: layout.action_dim,
+        gaussian: cfg.train.algo != Algo::Maddpg,
+    }
+}
+
+/// The policy of actor networks (every algorithm but `random`).
+pub struct ActorPolicy {
+    algo: Algo,
+    arch: ActorArch,
+    params: ParamSet,
+    /// Detached parameter tensors for inference (rebuilt on load).
+    tensors: Vec<Tensor>,
+    version: u64,
+    rng: ChaCha8Rng,
+    gravity: Option<Gravity>,
+    maddpg_noise: f32,
+    /// Off-policy algorithms act uniformly at random while `version == 0`.
+    uniform_warmup: bool,
+}
+
+impl ActorPolicy {
+    pub fn new(cfg: &RunConfig, layout: TransitionLayout) -> Result<Self, RlError> {
+        let algo = cfg.train.algo;
+        let arch = actor_arch(cfg, layout);
+        let params = ParamSet::init(&arch.shapes(), cfg.train.seed)?;
+        Ok(Self {
+            algo,
+            arch,
+            tensors: params.detached(),
+            params,
+            version: 0,
+            rng: ChaCha8Rng::seed_from_u64(cfg.train.seed ^ 0x5eed_0001),
+            gravity: (algo == Algo::Hmca).then(|| Gravity::from_config(cfg)),
+            maddpg_noise: cfg.train.maddpg_noise as f32,
+            uniform_warmup: algo != Algo::Mappo,
+        })
+    }
+
+    fn check_shapes(&self, obs: &[f32], n: usize, actions: &[f32], logp: &[f32]) -> Result<(), RlError> {
+        let a = self.arch;
+        if obs.len() != n * a.state_dim
+            || actions.len() != n * a.agents * a.action_dim
+            || logp.len() != n * a.agents
+        {
+            return Err(RlError::Shape(format!(
+                "act: n = {n} needs obs {}, actions {}, logp {}; got {}, {}, {}",
+                n * a.state_dim,
+                n * a.agents * a.action_dim,
+                n * a.agents,
+                obs.len(),
+                actions.len(),
+                logp.len()
+            )));
+        }
+        Ok(())
+    }
+
+    /// Write `[agents, n, d]` network output into `[n, agents, d]`.
+    fn write_agent_major(&self, t: &Tensor, n: usize, out: &mut [f32]) -> Result<(), RlError> {
+        let d = t.dim(2)?;
+        let a = self.arch.agents;
+        crate::optim::with_f32(t, |v| {
+            for m in 0..a {
+                for i in 0..n {
+                    let src = &v[(m * n + i) * d..(m * n + i + 1) * d];
+                    out[(i * a + m) * d..(i * a + m + 1) * d].copy_from_slice(src);
+                }
+            }
+        })
+    }
+
+    fn act_uniform(&mut self, actions: &mut [f32], logp: &mut [f32]) {
+        for x in actions.iter_mut() {
+            *x = self.rng.random_range(-1.0..=1.0);
+        }
+        // Density of the uniform box [−1, 1]^d is 2^−d.
+        let lp = -(self.arch.action_dim as f32) * std::f32::consts::LN_2;
+        logp.fill(lp);
+    }
+}
+
+impl Policy for ActorPolicy {
+    fn version(&self) -> u64 {
+        self.version
+    }
+
+    fn act(
+        &mut self,
+        obs: &[f32],
+        n: usize,
+        mode: ActMode,
+        actions: &mut [f32],
+        logp: &mut [f32],
+    ) -> Result<(), RlError> {
+        self.check_shapes(obs, n, actions, logp)?;
+        let explore = matches!(mode, ActMode::Explore { .. });
+        if explore && self.version == 0 && self.uniform_warmup {
+            self.act_uniform(actions, logp);
+            return Ok(());
+        }
+        let a = self.arch;
+        let x = Tensor::from_slice(obs, (n, a.state_dim), &Device::Cpu)?;
+        match mode {
+            ActMode::Deterministic => {
+                let act = a.deterministic(&self.tensors, &x)?;
+                self.write_agent_major(&act, n, actions)?;
+                logp.fill(0.0);
+            }
+            ActMode::Explore { progress } if a.gaussian => {
+                let (mean, log_std) = a.mean_log_std(&self.tensors, &x)?;
+                let eps = nets::normal_tensor(&mut self.rng, &[a.agents, n, a.action_dim])?;
+                let (act, lp) = nets::tanh_gaussian_sample(&mean, &log_std, &eps)?;
+                self.write_agent_major(&act, n, actions)?;
+                // logp [agents, n] → [n, agents]
+                let lp = lp.unsqueeze(2)?;
+                self.write_agent_major(&lp, n, logp)?;
+                if let Some(g) = &self.gravity {
+                    // The stored action is the gravity-noised one; the logp stays that of the
+                    // pre-gravity sample (only MAPPO reads logp, and HMCA is off-policy).
+                    for chunk in actions.chunks_exact_mut(a.action_dim) {
+                        chunk[SPEED_INDEX] = g.apply(&mut self.rng, chunk[SPEED_INDEX], progress);
+                    }
+                }
+            }
+            ActMode::Explore { .. } => {
+                let act = a.deterministic(&self.tensors, &x)?;
+                self.write_agent_major(&act, n, actions)?;
+                for x in actions.iter_mut() {
+                    let noise: f32 = self.rng.sample(rand_distr::StandardNormal);
+                    *x = (*x + self.maddpg_noise * noise).clamp(-1.0, 1.0);
+                }
+                logp.fill(0.0);
+            }
+        }
+        Ok(())
+    }
+
+    fn load(&mut self, weights: &PolicyWeights) -> Result<(), RlError> {
+        if weights.algo != self.algo.name() {
+            return Err(RlError::Weights(format!(
+                "weights are for '{}', this policy is '{}'",
+                weights.algo,
+                self.algo.name()
+            )));
+        }
+        self.params.load_safetensors(&weights.bytes)?;
+        self.tensors = self.params.detached();
+        self.version = weights.version;
+        Ok(())
+    }
+
+    fn set_seed(&mut self, seed: u64) {
+        self.rng = ChaCha8Rng::seed_from_u64(seed);
+    }
+}
+
+/// Uniform random actions in [−1, 1] (the `random` baseline); accepts only `random` weights.
+pub struct RandomPolicy {
+    agents: usize,
+    action_dim: usize,
+    state_dim: usize,
+    rng: ChaCha8Rng,
+    version: u64,
+}
+
+impl RandomPolicy {
+    pub fn new(cfg: &RunConfig, layout: TransitionLayout) -> Self {
+        Self {
+            agents: layout.agents,
+            action_dim: layout.action_dim,
+            state_dim: layout.state_dim,
+            rng: ChaCha8Rng::seed_from_u64(cfg.train.seed ^ 0x5eed_0001),
+            version: 0,
+        }
+    }
+}
+
+impl Policy for RandomPolicy {
+    fn version(&self) -> u64 {
+        self.version
+    }
+
+    fn act(
+        &mut self,
+        obs: &[f32],
+        n: usize,
+        _mode: ActMode,
+        actions: &mut [f32],
+        logp: &mut [f32],
+    ) -> Result<(), RlError> {
+        if obs.len() != n * self.state_dim
+            || actions.len() != n * self.agents * self.action_dim
+            || logp.len() != n * self.agents
+        {
+            return Err(RlError::Shape("random policy: buffer sizes do not match n".into()));
+        }
+        for x in actions.iter_mut() {
+            *x = self.rng.random_range(-1.0..=1.0);
+        }
+        logp.fill(-(self.action_dim as f32) * std::f32::consts::LN_2);
+        Ok(())
+    }
+
+    fn load(&mut self, weights: &PolicyWeights) -> Result<(), RlError> {
+        if weights.algo != Algo::Random.name() {
+            return Err(RlError::Weights(format!(
+                "weights are for '{}', this policy is 'random'",
+                weights.algo
+            )));
+        }
+        self.version = weights.version;
+        Ok(())
+    }
+
+    fn set_seed(&mut self, seed: u64) {
+        self.rng = ChaCha8Rng::seed_from_u64(seed);
+    }
+}

@@ -1,18 +1,26 @@
-//! Physics and decision process of the UAV-swarm VAA + IRS scenario (SPEC §1–7).
-//! Placeholder: the simulator issue replaces this with the real crate.
+//! Physics and decision process of the UAV-swarm VAA + IRS secure-communication scenario
+//! (SPEC §1–7 and the `physics` snapshot of §10). No learning, no networking.
+//!
+//! * [`config`]: every scenario default in one serde struct ([`ScenarioConfig`]).
+//! * [`vaa`]: array factor, radiated-power integral, main-lobe width, max side-lobe level.
+//! * [`channel`], [`irs`]: IRS response, channels, gains, rates, IRS phase policies.
+//! * [`power`], [`mobility`]: propulsion energy, UAV motion, Gauss-Markov ground mobility.
+//! * [`mdp`], [`vec_env`]: one environment copy and K copies stepped together ([`VecEnv`]).
+//! * [`physics_io`]: one JSON snapshot in, every model quantity out (SPEC §10).
 
-use serde::{Deserialize, Serialize};
+pub mod channel;
+pub mod config;
+mod error;
+pub mod irs;
+pub mod math;
+pub mod mdp;
+pub mod mobility;
+pub mod physics_io;
+pub mod power;
+pub mod vaa;
+pub mod vec_env;
 
-#[derive(Debug, thiserror::Error)]
-#[error("{0}")]
-pub struct EnvError(pub String);
-
-#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
-#[serde(default)]
-pub struct ScenarioConfig {}
-
-impl ScenarioConfig {
-    pub fn validate(&self) -> Result<(), EnvError> {
-        Ok(())
-    }
-}
+pub use config::ScenarioConfig;
+pub use error::EnvError;
+pub use mdp::{ACTION_DIM, EpisodeMetrics, SlotMetrics};
+pub use vec_env::{StepOut, VecEnv};

@@ -1,0 +1,736 @@
+//! The scenario configuration: every default of SPEC §1–7 in one serde struct, loadable from
+//! TOML, with validation that names the offending field.
+
+use serde::{Deserialize, Serialize};
+
+use crate::EnvError;
+
+/// Speed of light used to turn the carrier into a wavelength (m/s).
+pub const SPEED_OF_LIGHT: f64 = 299_792_458.0;
+
+/// The whole scenario: geometry, radio, IRS, UAVs, ground nodes, episode, reward, SLL budgets.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ScenarioConfig {
+    pub uav: UavConfig,
+    pub radio: RadioConfig,
+    pub irs: IrsConfig,
+    pub ground: GroundConfig,
+    pub episode: EpisodeConfig,
+    pub reward: RewardConfig,
+    pub propulsion: PropulsionConfig,
+    pub sll: SllConfig,
+}
+
+/// UAV swarm: count, flyable box, separation, power and speed limits (SPEC §1, §5).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct UavConfig {
+    /// N_M.
+    pub count: usize,
+    /// Horizontal box x, y ∈ [area_min, area_max] (m).
+    pub area_min: f64,
+    pub area_max: f64,
+    /// Altitude bounds (m).
+    pub h_min: f64,
+    pub h_max: f64,
+    /// Minimum pairwise separation D_min (m).
+    pub d_min: f64,
+    /// Transmit power per UAV P_m (W); total P_t = N_M · P_m.
+    pub power_per_uav_w: f64,
+    /// Maximum horizontal speed v_max (m/s).
+    pub v_max: f64,
+    /// Maximum vertical speed l_max (m/s).
+    pub l_max: f64,
+    /// Attempts at drawing a start with all pairs ≥ D_min apart before giving up.
+    pub start_attempts: usize,
+}
+
+impl Default for UavConfig {
+    fn default() -> Self {
+        Self {
+            count: 8,
+            area_min: 0.0,
+            area_max: 100.0,
+            h_min: 75.0,
+            h_max: 95.0,
+            d_min: 0.5,
+            power_per_uav_w: 0.1,
+            v_max: 20.0,
+            l_max: 5.0,
+            start_attempts: 10_000,
+        }
+    }
+}
+
+/// Small-scale fading of the ground links (SPEC §3).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FadingMode {
+    /// Rician IRS→ground, Rayleigh UAV→ground, drawn fresh every slot.
+    #[default]
+    Rician,
+    /// Deterministic means: n_g = 0, h̃_g = 1.
+    Mean,
+}
+
+/// Carrier, bandwidth, noise, path loss (SPEC §1, §3).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RadioConfig {
+    pub carrier_hz: f64,
+    pub bandwidth_hz: f64,
+    pub noise_dbm_per_hz: f64,
+    /// Path loss at 1 m, ρ (dB).
+    pub rho_db: f64,
+    /// UAV→IRS exponent α_AR.
+    pub alpha_ar: f64,
+    /// IRS→ground exponent α_r.
+    pub alpha_r: f64,
+    /// UAV→ground exponent α_d.
+    pub alpha_d: f64,
+    /// Rician factor β of IRS→ground (linear).
+    pub rician_k: f64,
+    /// Array efficiency η.
+    pub efficiency: f64,
+    pub fading: FadingMode,
+}
+
+impl Default for RadioConfig {
+    fn default() -> Self {
+        Self {
+            carrier_hz: 2.4e9,
+            bandwidth_hz: 2e7,
+            noise_dbm_per_hz: -155.0,
+            rho_db: -40.0,
+            alpha_ar: 2.0,
+            alpha_r: 2.7,
+            alpha_d: 3.6,
+            rician_k: 10.0,
+            efficiency: 1.0,
+            fading: FadingMode::Rician,
+        }
+    }
+}
+
+impl RadioConfig {
+    pub fn wavelength(&self) -> f64 {
+        SPEED_OF_LIGHT / self.carrier_hz
+    }
+    pub fn wavenumber(&self) -> f64 {
+        2.0 * std::f64::consts::PI / self.wavelength()
+    }
+    /// σ² = N_0 · B (W).
+    pub fn noise_power_w(&self) -> f64 {
+        dbm_to_w(self.noise_dbm_per_hz) * self.bandwidth_hz
+    }
+    /// ρ as a linear power ratio.
+    pub fn rho_linear(&self) -> f64 {
+        10f64.powf(self.rho_db / 10.0)
+    }
+}
+
+/// dBm → W: `W = 10^((dBm − 30)/10)`.
+pub fn dbm_to_w(dbm: f64) -> f64 {
+    10f64.powf((dbm - 30.0) / 10.0)
+}
+
+/// How the IRS chooses its phases inside the environment (SPEC §4).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum IrsPolicyKind {
+    /// Positions only, the paper's Eq. (21).
+    #[default]
+    Geometric,
+    /// Full CSI, Wu & Zhang; `phase_bits` > 0 restricts to 2^b levels.
+    Csi,
+    /// Uniform random phases (lower bound).
+    Random,
+    /// Ascent over the phases on R_U − max_e R_E from the geometric start.
+    Secrecy,
+}
+
+/// IRS placement, layout and control (SPEC §1, §4).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct IrsConfig {
+    pub position: [f64; 3],
+    /// N_R (along e_r = x̂).
+    pub rows: usize,
+    /// N_C (along e_c = ŷ).
+    pub cols: usize,
+    /// Element spacing d_r = d_c in wavelengths.
+    pub spacing_wavelengths: f64,
+    pub policy: IrsPolicyKind,
+    /// For `csi`: 0 = continuous phases, b > 0 = 2^b discrete levels.
+    pub phase_bits: u32,
+    /// For `secrecy`: coordinate-ascent sweeps over all elements.
+    pub secrecy_sweeps: usize,
+    /// For `secrecy`: candidate phases tried per element and sweep.
+    pub secrecy_levels: usize,
+}
+
+impl Default for IrsConfig {
+    fn default() -> Self {
+        Self {
+            position: [110.0, 50.0, 20.0],
+            rows: 6,
+            cols: 10,
+            spacing_wavelengths: 0.5,
+            policy: IrsPolicyKind::Geometric,
+            phase_bits: 0,
+            secrecy_sweeps: 3,
+            secrecy_levels: 16,
+        }
+    }
+}
+
+/// Ground region, starts and Gauss-Markov mobility of the user and eavesdroppers (SPEC §1, §6).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct GroundConfig {
+    pub x_min: f64,
+    pub x_max: f64,
+    pub y_min: f64,
+    pub y_max: f64,
+    /// User start (x, y); z = 0.
+    pub user_start: [f64; 2],
+    /// One start (x, y) per known eavesdropper; the count N_E is the length (may be 0).
+    pub eavesdroppers: Vec<[f64; 2]>,
+    /// Memory κ of the Gauss-Markov process.
+    pub kappa: f64,
+    /// Mean speed s̄ (m/s).
+    pub mean_speed: f64,
+    /// Speed deviation σ_s (m/s).
+    pub sigma_speed: f64,
+    /// Heading deviation σ_d (rad).
+    pub sigma_heading: f64,
+}
+
+impl Default for GroundConfig {
+    fn default() -> Self {
+        Self {
+            x_min: 110.0,
+            x_max: 170.0,
+            y_min: 20.0,
+            y_max: 80.0,
+            user_start: [150.0, 50.0],
+            eavesdroppers: vec![[135.0, 35.0]],
+            kappa: 0.8,
+            mean_speed: 1.0,
+            sigma_speed: 0.5,
+            sigma_heading: 0.5,
+        }
+    }
+}
+
+/// Episode length and slot duration (SPEC §1).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EpisodeConfig {
+    /// T.
+    pub slots: usize,
+    /// Δt (s).
+    pub dt: f64,
+}
+
+impl Default for EpisodeConfig {
+    fn default() -> Self {
+        Self {
+            slots: 100,
+            dt: 1.0,
+        }
+    }
+}
+
+/// Reward weights (SPEC §7, Eqs. (22)–(23)).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RewardConfig {
+    /// ε_1: secrecy spectral efficiency.
+    pub secrecy_weight: f64,
+    /// ε_2: max side-lobe level.
+    pub sll_weight: f64,
+    /// ε_3: normalised energy.
+    pub energy_weight: f64,
+    /// η_1: boundary penalty.
+    pub boundary_penalty: f64,
+    /// η_2: collision penalty per close pair.
+    pub collision_penalty: f64,
+    /// ζ_1: heading-towards-IRS incentive.
+    pub direction_weight: f64,
+    /// ζ_2: distance-from-box-centre cost.
+    pub centre_weight: f64,
+}
+
+impl Default for RewardConfig {
+    fn default() -> Self {
+        Self {
+            secrecy_weight: 1.0,
+            sll_weight: 1.0,
+            energy_weight: 1.0,
+            boundary_penalty: 5.0,
+            collision_penalty: 5.0,
+            direction_weight: 0.5,
+            centre_weight: 0.5,
+        }
+    }
+}
+
+/// Rotary-wing propulsion model (SPEC §5, Eq. (18), Zeng, Xu & Zhang 2019).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PropulsionConfig {
+    /// Blade profile power P_B (W).
+    pub blade_power_w: f64,
+    /// Induced power P_I (W).
+    pub induced_power_w: f64,
+    /// Rotor tip speed (m/s).
+    pub tip_speed: f64,
+    /// Mean rotor induced velocity in hover v_0 (m/s).
+    pub hover_induced_velocity: f64,
+    /// Fuselage drag ratio d_0.
+    pub drag_ratio: f64,
+    /// Air density (kg/m³).
+    pub air_density: f64,
+    /// Rotor solidity s.
+    pub solidity: f64,
+    /// Rotor disc area A (m²).
+    pub disc_area: f64,
+    /// UAV mass m_M (kg).
+    pub mass_kg: f64,
+    /// Gravity (m/s²).
+    pub gravity: f64,
+}
+
+impl Default for PropulsionConfig {
+    fn default() -> Self {
+        Self {
+            blade_power_w: 79.86,
+            induced_power_w: 88.63,
+            tip_speed: 120.0,
+            hover_induced_velocity: 4.03,
+            drag_ratio: 0.6,
+            air_density: 1.225,
+            solidity: 0.05,
+            disc_area: 0.503,
+            mass_kg: 2.0,
+            gravity: 9.81,
+        }
+    }
+}
+
+/// Which of the two SLL budgets a computation uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BudgetName {
+    #[default]
+    Fast,
+    Thorough,
+}
+
+/// Effort of the max-SLL estimator (SPEC §2).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SllBudget {
+    /// Directions of the Fibonacci sphere sample.
+    pub samples: usize,
+    /// Best samples (outside the main lobe) refined by local ascent.
+    pub ascents: usize,
+    /// Newton/gradient iterations per ascent.
+    pub ascent_iterations: usize,
+    /// Azimuthal cuts walked to find the main-lobe half-width (SPEC default 16; ≥ 8 accepted).
+    pub cuts: usize,
+    /// Golden-section iterations refining each cut's first minimum.
+    pub refine_iterations: usize,
+}
+
+impl SllBudget {
+    /// The budget used for the reward during training.
+    pub fn fast() -> Self {
+        Self {
+            samples: 256,
+            ascents: 6,
+            ascent_iterations: 6,
+            cuts: 8,
+            refine_iterations: 8,
+        }
+    }
+    /// The budget used by `physics` and evaluation.
+    pub fn thorough() -> Self {
+        Self {
+            samples: 1 << 20,
+            ascents: 8192,
+            ascent_iterations: 12,
+            cuts: 16,
+            refine_iterations: 40,
+        }
+    }
+}
+
+impl Default for SllBudget {
+    fn default() -> Self {
+        Self::fast()
+    }
+}
+
+/// The two SLL budgets and which one the training reward uses.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SllConfig {
+    /// Budget of the per-slot reward inside the environment.
+    pub reward_budget: BudgetName,
+    pub fast: SllBudget,
+    pub thorough: SllBudget,
+}
+
+impl Default for SllConfig {
+    fn default() -> Self {
+        Self {
+            reward_budget: BudgetName::Fast,
+            fast: SllBudget::fast(),
+            thorough: SllBudget::thorough(),
+        }
+    }
+}
+
+impl SllConfig {
+    pub fn budget(&self, name: BudgetName) -> &SllBudget {
+        match name {
+            BudgetName::Fast => &self.fast,
+            BudgetName::Thorough => &self.thorough,
+        }
+    }
+}
+
+fn bad(msg: String) -> Result<(), EnvError> {
+    Err(EnvError::Config(msg))
+}
+
+fn finite(name: &str, v: f64) -> Result<(), EnvError> {
+    if v.is_finite() {
+        Ok(())
+    } else {
+        bad(format!("{name} must be a finite number, got {v}"))
+    }
+}
+
+fn positive(name: &str, v: f64) -> Result<(), EnvError> {
+    finite(name, v)?;
+    if v > 0.0 {
+        Ok(())
+    } else {
+        bad(format!("{name} must be positive, got {v}"))
+    }
+}
+
+fn non_negative(name: &str, v: f64) -> Result<(), EnvError> {
+    finite(name, v)?;
+    if v >= 0.0 {
+        Ok(())
+    } else {
+        bad(format!("{name} must be non-negative, got {v}"))
+    }
+}
+
+fn interval(name_lo: &str, lo: f64, name_hi: &str, hi: f64) -> Result<(), EnvError> {
+    finite(name_lo, lo)?;
+    finite(name_hi, hi)?;
+    if lo < hi {
+        Ok(())
+    } else {
+        bad(format!(
+            "empty range: {name_lo} = {lo} must be below {name_hi} = {hi}"
+        ))
+    }
+}
+
+impl UavConfig {
+    fn validate(&self) -> Result<(), EnvError> {
+        if self.count == 0 {
+            return bad("uav.count (N_M) must be at least 1".into());
+        }
+        interval("uav.area_min", self.area_min, "uav.area_max", self.area_max)?;
+        interval("uav.h_min", self.h_min, "uav.h_max", self.h_max)?;
+        non_negative("uav.d_min", self.d_min)?;
+        positive("uav.power_per_uav_w", self.power_per_uav_w)?;
+        non_negative("uav.v_max", self.v_max)?;
+        non_negative("uav.l_max", self.l_max)?;
+        if self.start_attempts == 0 {
+            return bad("uav.start_attempts must be at least 1".into());
+        }
+        Ok(())
+    }
+}
+
+impl RadioConfig {
+    fn validate(&self) -> Result<(), EnvError> {
+        positive("radio.carrier_hz", self.carrier_hz)?;
+        positive("radio.bandwidth_hz", self.bandwidth_hz)?;
+        finite("radio.noise_dbm_per_hz", self.noise_dbm_per_hz)?;
+        finite("radio.rho_db", self.rho_db)?;
+        non_negative("radio.alpha_ar", self.alpha_ar)?;
+        non_negative("radio.alpha_r", self.alpha_r)?;
+        non_negative("radio.alpha_d", self.alpha_d)?;
+        non_negative("radio.rician_k", self.rician_k)?;
+        positive("radio.efficiency", self.efficiency)
+    }
+}
+
+impl IrsConfig {
+    fn validate(&self) -> Result<(), EnvError> {
+        for (i, v) in self.position.iter().enumerate() {
+            finite(&format!("irs.position[{i}]"), *v)?;
+        }
+        if self.rows == 0 || self.cols == 0 {
+            return bad(format!(
+                "irs.rows and irs.cols must be at least 1, got {} x {}",
+                self.rows, self.cols
+            ));
+        }
+        positive("irs.spacing_wavelengths", self.spacing_wavelengths)?;
+        if self.phase_bits > 16 {
+            return bad(format!(
+                "irs.phase_bits must be at most 16, got {}",
+                self.phase_bits
+            ));
+        }
+        if self.secrecy_levels < 2 {
+            return bad("irs.secrecy_levels must be at least 2".into());
+        }
+        Ok(())
+    }
+}
+
+impl GroundConfig {
+    fn validate(&self) -> Result<(), EnvError> {
+        interval("ground.x_min", self.x_min, "ground.x_max", self.x_max)?;
+        interval("ground.y_min", self.y_min, "ground.y_max", self.y_max)?;
+        self.inside("ground.user_start", self.user_start)?;
+        for (i, e) in self.eavesdroppers.iter().enumerate() {
+            self.inside(&format!("ground.eavesdroppers[{i}]"), *e)?;
+        }
+        finite("ground.kappa", self.kappa)?;
+        if !(0.0..=1.0).contains(&self.kappa) {
+            return bad(format!(
+                "ground.kappa must lie in [0, 1], got {}",
+                self.kappa
+            ));
+        }
+        non_negative("ground.mean_speed", self.mean_speed)?;
+        non_negative("ground.sigma_speed", self.sigma_speed)?;
+        non_negative("ground.sigma_heading", self.sigma_heading)
+    }
+
+    fn inside(&self, name: &str, p: [f64; 2]) -> Result<(), EnvError> {
+        finite(name, p[0])?;
+        finite(name, p[1])?;
+        let ok =
+            (self.x_min..=self.x_max).contains(&p[0]) && (self.y_min..=self.y_max).contains(&p[1]);
+        if ok {
+            Ok(())
+        } else {
+            bad(format!(
+                "{name} = ({}, {}) lies outside the ground region",
+                p[0], p[1]
+            ))
+        }
+    }
+}
+
+impl RewardConfig {
+    fn validate(&self) -> Result<(), EnvError> {
+        for (name, v) in [
+            ("reward.secrecy_weight", self.secrecy_weight),
+            ("reward.sll_weight", self.sll_weight),
+            ("reward.energy_weight", self.energy_weight),
+            ("reward.boundary_penalty", self.boundary_penalty),
+            ("reward.collision_penalty", self.collision_penalty),
+            ("reward.direction_weight", self.direction_weight),
+            ("reward.centre_weight", self.centre_weight),
+        ] {
+            finite(name, v)?;
+        }
+        Ok(())
+    }
+}
+
+impl PropulsionConfig {
+    fn validate(&self) -> Result<(), EnvError> {
+        for (name, v) in [
+            ("propulsion.blade_power_w", self.blade_power_w),
+            ("propulsion.induced_power_w", self.induced_power_w),
+            ("propulsion.drag_ratio", self.drag_ratio),
+            ("propulsion.air_density", self.air_density),
+            ("propulsion.solidity", self.solidity),
+            ("propulsion.disc_area", self.disc_area),
+            ("propulsion.mass_kg", self.mass_kg),
+            ("propulsion.gravity", self.gravity),
+        ] {
+            non_negative(name, v)?;
+        }
+        positive("propulsion.tip_speed", self.tip_speed)?;
+        positive(
+            "propulsion.hover_induced_velocity",
+            self.hover_induced_velocity,
+        )
+    }
+}
+
+impl SllBudget {
+    fn validate(&self, name: &str) -> Result<(), EnvError> {
+        if self.samples == 0 {
+            return bad(format!("sll.{name}.samples must be at least 1"));
+        }
+        if self.ascents > self.samples {
+            return bad(format!(
+                "sll.{name}.ascents must not exceed sll.{name}.samples"
+            ));
+        }
+        if self.cuts == 0 {
+            return bad(format!("sll.{name}.cuts must be at least 1"));
+        }
+        Ok(())
+    }
+}
+
+impl ScenarioConfig {
+    /// Checks every field; the error names the first offending one.
+    pub fn validate(&self) -> Result<(), EnvError> {
+        self.uav.validate()?;
+        self.radio.validate()?;
+        self.irs.validate()?;
+        self.ground.validate()?;
+        if self.episode.slots == 0 {
+            return bad("episode.slots (T) must be at least 1".into());
+        }
+        positive("episode.dt", self.episode.dt)?;
+        self.reward.validate()?;
+        self.propulsion.validate()?;
+        self.sll.fast.validate("fast")?;
+        self.sll.thorough.validate("thorough")?;
+        self.check_start_feasible()
+    }
+
+    /// The start sampler needs room for N_M points D_min apart; refuse hopeless boxes early.
+    fn check_start_feasible(&self) -> Result<(), EnvError> {
+        let u = &self.uav;
+        let side = u.area_max - u.area_min;
+        let volume = side * side * (u.h_max - u.h_min);
+        let ball = std::f64::consts::PI / 6.0 * u.d_min.powi(3);
+        if u.count as f64 * ball > 0.25 * volume {
+            return bad(format!(
+                "uav.count = {} UAVs do not fit {} m apart in the flyable box",
+                u.count, u.d_min
+            ));
+        }
+        Ok(())
+    }
+
+    /// Parse TOML (missing fields take the defaults) and validate.
+    pub fn from_toml_str(s: &str) -> Result<Self, EnvError> {
+        let cfg: Self = toml::from_str(s).map_err(|e| EnvError::Parse(e.to_string()))?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    pub fn to_toml_string(&self) -> String {
+        toml::to_string_pretty(self).expect("a scenario config always serialises to TOML")
+    }
+
+    pub fn num_uavs(&self) -> usize {
+        self.uav.count
+    }
+
+    pub fn num_eavesdroppers(&self) -> usize {
+        self.ground.eavesdroppers.len()
+    }
+
+    /// 3 N_M + 2 + 2 N_E (SPEC §7).
+    pub fn state_dim(&self) -> usize {
+        3 * self.num_uavs() + 2 + 2 * self.num_eavesdroppers()
+    }
+
+    pub fn slots_per_episode(&self) -> usize {
+        self.episode.slots
+    }
+
+    pub fn max_speed(&self) -> f64 {
+        self.uav.v_max
+    }
+
+    /// Physical horizontal speed → the normalised action coordinate (inverse of
+    /// [`Self::action_to_speed`]), clamped to [−1, 1].
+    pub fn speed_to_action(&self, v: f64) -> f32 {
+        if self.uav.v_max <= 0.0 {
+            return -1.0;
+        }
+        ((2.0 * v / self.uav.v_max - 1.0).clamp(-1.0, 1.0)) as f32
+    }
+
+    /// Normalised action coordinate in [−1, 1] (clamped) → horizontal speed in [0, v_max].
+    pub fn action_to_speed(&self, a: f32) -> f64 {
+        (f64::from(a).clamp(-1.0, 1.0) + 1.0) * 0.5 * self.uav.v_max
+    }
+
+    /// v_me: the speed minimising propulsion power, found numerically (≈ 10.21 m/s).
+    pub fn min_power_speed(&self) -> f64 {
+        crate::power::PowerModel::new(&self.propulsion).min_power_speed()
+    }
+
+    pub fn wavelength(&self) -> f64 {
+        self.radio.wavelength()
+    }
+
+    /// IRS element spacing in metres.
+    pub fn irs_spacing_m(&self) -> f64 {
+        self.irs.spacing_wavelengths * self.wavelength()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_round_trips_through_toml() {
+        let cfg = ScenarioConfig::default();
+        let text = cfg.to_toml_string();
+        let back = ScenarioConfig::from_toml_str(&text).unwrap();
+        assert_eq!(cfg, back);
+        assert_eq!(cfg.state_dim(), 3 * 8 + 2 + 2);
+    }
+
+    #[test]
+    fn partial_toml_takes_defaults() {
+        let cfg = ScenarioConfig::from_toml_str("[uav]\ncount = 4\n").unwrap();
+        assert_eq!(cfg.num_uavs(), 4);
+        assert_eq!(cfg.uav.v_max, 20.0);
+    }
+
+    #[test]
+    fn rejects_nonsense_with_field_name() {
+        let e = ScenarioConfig::from_toml_str("[uav]\ncount = 0\n").unwrap_err();
+        assert!(e.to_string().contains("uav.count"), "{e}");
+        let e =
+            ScenarioConfig::from_toml_str("[uav]\narea_min = 10.0\narea_max = 10.0\n").unwrap_err();
+        assert!(e.to_string().contains("uav.area_min"), "{e}");
+        let e = ScenarioConfig::from_toml_str("[uav]\nd_min = -1.0\n").unwrap_err();
+        assert!(e.to_string().contains("uav.d_min"), "{e}");
+        let e = ScenarioConfig::from_toml_str("[radio]\ncarrier_hz = nan\n").unwrap_err();
+        assert!(e.to_string().contains("radio.carrier_hz"), "{e}");
+        let e = ScenarioConfig::from_toml_str("[uav]\nbogus = 1\n").unwrap_err();
+        assert!(e.to_string().contains("bogus"), "{e}");
+    }
+
+    #[test]
+    fn speed_action_maps_are_inverse() {
+        let cfg = ScenarioConfig::default();
+        for v in [0.0, 5.0, 10.21, 20.0] {
+            let a = cfg.speed_to_action(v);
+            assert!((cfg.action_to_speed(a) - v).abs() < 1e-5);
+        }
+        assert_eq!(cfg.action_to_speed(-1.0), 0.0);
+        assert_eq!(cfg.action_to_speed(1.0), 20.0);
+    }
+}

@@ -1,0 +1,419 @@
+//! The decision process of one environment copy (SPEC §7): state, action mapping, one slot of
+//! physics, rewards with penalties and incentives, per-slot and per-episode metrics.
+
+use num_complex::Complex64;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::channel::{Channels, IrsGeometry, LinkParams, SecrecyRates};
+use crate::config::{IrsPolicyKind, ScenarioConfig};
+use crate::irs;
+use crate::math::{V3, dot, norm, sub};
+use crate::mobility::{GroundNode, UavAction, collision_pairs, move_uav, sample_start};
+use crate::power::PowerModel;
+use crate::vaa::{SllWorkspace, Vaa, amplitude_db};
+
+/// Normalised action dimensions per UAV: (I, v, φ, l).
+pub const ACTION_DIM: usize = 4;
+
+/// Figures of one slot of one copy.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct SlotMetrics {
+    pub rate_user: f64,
+    pub rate_eavesdropper_max: f64,
+    pub secrecy_rate: f64,
+    pub max_sll: f64,
+    pub max_sll_db: f64,
+    /// Σ_m E_m (J).
+    pub energy_j: f64,
+    /// UAVs clipped at the box this slot.
+    pub boundary_violations: u32,
+    /// UAV pairs closer than D_min after the slot.
+    pub collisions: u32,
+    /// Mean of the agents' rewards.
+    pub mean_reward: f64,
+}
+
+/// Figures of one finished episode of one copy.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeMetrics {
+    /// Per-copy episode counter (0 for the first).
+    pub episode: u64,
+    pub slots: u32,
+    /// Per agent per slot.
+    pub mean_reward: f64,
+    /// Σ over slots of the agents' mean reward.
+    pub total_reward: f64,
+    /// Mean per slot (bit/s).
+    pub secrecy_rate: f64,
+    /// Mean per slot.
+    pub max_sll: f64,
+    /// Mean per slot of the dB value.
+    pub max_sll_db: f64,
+    /// Total over the episode and all UAVs (J).
+    pub energy_j: f64,
+    /// Boundary + collision flags in the episode.
+    pub violations: u32,
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+struct EpisodeSums {
+    slots: u32,
+    reward: f64,
+    secrecy: f64,
+    sll: f64,
+    sll_db: f64,
+    energy: f64,
+    violations: u32,
+}
+
+/// Derive the RNG of copy `copy` from the run seed alone: one ChaCha key, one stream per copy.
+pub fn copy_rng(seed: u64, copy: u64) -> ChaCha8Rng {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(copy);
+    rng
+}
+
+/// One environment copy with all its scratch buffers (no allocation per step).
+#[derive(Debug, Clone)]
+pub struct Env {
+    cfg: ScenarioConfig,
+    params: LinkParams,
+    irs: IrsGeometry,
+    power: PowerModel,
+    hover_power: f64,
+    rng: ChaCha8Rng,
+    uavs: Vec<V3>,
+    prev_speed: Vec<f64>,
+    weights: Vec<f64>,
+    user: GroundNode,
+    eaves: Vec<GroundNode>,
+    slot: usize,
+    episode: u64,
+    sums: EpisodeSums,
+    scratch: Scratch,
+}
+
+#[derive(Debug, Clone, Default)]
+struct Scratch {
+    vaa: Vaa,
+    channels: Channels,
+    phases: Vec<f64>,
+    sll: SllWorkspace,
+    nodes: Vec<V3>,
+    clipped: Vec<bool>,
+    close: Vec<u32>,
+    old: Vec<V3>,
+    amp: Vec<Complex64>,
+}
+
+/// What one slot produced, before it is written into the caller's buffers.
+struct SlotOutcome {
+    metrics: SlotMetrics,
+    psi: f64,
+}
+
+impl Env {
+    /// A copy seeded from (seed, copy index), already at the start of an episode.
+    pub fn new(cfg: &ScenarioConfig, seed: u64, copy: u64) -> Self {
+        let power = PowerModel::new(&cfg.propulsion);
+        let mut env = Self {
+            cfg: cfg.clone(),
+            params: LinkParams::from_config(cfg),
+            irs: IrsGeometry::from_config(cfg),
+            hover_power: power.power(0.0),
+            power,
+            rng: copy_rng(seed, copy),
+            uavs: Vec::with_capacity(cfg.num_uavs()),
+            prev_speed: vec![0.0; cfg.num_uavs()],
+            weights: vec![1.0; cfg.num_uavs()],
+            user: GroundNode::default(),
+            eaves: Vec::with_capacity(cfg.num_eavesdroppers()),
+            slot: 0,
+            episode: 0,
+            sums: EpisodeSums::default(),
+            scratch: Scratch::default(),
+        };
+        let n_s = env.irs.elements();
+        env.scratch.phases = vec![0.0; n_s];
+        env.scratch.clipped = vec![false; cfg.num_uavs()];
+        env.scratch.close = vec![0; cfg.num_uavs()];
+        env.reset();
+        env
+    }
+
+    /// Start a fresh episode: random UAV start, ground nodes at their starts.
+    pub fn reset(&mut self) {
+        sample_start(&self.cfg.uav, &mut self.rng, &mut self.uavs);
+        self.prev_speed.iter_mut().for_each(|v| *v = 0.0);
+        self.weights.iter_mut().for_each(|w| *w = 1.0);
+        let g = &self.cfg.ground;
+        self.user = GroundNode::start(g.user_start, g, &mut self.rng);
+        self.eaves.clear();
+        for &e in &g.eavesdroppers {
+            self.eaves.push(GroundNode::start(e, g, &mut self.rng));
+        }
+        self.slot = 0;
+        self.sums = EpisodeSums::default();
+    }
+
+    pub fn config(&self) -> &ScenarioConfig {
+        &self.cfg
+    }
+    pub fn uav_positions(&self) -> &[V3] {
+        &self.uavs
+    }
+    pub fn user_position(&self) -> V3 {
+        self.user.position()
+    }
+    pub fn eavesdropper_positions(&self) -> Vec<V3> {
+        self.eaves.iter().map(GroundNode::position).collect()
+    }
+    /// Slots already played in the current episode.
+    pub fn slot(&self) -> usize {
+        self.slot
+    }
+
+    /// The normalised state (SPEC §7): UAV x, y by the box, z by the altitude band, ground
+    /// nodes by the ground region; all in [−1, 1].
+    pub fn observe(&self, out: &mut [f32]) {
+        let u = &self.cfg.uav;
+        let g = &self.cfg.ground;
+        let norm01 = |v: f64, lo: f64, hi: f64| (2.0 * (v - lo) / (hi - lo) - 1.0) as f32;
+        let mut i = 0;
+        for p in &self.uavs {
+            out[i] = norm01(p[0], u.area_min, u.area_max);
+            out[i + 1] = norm01(p[1], u.area_min, u.area_max);
+            out[i + 2] = norm01(p[2], u.h_min, u.h_max);
+            i += 3;
+        }
+        for n in std::iter::once(&self.user).chain(&self.eaves) {
+            out[i] = norm01(n.x, g.x_min, g.x_max);
+            out[i + 1] = norm01(n.y, g.y_min, g.y_max);
+            i += 2;
+        }
+    }
+
+    /// Play one slot. `actions` holds agents × 4 normalised values, `rewards` one per agent,
+    /// `next_obs` the state reached. Returns the slot metrics and, on slot T, the episode
+    /// metrics — after which the copy has already been reset.
+    pub fn step(
+        &mut self,
+        actions: &[f32],
+        rewards: &mut [f32],
+        next_obs: &mut [f32],
+    ) -> (SlotMetrics, Option<EpisodeMetrics>) {
+        let energy = self.move_swarm(actions);
+        self.move_ground();
+        let outcome = self.evaluate_slot(energy);
+        let mean = self.rewards(outcome.psi, rewards);
+        let metrics = SlotMetrics {
+            mean_reward: mean,
+            ..outcome.metrics
+        };
+        self.observe(next_obs);
+        self.accumulate(&metrics);
+        self.slot += 1;
+        if self.slot < self.cfg.episode.slots {
+            return (metrics, None);
+        }
+        let finished = self.episode_metrics();
+        self.episode += 1;
+        self.reset();
+        (metrics, Some(finished))
+    }
+
+    /// Apply the actions: move, clip, flag, and return the swarm's slot energy Σ_m E_m.
+    fn move_swarm(&mut self, actions: &[f32]) -> f64 {
+        let dt = self.cfg.episode.dt;
+        let s = &mut self.scratch;
+        s.old.clear();
+        s.old.extend_from_slice(&self.uavs);
+        let mut energy = 0.0;
+        for m in 0..self.uavs.len() {
+            let a = UavAction::from_normalised(
+                &actions[m * ACTION_DIM..(m + 1) * ACTION_DIM],
+                &self.cfg.uav,
+            );
+            let (p, clipped) = move_uav(self.uavs[m], &a, &self.cfg.uav, dt);
+            let v_bar = norm(sub(p, s.old[m])) / dt;
+            energy += self
+                .power
+                .slot_energy(v_bar, self.prev_speed[m], p[2] - s.old[m][2], dt);
+            self.prev_speed[m] = v_bar;
+            self.uavs[m] = p;
+            self.weights[m] = a.weight;
+            s.clipped[m] = clipped;
+        }
+        energy
+    }
+
+    fn move_ground(&mut self) {
+        let (g, dt) = (&self.cfg.ground, self.cfg.episode.dt);
+        self.user.step(g, dt, &mut self.rng);
+        for e in &mut self.eaves {
+            e.step(g, dt, &mut self.rng);
+        }
+    }
+
+    /// Channels, IRS phases, rates, R_SL and Ψ of the slot just flown.
+    fn evaluate_slot(&mut self, energy: f64) -> SlotOutcome {
+        let s = &mut self.scratch;
+        let collisions = collision_pairs(&self.uavs, self.cfg.uav.d_min, &mut s.close);
+        let boundary = s.clipped.iter().filter(|&&c| c).count() as u32;
+        let mut metrics = SlotMetrics {
+            energy_j: energy,
+            boundary_violations: boundary,
+            collisions,
+            max_sll: 1.0,
+            max_sll_db: 0.0,
+            ..SlotMetrics::default()
+        };
+        // All weights zero means nobody transmits: no rate, and no beam to credit (R_SL = 1).
+        let radiating = s
+            .vaa
+            .update(&self.uavs, &self.weights, self.irs.position, self.params.k)
+            .is_ok();
+        if radiating {
+            let rates = self.link_rates();
+            let s = &mut self.scratch;
+            let sll = s
+                .vaa
+                .max_sll(self.cfg.sll.budget(self.cfg.sll.reward_budget), &mut s.sll);
+            metrics.rate_user = rates.rate_user;
+            metrics.rate_eavesdropper_max = rates.rate_eavesdropper_max;
+            metrics.secrecy_rate = rates.secrecy_rate;
+            metrics.max_sll = sll.max_sll;
+            metrics.max_sll_db = sll.max_sll_db;
+        }
+        let r = &self.cfg.reward;
+        let n = self.uavs.len() as f64;
+        let psi = r.secrecy_weight * metrics.secrecy_rate / self.params.bandwidth
+            - r.sll_weight * metrics.max_sll
+            - r.energy_weight * energy / (n * self.hover_power * self.cfg.episode.dt);
+        SlotOutcome { metrics, psi }
+    }
+
+    /// Fading draws, the configured IRS policy, and the user's / eavesdroppers' rates.
+    fn link_rates(&mut self) -> SecrecyRates {
+        let s = &mut self.scratch;
+        s.nodes.clear();
+        s.nodes.push(self.user.position());
+        s.nodes.extend(self.eaves.iter().map(GroundNode::position));
+        let fading = self.cfg.radio.fading;
+        s.channels.compute(
+            &s.vaa,
+            &self.irs,
+            &s.nodes,
+            &self.params,
+            fading,
+            Some(&mut self.rng),
+        );
+        let d_int = s.vaa.directivity_integral();
+        let irs_cfg = &self.cfg.irs;
+        match irs_cfg.policy {
+            IrsPolicyKind::Geometric => irs::geometric(
+                &self.irs,
+                self.params.k,
+                s.channels.u_a,
+                s.channels.u_nodes[0],
+                &mut s.phases,
+            ),
+            IrsPolicyKind::Csi => {
+                irs::csi_discrete(&s.channels, 0, irs_cfg.phase_bits, &mut s.phases)
+            }
+            IrsPolicyKind::Random => irs::random(&mut self.rng, &mut s.phases),
+            IrsPolicyKind::Secrecy => {
+                irs::geometric(
+                    &self.irs,
+                    self.params.k,
+                    s.channels.u_a,
+                    s.channels.u_nodes[0],
+                    &mut s.phases,
+                );
+                let (sweeps, levels) = (irs_cfg.secrecy_sweeps, irs_cfg.secrecy_levels);
+                irs::secrecy_ascent(
+                    &s.channels,
+                    &self.params,
+                    d_int,
+                    sweeps,
+                    levels,
+                    &mut s.amp,
+                    &mut s.phases,
+                );
+            }
+        }
+        let p = &self.params;
+        let gain = |g: usize| s.channels.gain(g, &s.phases, p.eta, d_int);
+        let user = p.rate(gain(0));
+        SecrecyRates::from_rates(user, (1..s.channels.nodes()).map(|g| p.rate(gain(g))))
+    }
+
+    /// Eqs. (22)–(23): Ψ + b_m for well-behaved UAVs, penalties for the others. Returns the
+    /// agents' mean reward.
+    fn rewards(&self, psi: f64, out: &mut [f32]) -> f64 {
+        let r = &self.cfg.reward;
+        let u = &self.cfg.uav;
+        let centre = [
+            0.5 * (u.area_min + u.area_max),
+            0.5 * (u.area_min + u.area_max),
+            0.5 * (u.h_min + u.h_max),
+        ];
+        let side = u.area_max - u.area_min;
+        let l_ref = 0.5 * (2.0 * side * side + (u.h_max - u.h_min).powi(2)).sqrt();
+        let s = &self.scratch;
+        let mut total = 0.0;
+        for m in 0..self.uavs.len() {
+            let clipped = s.clipped[m];
+            let close = s.close[m];
+            let value = if clipped || close > 0 {
+                -r.boundary_penalty * f64::from(u8::from(clipped))
+                    - r.collision_penalty * f64::from(close)
+            } else {
+                // w_mR is taken from where the UAV started the slot, so the term rewards
+                // moving towards the IRS.
+                let to_irs = sub(self.irs.position, s.old[m]);
+                let moved = sub(self.uavs[m], s.old[m]);
+                let (a, b) = (norm(to_irs), norm(moved));
+                let heading = if a > 0.0 && b > 0.0 {
+                    dot(to_irs, moved) / (a * b)
+                } else {
+                    0.0
+                };
+                psi + r.direction_weight * heading
+                    - r.centre_weight * norm(sub(self.uavs[m], centre)) / l_ref
+            };
+            out[m] = value as f32;
+            total += value;
+        }
+        total / self.uavs.len() as f64
+    }
+
+    fn accumulate(&mut self, m: &SlotMetrics) {
+        let s = &mut self.sums;
+        s.slots += 1;
+        s.reward += m.mean_reward;
+        s.secrecy += m.secrecy_rate;
+        s.sll += m.max_sll;
+        s.sll_db += amplitude_db(m.max_sll);
+        s.energy += m.energy_j;
+        s.violations += m.boundary_violations + m.collisions;
+    }
+
+    fn episode_metrics(&self) -> EpisodeMetrics {
+        let s = &self.sums;
+        let n = f64::from(s.slots.max(1));
+        EpisodeMetrics {
+            episode: self.episode,
+            slots: s.slots,
+            mean_reward: s.reward / n,
+            total_reward: s.reward,
+            secrecy_rate: s.secrecy / n,
+            max_sll: s.sll / n,
+            max_sll_db: s.sll_db / n,
+            energy_j: s.energy,
+            violations: s.violations,
+        }
+    }
+}

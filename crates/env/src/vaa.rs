@@ -1,0 +1,810 @@
+//! The virtual antenna array (SPEC §2): steered array factor, the closed-form radiated-power
+//! integral and its quadrature check, the main-lobe half-width cut walk and the max-SLL
+//! estimator R_SL.
+//!
+//! Internally every radiating UAV is stored as `q_m = k (p_m − c)` so a direction's phase is
+//! one dot product: `AF(u) = Σ_m I_m exp(j (q_m·u − q_m·u_0))`.
+
+use num_complex::Complex64;
+
+use crate::EnvError;
+use crate::config::SllBudget;
+use crate::math::{V3, add, cis, cross, dot, norm, scale, sinc, sub, unit};
+
+/// Phase (rad) below which a swarm's extent off a line / plane counts as exactly zero.
+const DEGENERATE_PHASE_TOL: f64 = 1e-9;
+/// Floor of the dB value so that R_SL = 0 (no side lobe at all) stays a finite number.
+const DB_FLOOR: f64 = -300.0;
+
+/// A steered swarm: radiating UAVs only (I_m > 0), relative to the VAA centre.
+#[derive(Debug, Clone, Default)]
+pub struct Vaa {
+    k: f64,
+    centre: V3,
+    u0: V3,
+    peak: f64,
+    /// k (p_m − c) of radiating UAVs.
+    q: Vec<V3>,
+    /// Their weights I_m.
+    w: Vec<f64>,
+    /// q_m · u0, the steering phase with its sign flipped.
+    phi0: Vec<f64>,
+    /// k · D_max over radiating UAVs.
+    k_dmax: f64,
+}
+
+/// Outcome of the max-SLL estimator.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SllResult {
+    /// R_SL ∈ [0, 1].
+    pub max_sll: f64,
+    /// 20 log10 R_SL (floored at −300 dB when there is no side lobe at all).
+    pub max_sll_db: f64,
+    /// Largest first-minimum angle over the cuts (rad).
+    pub mainlobe_halfwidth: f64,
+}
+
+/// `20 log10(x)`, floored so that 0 stays finite.
+pub fn amplitude_db(x: f64) -> f64 {
+    if x > 0.0 {
+        (20.0 * x.log10()).max(DB_FLOOR)
+    } else {
+        DB_FLOOR
+    }
+}
+
+impl Vaa {
+    /// A VAA steered from the centre of `positions` at `target` (the IRS).
+    pub fn new(positions: &[V3], weights: &[f64], target: V3, k: f64) -> Result<Self, EnvError> {
+        let mut v = Self::default();
+        v.update(positions, weights, target, k)?;
+        Ok(v)
+    }
+
+    /// Refill this VAA in place (no allocation once the buffers have grown).
+    pub fn update(
+        &mut self,
+        positions: &[V3],
+        weights: &[f64],
+        target: V3,
+        k: f64,
+    ) -> Result<(), EnvError> {
+        let centre = centre_of(positions)?;
+        let u0 = unit(sub(target, centre))
+            .ok_or_else(|| EnvError::Input("the VAA centre coincides with its target".into()))?;
+        self.update_with_direction(positions, weights, u0, k)
+    }
+
+    /// Refill with an explicit main-lobe direction `u0` (unit), e.g. for textbook arrays.
+    pub fn update_with_direction(
+        &mut self,
+        positions: &[V3],
+        weights: &[f64],
+        u0: V3,
+        k: f64,
+    ) -> Result<(), EnvError> {
+        check_swarm(positions, weights)?;
+        if !(k.is_finite() && k > 0.0) {
+            return Err(EnvError::Input(format!(
+                "wavenumber must be positive, got {k}"
+            )));
+        }
+        let centre = centre_of(positions)?;
+        self.k = k;
+        self.centre = centre;
+        self.u0 = u0;
+        self.q.clear();
+        self.w.clear();
+        self.phi0.clear();
+        for (p, &i) in positions.iter().zip(weights) {
+            if i > 0.0 {
+                let q = scale(sub(*p, centre), k);
+                self.q.push(q);
+                self.w.push(i);
+                self.phi0.push(dot(q, u0));
+            }
+        }
+        self.peak = self.w.iter().sum();
+        self.k_dmax = 0.0;
+        for a in 0..self.q.len() {
+            for b in a + 1..self.q.len() {
+                self.k_dmax = self.k_dmax.max(norm(sub(self.q[a], self.q[b])));
+            }
+        }
+        Ok(())
+    }
+
+    pub fn centre(&self) -> V3 {
+        self.centre
+    }
+    /// Main-lobe direction u_0.
+    pub fn steering(&self) -> V3 {
+        self.u0
+    }
+    /// AF(u_0) = Σ I_m.
+    pub fn peak(&self) -> f64 {
+        self.peak
+    }
+    pub fn radiating(&self) -> usize {
+        self.q.len()
+    }
+
+    /// AF(u) for a unit direction u.
+    pub fn af(&self, u: V3) -> Complex64 {
+        let (mut re, mut im) = (0.0, 0.0);
+        for ((q, w), p0) in self.q.iter().zip(&self.w).zip(&self.phi0) {
+            let (c, s) = cis(dot(*q, u) - p0);
+            re += w * c;
+            im += w * s;
+        }
+        Complex64::new(re, im)
+    }
+
+    /// |AF(u)|², the hot function of the side-lobe search.
+    #[inline]
+    pub fn af_abs2(&self, u: V3) -> f64 {
+        let (mut re, mut im) = (0.0, 0.0);
+        for m in 0..self.q.len() {
+            let (c, s) = cis(dot(self.q[m], u) - self.phi0[m]);
+            re += self.w[m] * c;
+            im += self.w[m] * s;
+        }
+        re * re + im * im
+    }
+
+    /// D_int = ∫ |AF|² dΩ in closed form: 4π Σ_mn I_m I_n cos(ψ_m − ψ_n) sinc(k‖p_m − p_n‖).
+    pub fn directivity_integral(&self) -> f64 {
+        let n = self.q.len();
+        let mut sum = 0.0;
+        for a in 0..n {
+            sum += self.w[a] * self.w[a];
+            for b in a + 1..n {
+                let dist = norm(sub(self.q[a], self.q[b]));
+                sum +=
+                    2.0 * self.w[a] * self.w[b] * (self.phi0[a] - self.phi0[b]).cos() * sinc(dist);
+            }
+        }
+        4.0 * std::f64::consts::PI * sum
+    }
+
+    /// D_int by Gauss-Legendre quadrature in cos θ (`n_theta` nodes) and the trapezoid rule in
+    /// φ (`n_phi` points, spectrally accurate for periodic integrands). Used by tests only.
+    pub fn directivity_quadrature(&self, n_theta: usize, n_phi: usize) -> f64 {
+        let (nodes, weights) = gauss_legendre(n_theta);
+        let dphi = 2.0 * std::f64::consts::PI / n_phi as f64;
+        let mut total = 0.0;
+        for (mu, wt) in nodes.iter().zip(&weights) {
+            let rho = (1.0 - mu * mu).max(0.0).sqrt();
+            let mut ring = 0.0;
+            for j in 0..n_phi {
+                let phi = j as f64 * dphi;
+                ring += self.af_abs2([rho * phi.cos(), rho * phi.sin(), *mu]);
+            }
+            total += wt * ring * dphi;
+        }
+        total
+    }
+
+    /// The great-circle cut from u_0 towards tangent direction `e` (unit, ⟂ u_0) at angle t.
+    #[inline]
+    fn cut_point(&self, e: V3, t: f64) -> V3 {
+        add(scale(self.u0, t.cos()), scale(e, t.sin()))
+    }
+
+    /// Cut-walk step: at most λ / (8 D_max) = π / (4 k D_max) (SPEC §2), and at most 0.05 rad.
+    fn cut_step(&self) -> f64 {
+        if self.k_dmax > 0.0 {
+            (std::f64::consts::PI / (4.0 * self.k_dmax)).min(0.05)
+        } else {
+            0.05
+        }
+    }
+
+    /// First minimum of |AF| along the cut towards `e`: walk outward until |AF| stops
+    /// decreasing, then golden-section refine. Returns (angle, |AF|²).
+    pub fn cut_first_minimum(&self, e: V3, refine_iterations: usize) -> (f64, f64) {
+        let h = self.cut_step();
+        let f = |t: f64| self.af_abs2(self.cut_point(e, t));
+        let (mut t, mut ft) = (0.0, f(0.0));
+        loop {
+            let t1 = t + h;
+            if t1 > std::f64::consts::PI {
+                return (t, ft);
+            }
+            let f1 = f(t1);
+            if f1 >= ft {
+                break;
+            }
+            t = t1;
+            ft = f1;
+        }
+        golden_refine(&f, (t - h).max(0.0), t + h, refine_iterations, false)
+    }
+
+    /// The first side lobe along the cut towards `e`: past the first minimum, walk while |AF|
+    /// rises, then refine the maximum. Returns (angle, |AF| / AF(u_0)).
+    pub fn cut_first_sidelobe(&self, e: V3, refine_iterations: usize) -> Option<(f64, f64)> {
+        let h = self.cut_step();
+        let f = |t: f64| self.af_abs2(self.cut_point(e, t));
+        let (t_min, f_min) = self.cut_first_minimum(e, refine_iterations);
+        let (mut t, mut ft) = (t_min, f_min);
+        loop {
+            let t1 = t + h;
+            if t1 > std::f64::consts::PI {
+                return None;
+            }
+            let f1 = f(t1);
+            if f1 <= ft {
+                break;
+            }
+            t = t1;
+            ft = f1;
+        }
+        let (tm, fm) = golden_refine(&f, (t - h).max(t_min), t + h, refine_iterations, true);
+        Some((tm, fm.sqrt() / self.peak))
+    }
+
+    /// Two orthonormal tangent vectors at u_0 as SPEC §2 defines them.
+    pub fn cut_basis(&self) -> (V3, V3) {
+        let u0 = self.u0;
+        let up = if u0[2].abs() > 0.99 {
+            [1.0, 0.0, 0.0]
+        } else {
+            [0.0, 0.0, 1.0]
+        };
+        let e1 = unit(sub(up, scale(u0, dot(up, u0)))).unwrap_or([1.0, 0.0, 0.0]);
+        (e1, cross(u0, e1))
+    }
+
+    /// Largest first-minimum angle over `cuts` equally spaced azimuthal cuts (SPEC §2).
+    pub fn mainlobe_halfwidth(&self, cuts: usize, refine_iterations: usize) -> f64 {
+        if self.q.len() <= 1 || self.k_dmax == 0.0 {
+            return 0.0;
+        }
+        let (e1, e2) = self.cut_basis();
+        let mut widest: f64 = 0.0;
+        for i in 0..cuts {
+            let a = 2.0 * std::f64::consts::PI * i as f64 / cuts as f64;
+            let e = add(scale(e1, a.cos()), scale(e2, a.sin()));
+            widest = widest.max(self.cut_first_minimum(e, refine_iterations).0);
+        }
+        widest
+    }
+
+    /// R_SL with the given budget (SPEC §2). `ws` holds reusable buffers.
+    pub fn max_sll(&self, budget: &SllBudget, ws: &mut SllWorkspace) -> SllResult {
+        if self.q.len() <= 1 || self.k_dmax == 0.0 {
+            // One radiating UAV (or all at one point): the pattern is constant.
+            return SllResult {
+                max_sll: 1.0,
+                max_sll_db: 0.0,
+                mainlobe_halfwidth: 0.0,
+            };
+        }
+        let halfwidth = self.mainlobe_halfwidth(budget.cuts, budget.refine_iterations);
+        let search = SideLobeSearch::new(self, halfwidth);
+        let (exact, seeds) = self.symmetry_images(&search);
+        let best = if exact {
+            self.peak * self.peak
+        } else {
+            search.run(budget, ws, &seeds)
+        };
+        let ratio = (best.sqrt() / self.peak).min(1.0);
+        SllResult {
+            max_sll: ratio,
+            max_sll_db: amplitude_db(ratio),
+            mainlobe_halfwidth: halfwidth,
+        }
+    }
+
+    /// Images of u_0 under the swarm's near-symmetries: the mirror through each principal plane
+    /// and the opposite point of the ring about each principal axis. For an exactly coplanar
+    /// (collinear) swarm the plane mirror (ring opposite) has |AF| = AF(u_0): returns `true`
+    /// when such an exact image lies outside the main lobe. The images also seed the ascent,
+    /// since nearly flat swarms (UAVs at one altitude) have near-copies of the main lobe there.
+    fn symmetry_images(&self, search: &SideLobeSearch) -> (bool, [V3; 6]) {
+        let (axes, spread) = principal_axes(&self.q);
+        let u0 = self.u0;
+        let mut seeds = [u0; 6];
+        for (i, a) in axes.iter().enumerate() {
+            seeds[2 * i] = sub(u0, scale(*a, 2.0 * dot(u0, *a)));
+            seeds[2 * i + 1] = sub(scale(*a, 2.0 * dot(u0, *a)), u0);
+        }
+        // axes sorted by decreasing spread: axes[2] is the plane normal, axes[0] the line.
+        let planar = spread[2] < DEGENERATE_PHASE_TOL;
+        let collinear = planar && spread[1] < DEGENERATE_PHASE_TOL;
+        let outside = |u: V3| search.outside(u);
+        let exact = (planar && outside(seeds[4])) || (collinear && outside(seeds[1]));
+        (exact, seeds)
+    }
+}
+
+/// Where the main lobe ends and how wide the side lobes are, for one evaluation.
+struct SideLobeSearch<'a> {
+    vaa: &'a Vaa,
+    /// Squared chord length 4 sin²(halfwidth / 2): exact also for tiny angles.
+    chord2: f64,
+    /// Trust radius of one ascent step: about half a lobe width.
+    trust: f64,
+}
+
+impl<'a> SideLobeSearch<'a> {
+    fn new(vaa: &'a Vaa, halfwidth: f64) -> Self {
+        let trust = (std::f64::consts::PI / vaa.k_dmax).min(0.2);
+        let half = (0.5 * halfwidth).sin();
+        Self {
+            vaa,
+            chord2: 4.0 * half * half,
+            trust,
+        }
+    }
+
+    #[inline]
+    fn outside(&self, u: V3) -> bool {
+        let d = sub(u, self.vaa.u0);
+        dot(d, d) > self.chord2
+    }
+
+    /// Sample the sphere, keep the best `ascents` samples outside the main lobe, climb each.
+    /// Returns the largest |AF|² actually evaluated at a point outside the main lobe.
+    fn run(&self, budget: &SllBudget, ws: &mut SllWorkspace, seeds: &[V3]) -> f64 {
+        let n = budget.samples;
+        let keep = budget.ascents.max(1);
+        ws.top.reset(keep);
+        let mut best: f64 = 0.0;
+        for i in 0..n {
+            let u = fibonacci_point(i, n);
+            if !self.outside(u) {
+                continue;
+            }
+            let f = self.vaa.af_abs2(u);
+            best = best.max(f);
+            ws.top.offer(f, i as u32);
+        }
+        for &s in seeds {
+            if self.outside(s) {
+                best = best.max(self.climb(s, budget.ascent_iterations));
+            }
+        }
+        if budget.ascents == 0 {
+            return best;
+        }
+        for &(_, i) in ws.top.finish() {
+            let u = fibonacci_point(i as usize, n);
+            best = best.max(self.climb(u, budget.ascent_iterations));
+        }
+        best
+    }
+
+    /// Newton ascent of |AF|² on the sphere from `u`, with a trust region and backtracking.
+    /// Returns the best value seen outside the main lobe (0 if the climb entered it at once).
+    fn climb(&self, mut u: V3, iterations: usize) -> f64 {
+        let mut f = self.vaa.af_abs2(u);
+        let mut best = if self.outside(u) { f } else { 0.0 };
+        for _ in 0..iterations {
+            let (t1, t2) = tangent_basis(u);
+            let (g, h) = self.local_model(u, t1, t2);
+            let step = newton_or_gradient(g, h, self.trust);
+            let mut accepted = false;
+            let mut s = step;
+            for _ in 0..4 {
+                let cand = unit(add(u, add(scale(t1, s[0]), scale(t2, s[1])))).unwrap_or(u);
+                let fc = self.vaa.af_abs2(cand);
+                if fc > f {
+                    u = cand;
+                    f = fc;
+                    accepted = true;
+                    break;
+                }
+                s = [0.5 * s[0], 0.5 * s[1]];
+            }
+            if !accepted || !self.outside(u) {
+                break; // converged, or climbed back into the main lobe: discard the rest.
+            }
+            best = best.max(f);
+            if (s[0] * s[0] + s[1] * s[1]).sqrt() < 1e-7 * self.trust {
+                break;
+            }
+        }
+        best
+    }
+
+    /// Gradient and Hessian of |AF|² in the chart u(α, β) = unit(u + α t1 + β t2) at 0.
+    fn local_model(&self, u: V3, t1: V3, t2: V3) -> ([f64; 2], [f64; 3]) {
+        let v = self.vaa;
+        let mut a0 = Complex64::new(0.0, 0.0);
+        let (mut da, mut db) = (a0, a0);
+        let (mut daa, mut dbb, mut dab) = (a0, a0, a0);
+        for m in 0..v.q.len() {
+            let q = v.q[m];
+            let (c, s) = cis(dot(q, u) - v.phi0[m]);
+            let e = Complex64::new(v.w[m] * c, v.w[m] * s);
+            let (qa, qb, qc) = (dot(q, t1), dot(q, t2), dot(q, u));
+            a0 += e;
+            da += e * Complex64::new(0.0, qa);
+            db += e * Complex64::new(0.0, qb);
+            daa += e * Complex64::new(-qa * qa, -qc);
+            dbb += e * Complex64::new(-qb * qb, -qc);
+            dab += e * (-qa * qb);
+        }
+        let ac = a0.conj();
+        let g = [2.0 * (ac * da).re, 2.0 * (ac * db).re];
+        let haa = 2.0 * (ac * daa).re + 2.0 * da.norm_sqr();
+        let hbb = 2.0 * (ac * dbb).re + 2.0 * db.norm_sqr();
+        let hab = 2.0 * (ac * dab).re + 2.0 * (da * db.conj()).re;
+        (g, [haa, hab, hbb])
+    }
+}
+
+/// The Newton step −H⁻¹g when H is negative definite, else a gradient step; clipped to `trust`.
+fn newton_or_gradient(g: [f64; 2], h: [f64; 3], trust: f64) -> [f64; 2] {
+    let [haa, hab, hbb] = h;
+    let det = haa * hbb - hab * hab;
+    let mut s = if haa < 0.0 && det > 0.0 {
+        [
+            -(hbb * g[0] - hab * g[1]) / det,
+            -(-hab * g[0] + haa * g[1]) / det,
+        ]
+    } else {
+        let gn = (g[0] * g[0] + g[1] * g[1]).sqrt();
+        if gn > 0.0 {
+            [g[0] / gn * trust, g[1] / gn * trust]
+        } else {
+            [trust, 0.0]
+        }
+    };
+    let len = (s[0] * s[0] + s[1] * s[1]).sqrt();
+    if len > trust {
+        s = [s[0] * trust / len, s[1] * trust / len];
+    }
+    s
+}
+
+fn tangent_basis(u: V3) -> (V3, V3) {
+    let helper = if u[0].abs() < 0.9 {
+        [1.0, 0.0, 0.0]
+    } else {
+        [0.0, 1.0, 0.0]
+    };
+    let t1 = unit(cross(u, helper)).unwrap_or([0.0, 0.0, 1.0]);
+    (t1, cross(u, t1))
+}
+
+/// Point i of an n-point Fibonacci lattice on the unit sphere (quasi-uniform).
+#[inline]
+pub fn fibonacci_point(i: usize, n: usize) -> V3 {
+    const GOLDEN_ANGLE: f64 = 2.399_963_229_728_653;
+    let z = 1.0 - (2 * i + 1) as f64 / n as f64;
+    let rho = (1.0 - z * z).max(0.0).sqrt();
+    let (c, s) = cis(i as f64 * GOLDEN_ANGLE);
+    [rho * c, rho * s, z]
+}
+
+/// Reusable buffers of the side-lobe search.
+#[derive(Debug, Default, Clone)]
+pub struct SllWorkspace {
+    top: TopK,
+}
+
+/// The k largest (value, index) pairs of a stream, with O(1) amortised cost per offer.
+#[derive(Debug, Default, Clone)]
+struct TopK {
+    k: usize,
+    threshold: f64,
+    buf: Vec<(f64, u32)>,
+}
+
+impl TopK {
+    fn reset(&mut self, k: usize) {
+        self.k = k;
+        self.threshold = f64::NEG_INFINITY;
+        self.buf.clear();
+        self.buf.reserve(2 * k + 1);
+    }
+
+    #[inline]
+    fn offer(&mut self, value: f64, index: u32) {
+        if value <= self.threshold {
+            return;
+        }
+        self.buf.push((value, index));
+        if self.buf.len() >= 2 * self.k {
+            self.shrink();
+        }
+    }
+
+    fn shrink(&mut self) {
+        if self.buf.len() > self.k {
+            let k = self.k;
+            self.buf
+                .select_nth_unstable_by(k - 1, |a, b| b.0.total_cmp(&a.0));
+            self.buf.truncate(k);
+            self.threshold = self.buf[k - 1].0;
+        }
+    }
+
+    fn finish(&mut self) -> &[(f64, u32)] {
+        self.shrink();
+        &self.buf
+    }
+}
+
+/// Golden-section search for a minimum (or maximum) of f on [a, b]; returns (t, f(t)).
+fn golden_refine(
+    f: &impl Fn(f64) -> f64,
+    mut a: f64,
+    mut b: f64,
+    iterations: usize,
+    maximise: bool,
+) -> (f64, f64) {
+    const INV_PHI: f64 = 0.618_033_988_749_894_9;
+    let sign = if maximise { -1.0 } else { 1.0 };
+    let g = |t: f64| sign * f(t);
+    let mut c = b - INV_PHI * (b - a);
+    let mut d = a + INV_PHI * (b - a);
+    let (mut fc, mut fd) = (g(c), g(d));
+    for _ in 0..iterations {
+        if fc < fd {
+            b = d;
+            d = c;
+            fd = fc;
+            c = b - INV_PHI * (b - a);
+            fc = g(c);
+        } else {
+            a = c;
+            c = d;
+            fc = fd;
+            d = a + INV_PHI * (b - a);
+            fd = g(d);
+        }
+    }
+    if fc < fd {
+        (c, sign * fc)
+    } else {
+        (d, sign * fd)
+    }
+}
+
+/// Principal axes of a point set (sorted by decreasing spread) and the largest |projection|
+/// of the points on each axis, in the points' own units.
+fn principal_axes(q: &[V3]) -> ([V3; 3], [f64; 3]) {
+    let n = q.len() as f64;
+    let mean = scale(q.iter().fold([0.0; 3], |s, p| add(s, *p)), 1.0 / n);
+    let mut cov = nalgebra::Matrix3::<f64>::zeros();
+    for p in q {
+        let d = nalgebra::Vector3::from(sub(*p, mean));
+        cov += d * d.transpose();
+    }
+    let eig = nalgebra::SymmetricEigen::new(cov);
+    let mut order = [0usize, 1, 2];
+    order.sort_by(|&a, &b| eig.eigenvalues[b].total_cmp(&eig.eigenvalues[a]));
+    let mut axes = [[0.0; 3]; 3];
+    let mut spread = [0.0; 3];
+    for (slot, &i) in order.iter().enumerate() {
+        let col = eig.eigenvectors.column(i);
+        let a = unit([col[0], col[1], col[2]]).unwrap_or([0.0, 0.0, 1.0]);
+        axes[slot] = a;
+        spread[slot] = q
+            .iter()
+            .map(|p| dot(sub(*p, mean), a).abs())
+            .fold(0.0, f64::max);
+    }
+    (axes, spread)
+}
+
+/// Gauss-Legendre nodes and weights on [−1, 1] by Newton iteration on P_n.
+pub fn gauss_legendre(n: usize) -> (Vec<f64>, Vec<f64>) {
+    let mut nodes = vec![0.0; n];
+    let mut weights = vec![0.0; n];
+    for i in 0..n {
+        let mut x = (std::f64::consts::PI * (i as f64 + 0.75) / (n as f64 + 0.5)).cos();
+        let mut dp = 1.0;
+        for _ in 0..100 {
+            let (mut p0, mut p1) = (1.0, x);
+            for j in 2..=n {
+                let p2 = ((2 * j - 1) as f64 * x * p1 - (j - 1) as f64 * p0) / j as f64;
+                p0 = p1;
+                p1 = p2;
+            }
+            let pn = if n == 0 { 1.0 } else { p1 };
+            let pn1 = if n == 1 { 1.0 } else { p0 };
+            dp = n as f64 * (x * pn - pn1) / (x * x - 1.0);
+            let dx = pn / dp;
+            x -= dx;
+            if dx.abs() < 1e-15 {
+                break;
+            }
+        }
+        nodes[i] = x;
+        weights[i] = 2.0 / ((1.0 - x * x) * dp * dp);
+    }
+    (nodes, weights)
+}
+
+fn centre_of(positions: &[V3]) -> Result<V3, EnvError> {
+    if positions.is_empty() {
+        return Err(EnvError::Input("the swarm has no UAV".into()));
+    }
+    let s = positions.iter().fold([0.0; 3], |s, p| add(s, *p));
+    Ok(scale(s, 1.0 / positions.len() as f64))
+}
+
+fn check_swarm(positions: &[V3], weights: &[f64]) -> Result<(), EnvError> {
+    if positions.is_empty() {
+        return Err(EnvError::Input("the swarm has no UAV".into()));
+    }
+    if positions.len() != weights.len() {
+        return Err(EnvError::Input(format!(
+            "{} UAV positions but {} weights",
+            positions.len(),
+            weights.len()
+        )));
+    }
+    if positions.iter().flatten().any(|v| !v.is_finite()) {
+        return Err(EnvError::Input("a UAV position is not finite".into()));
+    }
+    if weights
+        .iter()
+        .any(|w| !(w.is_finite() && (0.0..=1.0).contains(w)))
+    {
+        return Err(EnvError::Input("weights must lie in [0, 1]".into()));
+    }
+    if weights.iter().all(|&w| w == 0.0) {
+        return Err(EnvError::Input(
+            "all weights are zero: nothing radiates".into(),
+        ));
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    const LAMBDA: f64 = 299_792_458.0 / 2.4e9;
+
+    fn k() -> f64 {
+        2.0 * std::f64::consts::PI / LAMBDA
+    }
+
+    fn ula(n: usize, spacing: f64) -> Vec<V3> {
+        (0..n).map(|i| [i as f64 * spacing, 0.0, 0.0]).collect()
+    }
+
+    #[test]
+    fn af_peak_is_sum_of_weights() {
+        let p = vec![[0.0, 0.0, 80.0], [3.0, 1.0, 85.0], [7.0, 2.0, 90.0]];
+        let w = vec![1.0, 0.5, 0.25];
+        let v = Vaa::new(&p, &w, [110.0, 50.0, 20.0], k()).unwrap();
+        assert!((v.af(v.steering()).norm() - 1.75).abs() < 1e-12);
+        assert_eq!(v.peak(), 1.75);
+    }
+
+    #[test]
+    fn half_wavelength_ula_directivity_is_n() {
+        for n in [2usize, 8, 16] {
+            let p = ula(n, LAMBDA / 2.0);
+            let v = Vaa::new(&p, &vec![1.0; n], [0.0, 0.0, 1e3], k()).unwrap();
+            let d = 4.0 * std::f64::consts::PI * v.peak().powi(2) / v.directivity_integral();
+            assert!((d - n as f64).abs() < 1e-9, "N = {n}: directivity {d}");
+        }
+    }
+
+    #[test]
+    fn closed_form_matches_quadrature() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let p: Vec<V3> = (0..5)
+            .map(|_| {
+                [
+                    rng.random_range(0.0..0.4),
+                    rng.random_range(0.0..0.4),
+                    rng.random_range(0.0..0.3),
+                ]
+            })
+            .collect();
+        let w: Vec<f64> = (0..5).map(|_| rng.random_range(0.2..1.0)).collect();
+        let v = Vaa::new(&p, &w, [5.0, 3.0, -2.0], k()).unwrap();
+        let closed = v.directivity_integral();
+        let quad = v.directivity_quadrature(96, 192);
+        assert!(
+            (closed - quad).abs() < 1e-8 * closed,
+            "closed {closed} vs quadrature {quad}"
+        );
+    }
+
+    #[test]
+    fn ula_first_sidelobe_along_axis() {
+        for (n, expected) in [(8usize, -12.80), (16, -13.15)] {
+            let p = ula(n, LAMBDA / 2.0);
+            let mut v = Vaa::default();
+            v.update_with_direction(&p, &vec![1.0; n], [0.0, 0.0, 1.0], k())
+                .unwrap();
+            let (_, level) = v.cut_first_sidelobe([1.0, 0.0, 0.0], 60).unwrap();
+            let db = amplitude_db(level);
+            assert!((db - expected).abs() < 0.005, "N = {n}: {db} dB");
+        }
+    }
+
+    #[test]
+    fn collinear_swarm_has_unit_sll() {
+        let p: Vec<V3> = (0..6)
+            .map(|i| [10.0 + 7.3 * i as f64, 20.0 + 3.1 * i as f64, 80.0])
+            .collect();
+        let v = Vaa::new(&p, &[1.0; 6], [110.0, 50.0, 20.0], k()).unwrap();
+        let r = v.max_sll(&SllBudget::fast(), &mut SllWorkspace::default());
+        assert_eq!(r.max_sll, 1.0);
+        assert_eq!(r.max_sll_db, 0.0);
+    }
+
+    #[test]
+    fn coplanar_swarm_has_unit_sll() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let p: Vec<V3> = (0..8)
+            .map(|_| {
+                [
+                    rng.random_range(0.0..100.0),
+                    rng.random_range(0.0..100.0),
+                    85.0,
+                ]
+            })
+            .collect();
+        let v = Vaa::new(&p, &[1.0; 8], [110.0, 50.0, 20.0], k()).unwrap();
+        let r = v.max_sll(&SllBudget::fast(), &mut SllWorkspace::default());
+        assert_eq!(r.max_sll, 1.0);
+        // A tilted plane too.
+        let tilted: Vec<V3> = p.iter().map(|q| [q[0], q[1], 75.0 + 0.1 * q[0]]).collect();
+        let v = Vaa::new(&tilted, &[1.0; 8], [110.0, 50.0, 20.0], k()).unwrap();
+        assert_eq!(
+            v.max_sll(&SllBudget::fast(), &mut SllWorkspace::default())
+                .max_sll,
+            1.0
+        );
+    }
+
+    #[test]
+    fn single_radiator_is_flat() {
+        let p = vec![[0.0, 0.0, 80.0], [5.0, 0.0, 80.0]];
+        let v = Vaa::new(&p, &[1.0, 0.0], [110.0, 50.0, 20.0], k()).unwrap();
+        let r = v.max_sll(&SllBudget::thorough(), &mut SllWorkspace::default());
+        assert_eq!((r.max_sll, r.mainlobe_halfwidth), (1.0, 0.0));
+    }
+
+    #[test]
+    fn ascent_finds_higher_lobes_than_sampling_and_stays_bounded() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let p: Vec<V3> = (0..8)
+            .map(|_| {
+                [
+                    rng.random_range(0.0..2.0),
+                    rng.random_range(0.0..2.0),
+                    80.0 + rng.random_range(0.0..2.0),
+                ]
+            })
+            .collect();
+        let v = Vaa::new(&p, &[1.0; 8], [110.0, 50.0, 20.0], k()).unwrap();
+        let mut ws = SllWorkspace::default();
+        let small = SllBudget {
+            samples: 2048,
+            ascents: 64,
+            ascent_iterations: 20,
+            cuts: 16,
+            refine_iterations: 30,
+        };
+        let no_ascent = SllBudget {
+            ascents: 0,
+            ..small.clone()
+        };
+        let a = v.max_sll(&small, &mut ws).max_sll;
+        let b = v.max_sll(&no_ascent, &mut ws).max_sll;
+        assert!(a >= b && a <= 1.0 && b > 0.0, "{a} {b}");
+    }
+
+    #[test]
+    fn bad_swarms_are_refused() {
+        assert!(Vaa::new(&[], &[], [0.0; 3], k()).is_err());
+        assert!(Vaa::new(&[[0.0; 3]], &[0.0], [1.0, 0.0, 0.0], k()).is_err());
+        assert!(Vaa::new(&[[0.0; 3]], &[1.5], [1.0, 0.0, 0.0], k()).is_err());
+        assert!(Vaa::new(&[[f64::NAN, 0.0, 0.0]], &[1.0], [1.0, 0.0, 0.0], k()).is_err());
+    }
+}

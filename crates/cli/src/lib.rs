@@ -2,4 +2,5 @@
 //! Every subcommand lives in its own module under [`cmd`]; the libraries do the work.
 
 pub mod cmd;
+pub mod experiments;
 pub mod logging;

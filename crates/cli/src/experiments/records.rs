@@ -1,0 +1,135 @@
+//! Reading a run directory (the run-directory contract shared by `uavirs train`,
+//! `learner serve`, `uavirs plot` and the experiments): `metrics.jsonl` (one
+//! [`EpisodeRecord`] per finished episode) and `summary.json`.
+//!
+//! A run may still be writing its metrics while we read them, so a last line that does not
+//! parse (half written) is skipped rather than treated as an error; a bad line elsewhere is an
+//! error because it means the file is not what the contract says.
+
+use anyhow::{Context, Result, bail};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// One finished episode as `metrics.jsonl` records it. Unknown fields are ignored so the
+/// writer may add more; the ones we plot are required.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeRecord {
+    pub episode: u64,
+    #[serde(default)]
+    pub algo: String,
+    pub mean_reward: f64,
+    #[serde(default)]
+    pub total_reward: f64,
+    /// Mean per slot, bit/s.
+    pub secrecy_rate: f64,
+    #[serde(default)]
+    pub max_sll: f64,
+    pub max_sll_db: f64,
+    /// Total per episode over all UAVs, J.
+    pub energy_j: f64,
+    #[serde(default)]
+    pub violations: u64,
+    #[serde(default)]
+    pub updates: u64,
+    #[serde(default)]
+    pub wall_s: f64,
+}
+
+/// The file names of the contract, in one place.
+pub const METRICS_FILE: &str = "metrics.jsonl";
+pub const SUMMARY_FILE: &str = "summary.json";
+pub const CHECKPOINT_DIR: &str = "checkpoint";
+
+/// Parse the text of a `metrics.jsonl`, sorted by episode. A malformed final line (a run
+/// caught mid-write) is dropped; any other malformed line is an error naming its line.
+pub fn parse_metrics(text: &str) -> Result<Vec<EpisodeRecord>> {
+    let lines: Vec<(usize, &str)> = text
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty())
+        .collect();
+    let mut records = Vec::with_capacity(lines.len());
+    for (i, (number, line)) in lines.iter().enumerate() {
+        match serde_json::from_str::<EpisodeRecord>(line) {
+            Ok(r) => records.push(r),
+            Err(_) if i + 1 == lines.len() => break,
+            Err(e) => bail!("line {}: not an episode record: {e}", number + 1),
+        }
+    }
+    records.sort_by_key(|r| r.episode);
+    Ok(records)
+}
+
+/// Read `DIR/metrics.jsonl`.
+pub fn read_metrics(run_dir: &Path) -> Result<Vec<EpisodeRecord>> {
+    let path = run_dir.join(METRICS_FILE);
+    let text =
+        std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+    parse_metrics(&text).with_context(|| format!("parsing {}", path.display()))
+}
+
+/// The mean of the last `fraction` of the episodes (at least one): the end-of-training
+/// figure `summary.json` carries too, recomputed here so a run without a summary (killed,
+/// still training) can be reported.
+pub fn tail_mean(records: &[EpisodeRecord], fraction: f64) -> Option<EpisodeRecord> {
+    if records.is_empty() {
+        return None;
+    }
+    let n = ((records.len() as f64 * fraction).ceil() as usize).clamp(1, records.len());
+    let tail = &records[records.len() - n..];
+    let mean = |f: fn(&EpisodeRecord) -> f64| tail.iter().map(f).sum::<f64>() / n as f64;
+    let last = records.last()?;
+    Some(EpisodeRecord {
+        episode: last.episode,
+        algo: last.algo.clone(),
+        mean_reward: mean(|r| r.mean_reward),
+        total_reward: mean(|r| r.total_reward),
+        secrecy_rate: mean(|r| r.secrecy_rate),
+        max_sll: mean(|r| r.max_sll),
+        max_sll_db: mean(|r| r.max_sll_db),
+        energy_j: mean(|r| r.energy_j),
+        violations: (mean(|r| r.violations as f64)).round() as u64,
+        updates: last.updates,
+        wall_s: last.wall_s,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn line(ep: u64, reward: f64) -> String {
+        format!(
+            r#"{{"episode":{ep},"algo":"hmca","mean_reward":{reward},"total_reward":1.0,"secrecy_rate":2e6,"max_sll":0.99,"max_sll_db":-0.05,"energy_j":130000.0,"violations":0,"updates":10,"wall_s":1.5,"extra":true}}"#
+        )
+    }
+
+    #[test]
+    fn parses_sorts_and_ignores_unknown_fields() {
+        let text = format!("{}\n{}\n\n", line(1, 2.0), line(0, 1.0));
+        let r = parse_metrics(&text).unwrap();
+        assert_eq!(r.len(), 2);
+        assert_eq!(r[0].episode, 0);
+        assert_eq!(r[1].mean_reward, 2.0);
+        assert_eq!(r[0].algo, "hmca");
+    }
+
+    #[test]
+    fn drops_a_half_written_last_line_only() {
+        let text = format!("{}\n{{\"episode\":1,\"mean_rew", line(0, 1.0));
+        assert_eq!(parse_metrics(&text).unwrap().len(), 1);
+        let bad_middle = format!("garbage\n{}\n", line(0, 1.0));
+        let err = parse_metrics(&bad_middle).unwrap_err().to_string();
+        assert!(err.contains("line 1"), "{err}");
+    }
+
+    #[test]
+    fn tail_mean_averages_the_last_fraction() {
+        let text: String = (0..10).map(|e| line(e, e as f64) + "\n").collect();
+        let r = parse_metrics(&text).unwrap();
+        let t = tail_mean(&r, 0.2).unwrap();
+        assert_eq!(t.mean_reward, 8.5);
+        assert!(tail_mean(&[], 0.1).is_none());
+        assert_eq!(tail_mean(&r, 0.0).unwrap().mean_reward, 9.0);
+    }
+}

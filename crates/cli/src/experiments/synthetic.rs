@@ -1,0 +1,51 @@
+//! Synthetic run directories for testing the experiment plumbing without training: the
+//! run-directory contract filled with smooth, seed-dependent curves. Used by the hidden
+//! `--synthetic` flag and the tests; never by a user-facing result.
+
+use super::records::{self, EpisodeRecord};
+use anyhow::Result;
+use std::io::Write;
+use std::path::Path;
+use uavirs_rl::config::RunConfig;
+
+/// Write `config.toml`, `metrics.jsonl` and `summary.json` (no checkpoint).
+pub fn write_run(dir: &Path, cfg: &RunConfig) -> Result<()> {
+    std::fs::create_dir_all(dir)?;
+    std::fs::write(dir.join("config.toml"), cfg.to_toml_string())?;
+    let mut file = std::fs::File::create(dir.join(records::METRICS_FILE))?;
+    let mut all = Vec::new();
+    for episode in 0..cfg.train.episodes {
+        let r = fake_episode(cfg, episode);
+        writeln!(file, "{}", serde_json::to_string(&r)?)?;
+        all.push(r);
+    }
+    let summary = records::tail_mean(&all, 0.1);
+    std::fs::write(
+        dir.join(records::SUMMARY_FILE),
+        serde_json::to_string_pretty(&summary)?,
+    )?;
+    Ok(())
+}
+
+fn fake_episode(cfg: &RunConfig, episode: u64) -> EpisodeRecord {
+    let x = episode as f64 / cfg.train.episodes.max(1) as f64;
+    let noise = ((episode as f64 + 1.0) * 12.9898 + cfg.train.seed as f64 * 78.233)
+        .sin()
+        .fract()
+        * 0.1;
+    let n = cfg.scenario.uav.count as f64;
+    let learned = 1.0 - (-4.0 * x).exp();
+    EpisodeRecord {
+        episode,
+        algo: cfg.train.algo.name().into(),
+        mean_reward: learned + noise,
+        total_reward: (learned + noise) * cfg.scenario.episode.slots as f64,
+        secrecy_rate: 1e6 * (1.0 + learned + noise),
+        max_sll: 0.99,
+        max_sll_db: -0.05 - noise.abs(),
+        energy_j: 150.0 * n * cfg.scenario.episode.slots as f64 * (1.0 - 0.1 * learned),
+        violations: 0,
+        updates: episode * 10,
+        wall_s: episode as f64,
+    }
+}

@@ -1,1 +1,20 @@
-//! placeholder
+//! The distributed actor/learner training service of uavirs (issue #4).
+//!
+//! * [`learner`]: `learner serve` — gRPC server, training thread with the replay-ratio rate
+//!   limiter, weight publication, checkpoints, `/metrics`.
+//! * [`worker`]: `worker --learner-addr` — K environment copies, local actor inference on the
+//!   latest weights, an acknowledged, re-sendable outbox, reconnect with backoff.
+//! * [`backend`]: what the service needs from the simulator and the learning crate.
+//!
+//! The protocol is `proto/uavirs/v1/learner.proto` (crate `uavirs-proto`).
+
+pub mod backend;
+pub mod error;
+pub mod learner;
+pub mod metrics;
+pub mod stand_in;
+pub mod state;
+pub mod wire;
+pub mod worker;
+
+pub use error::ServiceError;

@@ -1,0 +1,38 @@
+//! Typed errors of the training service.
+
+use tonic::Status;
+
+#[derive(Debug, thiserror::Error)]
+pub enum ServiceError {
+    #[error(transparent)]
+    Rl(#[from] uavirs_rl::RlError),
+    #[error("environment: {0}")]
+    Env(String),
+    #[error("config: {0}")]
+    Config(String),
+    #[error("i/o on {path}: {source}")]
+    Io {
+        path: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("the learner refused this worker: {0}")]
+    Refused(String),
+    #[error("gRPC: {0}")]
+    Rpc(#[from] Status),
+    #[error("transport: {0}")]
+    Transport(#[from] tonic::transport::Error),
+    #[error("checkpoint: {0}")]
+    Checkpoint(String),
+    #[error("{0}")]
+    Other(String),
+}
+
+impl ServiceError {
+    pub(crate) fn io(path: impl AsRef<std::path::Path>, source: std::io::Error) -> Self {
+        ServiceError::Io {
+            path: path.as_ref().display().to_string(),
+            source,
+        }
+    }
+}

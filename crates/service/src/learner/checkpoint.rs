@@ -1,0 +1,118 @@
+//! Checkpoints: the learner's own files plus the service counters, written atomically.
+//!
+//! Layout (the run directory contract): `DIR/checkpoint/{counters.json, config.toml, ...}`.
+//! A checkpoint is written to `checkpoint.tmp/`, the previous one is moved to
+//! `checkpoint.old/`, the new one renamed into place, and the old one removed; a crash at any
+//! point leaves either `checkpoint/` or `checkpoint.old/` complete, and resume accepts both.
+
+use crate::ServiceError;
+use crate::state::Registry;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use uavirs_rl::api::Learner;
+use uavirs_rl::config::RunConfig;
+
+/// Service counters persisted beside the networks.
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
+pub struct Counters {
+    pub episodes: u64,
+    pub updates: u64,
+    pub transitions_inserted: u64,
+    pub transitions_duplicate: u64,
+    pub transitions_stale: u64,
+    pub policy_version: u64,
+    pub wall_s: f64,
+    pub config_hash: u64,
+    pub registry: Registry,
+}
+
+/// A checkpoint found on disk.
+pub struct Found {
+    pub dir: PathBuf,
+    pub config: RunConfig,
+    pub counters: Counters,
+}
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> ServiceError + '_ {
+    move |e| ServiceError::io(path, e)
+}
+
+/// Writes `learner` and `counters` into `run_dir/checkpoint` atomically.
+pub fn write(
+    run_dir: &Path,
+    learner: &dyn Learner,
+    cfg: &RunConfig,
+    counters: &Counters,
+    with_replay: bool,
+) -> Result<PathBuf, ServiceError> {
+    let tmp = run_dir.join("checkpoint.tmp");
+    let old = run_dir.join("checkpoint.old");
+    let dst = run_dir.join("checkpoint");
+    if tmp.exists() {
+        std::fs::remove_dir_all(&tmp).map_err(io(&tmp))?;
+    }
+    std::fs::create_dir_all(&tmp).map_err(io(&tmp))?;
+    learner.save(&tmp, with_replay)?;
+    let text = serde_json::to_string_pretty(counters).map_err(|e| ServiceError::Checkpoint(e.to_string()))?;
+    std::fs::write(tmp.join("counters.json"), text).map_err(io(&tmp))?;
+    std::fs::write(tmp.join("config.toml"), cfg.to_toml_string()).map_err(io(&tmp))?;
+    if dst.exists() {
+        if old.exists() {
+            std::fs::remove_dir_all(&old).map_err(io(&old))?;
+        }
+        std::fs::rename(&dst, &old).map_err(io(&dst))?;
+    }
+    std::fs::rename(&tmp, &dst).map_err(io(&tmp))?;
+    if old.exists() {
+        std::fs::remove_dir_all(&old).map_err(io(&old))?;
+    }
+    Ok(dst)
+}
+
+/// Finds the checkpoint of `path`: a run directory (its `checkpoint/`, else
+/// `checkpoint.old/`) or a checkpoint directory itself.
+pub fn find(path: &Path) -> Result<Found, ServiceError> {
+    let candidates = [path.join("checkpoint"), path.join("checkpoint.old"), path.to_path_buf()];
+    let dir = candidates
+        .into_iter()
+        .find(|d| d.join("counters.json").is_file())
+        .ok_or_else(|| {
+            ServiceError::Checkpoint(format!(
+                "no checkpoint (counters.json) in {} or its checkpoint/ directory",
+                path.display()
+            ))
+        })?;
+    let counters_path = dir.join("counters.json");
+    let text = std::fs::read_to_string(&counters_path).map_err(io(&counters_path))?;
+    let mut counters: Counters = serde_json::from_str(&text)
+        .map_err(|e| ServiceError::Checkpoint(format!("{}: {e}", counters_path.display())))?;
+    counters.registry.reindex();
+    let cfg_path = dir.join("config.toml");
+    let cfg_text = std::fs::read_to_string(&cfg_path).map_err(io(&cfg_path))?;
+    let config = RunConfig::from_toml_str(&cfg_text)?;
+    Ok(Found { dir, config, counters })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::stand_in::{StandIn, StandInLearner};
+
+    #[test]
+    fn write_twice_then_find() {
+        let dir = std::env::temp_dir().join(format!("uavirs-ckpt-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let cfg = RunConfig::default();
+        let learner = StandInLearner::new(&cfg, StandIn::default().layout(), 4);
+        let mut counters = Counters { episodes: 3, ..Counters::default() };
+        counters.registry.register("w", 2, 1);
+        write(&dir, &learner, &cfg, &counters, false).unwrap();
+        counters.episodes = 5;
+        write(&dir, &learner, &cfg, &counters, false).unwrap();
+        let found = find(&dir).unwrap();
+        assert_eq!(found.counters.episodes, 5);
+        assert_eq!(found.config, cfg);
+        assert!(!dir.join("checkpoint.tmp").exists() && !dir.join("checkpoint.old").exists());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}

@@ -1,0 +1,278 @@
+//! `learner serve`: the gRPC server, the training thread and the metrics endpoint of a run.
+//!
+//! [`start`] prepares the run directory (or resumes one), binds the sockets and returns a
+//! [`LearnerHandle`] at once, so a caller can read the bound addresses (port 0 in tests) and
+//! start local workers before awaiting [`LearnerHandle::wait`].
+
+pub mod checkpoint;
+pub mod grpc;
+pub mod run_dir;
+pub mod trainer;
+
+use crate::ServiceError;
+use crate::backend::Backend;
+use crate::state::{Registry, Stats};
+use checkpoint::Counters;
+use grpc::LearnerService;
+use std::future::Future;
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::atomic::Ordering;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+use tokio::sync::{mpsc, oneshot, watch};
+use trainer::{Control, RateLimiter, Trainer, TrainerExit};
+use uavirs_proto::v1::WeightsUpdate;
+use uavirs_proto::v1::learner_server::LearnerServer;
+use uavirs_rl::config::RunConfig;
+
+/// Flags of `learner serve` that the service needs.
+#[derive(Debug, Clone)]
+pub struct LearnerOptions {
+    pub listen: SocketAddr,
+    pub metrics_addr: Option<SocketAddr>,
+    /// The run config; ignored on resume except to check that it matches the checkpoint's.
+    pub config: Option<RunConfig>,
+    pub out: PathBuf,
+    pub resume: Option<PathBuf>,
+    /// Episode budget; default the config's `episodes` (N_E).
+    pub episodes: Option<u64>,
+    /// Batches the ingest queue holds before handlers stop reading their streams.
+    pub ingest_queue: usize,
+    pub max_message_bytes: usize,
+    pub max_batch_rows: usize,
+    /// Put the replay buffer into checkpoints too.
+    pub save_replay: bool,
+    /// After the run ends, how long to keep serving so workers receive the stop signal.
+    pub drain: Duration,
+}
+
+impl Default for LearnerOptions {
+    fn default() -> Self {
+        Self {
+            listen: ([127, 0, 0, 1], 50051).into(),
+            metrics_addr: None,
+            config: None,
+            out: PathBuf::from("runs/serve"),
+            resume: None,
+            episodes: None,
+            ingest_queue: 64,
+            max_message_bytes: 64 << 20,
+            max_batch_rows: 1 << 16,
+            save_replay: false,
+            drain: Duration::from_secs(5),
+        }
+    }
+}
+
+/// A started learner.
+pub struct LearnerHandle {
+    pub addr: SocketAddr,
+    pub metrics_addr: Option<SocketAddr>,
+    pub stats: Arc<Stats>,
+    pub config: RunConfig,
+    done: oneshot::Receiver<Result<TrainerExit, ServiceError>>,
+}
+
+impl LearnerHandle {
+    /// Waits until the run ends (budget reached, or stopped by the shutdown future).
+    pub async fn wait(self) -> Result<TrainerExit, ServiceError> {
+        self.done
+            .await
+            .map_err(|_| ServiceError::Other("the learner task ended without a result".into()))?
+    }
+}
+
+struct Prepared {
+    cfg: RunConfig,
+    counters: Counters,
+    learner: Box<dyn uavirs_rl::api::Learner>,
+}
+
+fn prepare(opts: &LearnerOptions, backend: &dyn Backend) -> Result<Prepared, ServiceError> {
+    let Some(resume) = &opts.resume else {
+        let cfg = opts.config.clone().unwrap_or_default();
+        cfg.validate()?;
+        let learner = backend.learner(&cfg)?;
+        return Ok(Prepared { cfg, counters: Counters::default(), learner });
+    };
+    let found = checkpoint::find(resume)?;
+    if let Some(given) = &opts.config
+        && given.hash() != found.config.hash()
+    {
+        return Err(ServiceError::Config(format!(
+            "--config differs from the checkpoint's config in {} (hash {:016x} vs {:016x})",
+            found.dir.display(),
+            given.hash(),
+            found.config.hash()
+        )));
+    }
+    let mut learner = backend.learner(&found.config)?;
+    learner.load(&found.dir)?;
+    tracing::info!(dir = %found.dir.display(), episodes = found.counters.episodes, updates = learner.updates(), "resumed");
+    Ok(Prepared { cfg: found.config, counters: found.counters, learner })
+}
+
+fn write_config(out: &std::path::Path, cfg: &RunConfig) -> Result<(), ServiceError> {
+    std::fs::create_dir_all(out).map_err(|e| ServiceError::io(out, e))?;
+    let path = out.join("config.toml");
+    std::fs::write(&path, cfg.to_toml_string()).map_err(|e| ServiceError::io(&path, e))
+}
+
+fn seed_stats(stats: &Stats, c: &Counters, budget: u64, replay: usize, updates: u64) {
+    stats.episodes.store(c.episodes, Ordering::Relaxed);
+    stats.episode_budget.store(budget, Ordering::Relaxed);
+    stats.transitions_ingested.store(c.transitions_inserted, Ordering::Relaxed);
+    stats.transitions_duplicate.store(c.transitions_duplicate, Ordering::Relaxed);
+    stats.transitions_stale.store(c.transitions_stale, Ordering::Relaxed);
+    stats.updates.store(updates, Ordering::Relaxed);
+    stats.replay_size.store(replay as u64, Ordering::Relaxed);
+}
+
+/// Prepares the run, binds the sockets and starts serving. `shutdown` (e.g. SIGTERM) makes the
+/// learner checkpoint and stop.
+pub async fn start(
+    opts: LearnerOptions,
+    backend: Arc<dyn Backend>,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+) -> Result<LearnerHandle, ServiceError> {
+    let Prepared { cfg, counters, learner } = prepare(&opts, backend.as_ref())?;
+    let layout = backend.layout(&cfg)?;
+    if learner.layout() != layout {
+        return Err(ServiceError::Config(format!(
+            "learner layout {:?} differs from the rollout layout {layout:?}",
+            learner.layout()
+        )));
+    }
+    let budget = opts.episodes.unwrap_or(cfg.train.episodes);
+    write_config(&opts.out, &cfg)?;
+    let log = run_dir::EpisodeLog::open(&opts.out, counters.episodes)?;
+
+    let stats = Arc::new(Stats::default());
+    seed_stats(&stats, &counters, budget, learner.stored(), learner.updates());
+    let mut registry: Registry = counters.registry.clone();
+    registry.reindex();
+    let registry = Arc::new(Mutex::new(registry));
+    let (weights_tx, weights_rx) = watch::channel(Arc::new(WeightsUpdate {
+        algo: cfg.train.algo.name().to_string(),
+        ..WeightsUpdate::default()
+    }));
+    let (ingest_tx, ingest_rx) = mpsc::channel(opts.ingest_queue.max(1));
+    let (control_tx, control_rx) = mpsc::unbounded_channel();
+
+    let listener = tokio::net::TcpListener::bind(opts.listen)
+        .await
+        .map_err(|e| ServiceError::io(opts.listen.to_string(), e))?;
+    let addr = listener.local_addr().map_err(|e| ServiceError::io("listener", e))?;
+    let metrics_addr = spawn_metrics(opts.metrics_addr, stats.clone()).await?;
+
+    let trainer = Trainer {
+        limiter: RateLimiter::new(cfg.train.replay_ratio),
+        learner,
+        cfg: cfg.clone(),
+        stats: stats.clone(),
+        registry: registry.clone(),
+        weights: weights_tx,
+        out: opts.out.clone(),
+        log,
+        budget,
+        counters,
+        save_replay: opts.save_replay,
+        started: Instant::now(),
+        scratch: Vec::new(),
+    };
+    let service = Arc::new(LearnerService {
+        cfg_toml: cfg.to_toml_string(),
+        cfg_hash: cfg.hash(),
+        cfg: cfg.clone(),
+        layout,
+        stats: stats.clone(),
+        registry,
+        ingest: ingest_tx,
+        weights: weights_rx,
+        max_batch_rows: opts.max_batch_rows,
+    });
+    let rt = tokio::runtime::Handle::current();
+    let (exit_tx, exit_rx) = oneshot::channel();
+    std::thread::Builder::new()
+        .name("uavirs-trainer".into())
+        .spawn(move || {
+            let _ = exit_tx.send(trainer.run(rt, ingest_rx, control_rx));
+        })
+        .map_err(|e| ServiceError::io("trainer thread", e))?;
+
+    let (done_tx, done_rx) = oneshot::channel();
+    tokio::spawn(serve(service, listener, opts, exit_rx, control_tx, shutdown, done_tx));
+    tracing::info!(%addr, ?metrics_addr, algo = %cfg.train.algo, budget, hash = format!("{:016x}", cfg.hash()), "learner serving");
+    Ok(LearnerHandle { addr, metrics_addr, stats, config: cfg, done: done_rx })
+}
+
+async fn spawn_metrics(addr: Option<SocketAddr>, stats: Arc<Stats>) -> Result<Option<SocketAddr>, ServiceError> {
+    let Some(addr) = addr else { return Ok(None) };
+    let l = tokio::net::TcpListener::bind(addr)
+        .await
+        .map_err(|e| ServiceError::io(addr.to_string(), e))?;
+    let bound = l.local_addr().map_err(|e| ServiceError::io("metrics listener", e))?;
+    tokio::spawn(crate::metrics::serve(l, stats));
+    Ok(Some(bound))
+}
+
+/// Serves gRPC until the trainer ends, then drains so workers learn that the run is over.
+async fn serve(
+    service: Arc<LearnerService>,
+    listener: tokio::net::TcpListener,
+    opts: LearnerOptions,
+    trainer_exit: oneshot::Receiver<Result<TrainerExit, ServiceError>>,
+    control: mpsc::UnboundedSender<Control>,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+    done: oneshot::Sender<Result<TrainerExit, ServiceError>>,
+) {
+    let (health_reporter, health) = tonic_health::server::health_reporter();
+    health_reporter.set_serving::<LearnerServer<grpc::Rpc>>().await;
+    let stats = service.stats.clone();
+    let grpc = LearnerServer::new(grpc::Rpc(service))
+        .max_decoding_message_size(opts.max_message_bytes)
+        .max_encoding_message_size(opts.max_message_bytes);
+    let incoming = tonic::transport::server::TcpIncoming::from(listener).with_nodelay(Some(true));
+    let (stop_server_tx, stop_server_rx) = oneshot::channel::<()>();
+    let server = tokio::spawn(
+        tonic::transport::Server::builder()
+            .http2_keepalive_interval(Some(Duration::from_secs(10)))
+            .add_service(health)
+            .add_service(grpc)
+            .serve_with_incoming_shutdown(incoming, async {
+                let _ = stop_server_rx.await;
+            }),
+    );
+    let exit = tokio::select! {
+        r = trainer_exit => r.unwrap_or_else(|_| Err(ServiceError::Other("training thread panicked".into()))),
+        () = shutdown => {
+            tracing::info!("stop requested: checkpointing");
+            let (tx, rx) = oneshot::channel();
+            let _ = control.send(Control::Stop(tx));
+            match rx.await {
+                Ok(Ok(dir)) => tracing::info!(dir = %dir.display(), "final checkpoint written"),
+                Ok(Err(e)) => tracing::error!(error = %e, "final checkpoint failed"),
+                Err(_) => tracing::error!("training thread ended before checkpointing"),
+            }
+            Ok(TrainerExit::Stopped { episodes: Stats::get(&stats.episodes), updates: Stats::get(&stats.updates) })
+        }
+    };
+    if matches!(exit, Ok(TrainerExit::Finished { .. })) {
+        drain(&stats, opts.drain).await;
+    }
+    health_reporter.set_not_serving::<LearnerServer<grpc::Rpc>>().await;
+    let _ = stop_server_tx.send(());
+    // Streams still open (workers that did not hang up) must not hold the exit hostage.
+    let _ = tokio::time::timeout(Duration::from_secs(2), server).await;
+    let _ = done.send(exit);
+}
+
+/// Waits (bounded) until every worker has hung up after seeing the stop flag.
+async fn drain(stats: &Stats, limit: Duration) {
+    let deadline = tokio::time::Instant::now() + limit;
+    while stats.workers_connected.load(Ordering::Relaxed) > 0 && tokio::time::Instant::now() < deadline {
+        // Polling a gauge: no event to await, and the wait is bounded and off the hot path.
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+}

@@ -1,0 +1,321 @@
+//! The training loop: the only owner of the `Learner`, on a dedicated OS thread.
+//!
+//! Candle updates are CPU-bound and must not run on the async runtime. The loop alternates
+//! between taking one batch from the bounded ingest queue and running one update, as the
+//! rate limiter decides; when it stops taking batches the queue fills, the gRPC handlers stop
+//! reading, and HTTP/2 flow control pushes back to the workers (SPEC §8: N_U updates per
+//! inserted transition).
+
+use super::checkpoint::{self, Counters};
+use super::run_dir::{self, EpisodeLog};
+use crate::ServiceError;
+use crate::backend::EpisodeSummary;
+use crate::state::{Admission, SharedRegistry, Stats};
+use crate::wire;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+use std::time::Instant;
+use tokio::sync::{mpsc, oneshot, watch};
+use tonic::Status;
+use uavirs_proto::v1::{Ack, TransitionBatch, WeightsUpdate};
+use uavirs_rl::api::Learner;
+use uavirs_rl::config::RunConfig;
+
+/// One batch waiting for the training thread, with where to send its acknowledgement.
+pub struct IngestItem {
+    pub batch: TransitionBatch,
+    pub ack: mpsc::UnboundedSender<Result<Ack, Status>>,
+}
+
+/// Requests from the async side.
+pub enum Control {
+    /// Checkpoint and stop (SIGTERM / SIGINT).
+    Stop(oneshot::Sender<Result<PathBuf, ServiceError>>),
+}
+
+/// How the loop ended.
+#[derive(Debug, Clone, PartialEq)]
+pub enum TrainerExit {
+    /// The episode budget was reached: final checkpoint and summary written.
+    Finished { episodes: u64, updates: u64 },
+    /// Stopped on request after a checkpoint.
+    Stopped { episodes: u64, updates: u64 },
+}
+
+/// Keeps `updates ≈ replay_ratio × inserted` once the learner is ready.
+///
+/// The reference point is taken when the learner first becomes ready *in this process*, so a
+/// resumed run whose replay starts empty does not burst through the updates it "owes" for
+/// data it no longer holds (sheeprl PR #280).
+#[derive(Debug, Clone)]
+pub struct RateLimiter {
+    ratio: f64,
+    base: Option<(u64, u64)>,
+}
+
+impl RateLimiter {
+    pub fn new(ratio: f64) -> Self {
+        Self { ratio, base: None }
+    }
+    /// Whether the next step should be an update rather than an insert.
+    pub fn should_update(&mut self, ready: bool, on_policy: bool, inserted: u64, updates: u64) -> bool {
+        if !ready {
+            return false;
+        }
+        if on_policy {
+            return true;
+        }
+        let (i0, u0) = *self.base.get_or_insert((inserted, updates));
+        // +1: the first update is due with the data that made the learner ready.
+        let allowed = self.ratio * (inserted - i0 + 1) as f64;
+        ((updates - u0) as f64) < allowed.floor()
+    }
+}
+
+/// Everything the training thread owns.
+pub struct Trainer {
+    pub learner: Box<dyn Learner>,
+    pub cfg: RunConfig,
+    pub stats: Arc<Stats>,
+    pub registry: Arc<SharedRegistry>,
+    pub weights: watch::Sender<Arc<WeightsUpdate>>,
+    pub out: PathBuf,
+    pub log: EpisodeLog,
+    pub budget: u64,
+    pub counters: Counters,
+    pub limiter: RateLimiter,
+    pub save_replay: bool,
+    pub started: Instant,
+    pub scratch: Vec<f32>,
+}
+
+enum Next {
+    Batch(Option<IngestItem>),
+    Control(Option<Control>),
+}
+
+impl Trainer {
+    /// Runs until the budget is reached or a stop is requested.
+    pub fn run(
+        mut self,
+        rt: tokio::runtime::Handle,
+        mut ingest: mpsc::Receiver<IngestItem>,
+        mut control: mpsc::UnboundedReceiver<Control>,
+    ) -> Result<TrainerExit, ServiceError> {
+        self.publish()?;
+        loop {
+            if self.counters.episodes >= self.budget {
+                return self.finish();
+            }
+            if let Ok(c) = control.try_recv() {
+                return self.stop(c);
+            }
+            let (ready, on_policy) = (self.learner.ready(), self.learner.on_policy());
+            let due = self.limiter.should_update(
+                ready,
+                on_policy,
+                self.counters.transitions_inserted,
+                self.learner.updates(),
+            );
+            if due && self.update_once()? {
+                continue;
+            }
+            let next = rt.block_on(async {
+                tokio::select! {
+                    biased;
+                    c = control.recv() => Next::Control(c),
+                    b = ingest.recv() => Next::Batch(b),
+                }
+            });
+            match next {
+                Next::Batch(Some(item)) => self.apply(item)?,
+                Next::Control(Some(c)) => return self.stop(c),
+                // Every sender is gone: the server is shutting down without a request.
+                Next::Batch(None) | Next::Control(None) => return self.stop_quietly(),
+            }
+        }
+    }
+
+    fn update_once(&mut self) -> Result<bool, ServiceError> {
+        if self.learner.update()?.is_none() {
+            return Ok(false);
+        }
+        let updates = self.learner.updates();
+        self.stats.updates.store(updates, Ordering::Relaxed);
+        self.stats.replay_size.store(self.learner.stored() as u64, Ordering::Relaxed);
+        if updates % self.cfg.train.publish_every == 0 || self.learner.on_policy() {
+            // On-policy data must come from the newest actor: publish after every update.
+            self.publish()?;
+        }
+        Ok(true)
+    }
+
+    fn publish(&mut self) -> Result<(), ServiceError> {
+        let w = self.learner.export_policy()?;
+        if w.version < self.weights.borrow().version {
+            return Ok(());
+        }
+        self.counters.policy_version = w.version;
+        self.stats.policy_version.store(w.version, Ordering::Relaxed);
+        self.weights.send_replace(Arc::new(WeightsUpdate {
+            version: w.version,
+            algo: w.algo,
+            weights: w.bytes.into(),
+            shutdown: false,
+        }));
+        Ok(())
+    }
+
+    /// De-duplicates, inserts and acknowledges one batch; counts its episodes.
+    fn apply(&mut self, item: IngestItem) -> Result<(), ServiceError> {
+        let b = &item.batch;
+        let (admission, gap) = self
+            .registry
+            .lock()
+            .map_err(|_| ServiceError::Other("registry lock poisoned".into()))?
+            .admit(b.worker_id, b.run_id, b.sequence);
+        if gap {
+            self.stats.sequence_gaps.fetch_add(1, Ordering::Relaxed);
+            tracing::warn!(worker = b.worker_id, sequence = b.sequence, "sequence gap: earlier batches were lost");
+        }
+        let mut ack = Ack {
+            sequence: b.sequence,
+            ..Ack::default()
+        };
+        match admission {
+            Admission::Apply => ack.inserted = self.insert(&item.batch)? as u32,
+            Admission::Duplicate => {
+                ack.duplicate = true;
+                self.counters.transitions_duplicate += u64::from(b.rows);
+                self.stats.transitions_duplicate.fetch_add(u64::from(b.rows), Ordering::Relaxed);
+            }
+            Admission::Superseded | Admission::UnknownWorker => {}
+        }
+        ack.episodes_done = self.counters.episodes;
+        ack.policy_version = self.counters.policy_version;
+        ack.shutdown = self.counters.episodes >= self.budget;
+        // The worker may have gone; its batch is applied regardless.
+        let _ = item.ack.send(Ok(ack));
+        Ok(())
+    }
+
+    fn insert(&mut self, b: &TransitionBatch) -> Result<usize, ServiceError> {
+        wire::decode_f32(&b.payload, &mut self.scratch);
+        let kept = self.learner.insert(&self.scratch, b.policy_version)?;
+        let stale = (b.rows as usize).saturating_sub(kept) as u64;
+        self.counters.transitions_inserted += kept as u64;
+        self.counters.transitions_stale += stale;
+        self.stats.transitions_ingested.fetch_add(kept as u64, Ordering::Relaxed);
+        self.stats.transitions_stale.fetch_add(stale, Ordering::Relaxed);
+        self.stats.replay_size.store(self.learner.stored() as u64, Ordering::Relaxed);
+        for e in &b.episodes {
+            self.episode(&EpisodeSummary::from(e))?;
+        }
+        Ok(kept)
+    }
+
+    fn episode(&mut self, m: &EpisodeSummary) -> Result<(), ServiceError> {
+        if self.counters.episodes >= self.budget {
+            return Ok(());
+        }
+        let n = self.counters.episodes;
+        let wall = self.wall_s();
+        self.log.append(n, self.cfg.train.algo.name(), m, self.learner.updates(), wall)?;
+        self.counters.episodes += 1;
+        let s = &self.stats;
+        s.episodes.store(self.counters.episodes, Ordering::Relaxed);
+        s.last_secrecy_rate.set(m.secrecy_rate);
+        s.last_max_sll_db.set(m.max_sll_db);
+        s.last_energy_j.set(m.energy_j);
+        s.last_mean_reward.set(m.mean_reward);
+        let every = self.cfg.train.checkpoint_every;
+        if every > 0 && self.counters.episodes % every == 0 && self.counters.episodes < self.budget {
+            self.checkpoint()?;
+        }
+        Ok(())
+    }
+
+    fn wall_s(&self) -> f64 {
+        self.counters.wall_s + self.started.elapsed().as_secs_f64()
+    }
+
+    /// Writes the checkpoint with the counters as of now.
+    pub fn checkpoint(&mut self) -> Result<PathBuf, ServiceError> {
+        let mut c = self.counters.clone();
+        c.updates = self.learner.updates();
+        c.wall_s = self.wall_s();
+        c.config_hash = self.cfg.hash();
+        c.registry = self
+            .registry
+            .lock()
+            .map_err(|_| ServiceError::Other("registry lock poisoned".into()))?
+            .clone();
+        let dir = checkpoint::write(&self.out, self.learner.as_ref(), &self.cfg, &c, self.save_replay)?;
+        tracing::info!(episodes = c.episodes, updates = c.updates, dir = %dir.display(), "checkpoint written");
+        Ok(dir)
+    }
+
+    fn finish(mut self) -> Result<TrainerExit, ServiceError> {
+        self.checkpoint()?;
+        let updates = self.learner.updates();
+        run_dir::write_summary(&self.out, self.cfg.train.algo.name(), self.counters.episodes, updates, self.wall_s())?;
+        self.tell_workers_to_stop();
+        tracing::info!(episodes = self.counters.episodes, updates, "episode budget reached");
+        Ok(TrainerExit::Finished {
+            episodes: self.counters.episodes,
+            updates,
+        })
+    }
+
+    fn tell_workers_to_stop(&self) {
+        self.stats.done.store(true, Ordering::Relaxed);
+        let last = self.weights.borrow().clone();
+        self.weights.send_replace(Arc::new(WeightsUpdate {
+            shutdown: true,
+            ..(*last).clone()
+        }));
+    }
+
+    fn stop(mut self, c: Control) -> Result<TrainerExit, ServiceError> {
+        let Control::Stop(reply) = c;
+        let result = self.checkpoint();
+        let failed = result.as_ref().err().map(ToString::to_string);
+        let _ = reply.send(result);
+        if let Some(e) = failed {
+            return Err(ServiceError::Checkpoint(e));
+        }
+        Ok(TrainerExit::Stopped {
+            episodes: self.counters.episodes,
+            updates: self.learner.updates(),
+        })
+    }
+
+    fn stop_quietly(mut self) -> Result<TrainerExit, ServiceError> {
+        self.checkpoint()?;
+        Ok(TrainerExit::Stopped {
+            episodes: self.counters.episodes,
+            updates: self.learner.updates(),
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn limiter_keeps_the_ratio_from_the_ready_point() {
+        let mut l = RateLimiter::new(0.5);
+        assert!(!l.should_update(false, false, 100, 0));
+        // Ready at 100 inserted: one update (floor(0.5 * 1) = 0 -> none until 2 more inserted).
+        assert!(!l.should_update(true, false, 100, 0));
+        assert!(l.should_update(true, false, 101, 0));
+        assert!(!l.should_update(true, false, 101, 1));
+        assert!(l.should_update(true, false, 103, 1));
+        let mut one = RateLimiter::new(1.0);
+        assert!(one.should_update(true, false, 10, 5));
+        assert!(!one.should_update(true, false, 10, 6));
+        assert!(one.should_update(true, true, 10, 60), "on-policy: update whenever ready");
+    }
+}

@@ -1,0 +1,185 @@
+//! State shared between the gRPC handlers, the training thread and the metrics endpoint.
+//!
+//! Counters are atomics (read without locks by `/metrics` and `Status`); the worker registry
+//! sits behind a mutex because registration and de-duplication must agree on it.
+
+use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
+
+/// A gauge holding an `f64` as bits.
+#[derive(Debug, Default)]
+pub struct GaugeF64(AtomicU64);
+
+impl GaugeF64 {
+    pub fn set(&self, v: f64) {
+        self.0.store(v.to_bits(), Ordering::Relaxed);
+    }
+    pub fn get(&self) -> f64 {
+        f64::from_bits(self.0.load(Ordering::Relaxed))
+    }
+}
+
+/// Live counters of a learner run.
+#[derive(Debug, Default)]
+pub struct Stats {
+    pub policy_version: AtomicU64,
+    pub replay_size: AtomicU64,
+    pub transitions_ingested: AtomicU64,
+    pub transitions_duplicate: AtomicU64,
+    pub transitions_stale: AtomicU64,
+    pub batches_rejected: AtomicU64,
+    pub sequence_gaps: AtomicU64,
+    pub updates: AtomicU64,
+    pub episodes: AtomicU64,
+    pub episode_budget: AtomicU64,
+    pub workers_connected: AtomicU32,
+    pub ingest_queue_full: AtomicU64,
+    pub last_secrecy_rate: GaugeF64,
+    pub last_max_sll_db: GaugeF64,
+    pub last_energy_j: GaugeF64,
+    pub last_mean_reward: GaugeF64,
+    pub done: AtomicBool,
+}
+
+impl Stats {
+    pub fn get(c: &AtomicU64) -> u64 {
+        c.load(Ordering::Relaxed)
+    }
+}
+
+/// What the learner remembers about one worker name.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct WorkerEntry {
+    pub id: u32,
+    pub name: String,
+    pub first_copy: u64,
+    pub envs: u32,
+    /// Registrations by a new process under this name (seeds a fresh env stream each time).
+    pub incarnation: u64,
+    /// Run id of the process that registered last; batches of older processes are dropped.
+    pub run_id: u64,
+    /// Highest contiguous sequence applied + 1.
+    pub next_sequence: u64,
+}
+
+/// Workers by id, with the allocation of global env copy indices.
+#[derive(Debug, Default, Serialize, Deserialize, Clone, PartialEq)]
+pub struct Registry {
+    pub workers: Vec<WorkerEntry>,
+    pub next_copy: u64,
+    #[serde(skip)]
+    by_name: HashMap<String, u32>,
+}
+
+/// The outcome of applying a batch's (worker, run, sequence) to the registry.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Admission {
+    Apply,
+    Duplicate,
+    /// From a worker process that has since been replaced by a new one of the same name.
+    Superseded,
+    UnknownWorker,
+}
+
+impl Registry {
+    /// Rebuilds the name index after deserialisation.
+    pub fn reindex(&mut self) {
+        self.by_name = self
+            .workers
+            .iter()
+            .map(|w| (w.name.clone(), w.id))
+            .collect();
+    }
+
+    /// Registers (or re-registers) `name`; returns its entry.
+    pub fn register(&mut self, name: &str, envs: u32, run_id: u64) -> WorkerEntry {
+        if let Some(&id) = self.by_name.get(name) {
+            let next_copy = &mut self.next_copy;
+            let w = &mut self.workers[id as usize];
+            if w.run_id != run_id {
+                w.incarnation += 1;
+                w.run_id = run_id;
+            }
+            if envs > w.envs {
+                // More copies than reserved: move to a fresh range so no two copies share an index.
+                w.first_copy = *next_copy;
+                w.envs = envs;
+                *next_copy += u64::from(envs);
+            }
+            return w.clone();
+        }
+        let id = self.workers.len() as u32;
+        let entry = WorkerEntry {
+            id,
+            name: name.to_string(),
+            first_copy: self.next_copy,
+            envs,
+            incarnation: 0,
+            run_id,
+            next_sequence: 0,
+        };
+        self.next_copy += u64::from(envs);
+        self.by_name.insert(name.to_string(), id);
+        self.workers.push(entry.clone());
+        entry
+    }
+
+    pub fn get(&self, id: u32) -> Option<&WorkerEntry> {
+        self.workers.get(id as usize)
+    }
+
+    /// Decides whether a batch is new, and if so records it as applied. A sequence above the
+    /// expected one (a gap) is applied too: the missing batches can no longer arrive on an
+    /// ordered stream, and waiting for them would stall the worker forever.
+    pub fn admit(&mut self, id: u32, run_id: u64, sequence: u64) -> (Admission, bool) {
+        let Some(w) = self.workers.get_mut(id as usize) else {
+            return (Admission::UnknownWorker, false);
+        };
+        if w.run_id != run_id {
+            return (Admission::Superseded, false);
+        }
+        if sequence < w.next_sequence {
+            return (Admission::Duplicate, false);
+        }
+        let gap = sequence > w.next_sequence;
+        w.next_sequence = sequence + 1;
+        (Admission::Apply, gap)
+    }
+}
+
+/// Thread-safe registry.
+pub type SharedRegistry = Mutex<Registry>;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_keep_their_id_and_sequence() {
+        let mut r = Registry::default();
+        let a = r.register("a", 4, 1);
+        let b = r.register("b", 2, 2);
+        assert_eq!((a.id, a.first_copy, b.id, b.first_copy), (0, 0, 1, 4));
+        assert_eq!(r.admit(0, 1, 0), (Admission::Apply, false));
+        assert_eq!(r.admit(0, 1, 0), (Admission::Duplicate, false));
+        let again = r.register("a", 4, 1);
+        assert_eq!((again.id, again.next_sequence, again.incarnation), (0, 1, 0));
+        let restarted = r.register("a", 4, 9);
+        assert_eq!(restarted.incarnation, 1);
+        assert_eq!(r.admit(0, 1, 1).0, Admission::Superseded);
+        assert_eq!(r.admit(0, 9, 3), (Admission::Apply, true));
+        assert_eq!(r.admit(7, 9, 0).0, Admission::UnknownWorker);
+    }
+
+    #[test]
+    fn survives_serialisation() {
+        let mut r = Registry::default();
+        r.register("w", 3, 5);
+        let mut back: Registry = serde_json::from_str(&serde_json::to_string(&r).unwrap()).unwrap();
+        back.reindex();
+        assert_eq!(back.register("w", 3, 5).id, 0);
+        assert_eq!(back.next_copy, 3);
+    }
+}

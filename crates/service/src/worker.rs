@@ -1,0 +1,536 @@
+//! `worker --learner-addr`: K environment copies stepping on the latest weights, streaming
+//! acknowledged batches to the learner.
+//!
+//! Three parts, so stepping never waits on the network:
+//! * the stepping thread (CPU-bound env + actor inference) fills a bounded outbox and swaps in
+//!   new weights between batches;
+//! * the weights task receives publications on a latest-wins `watch`;
+//! * the network loop moves batches from the outbox to the ingest stream, keeps those not yet
+//!   acknowledged, and on a broken connection re-registers with capped exponential backoff and
+//!   jitter and re-sends them (the learner drops the ones it already applied).
+
+use crate::ServiceError;
+use crate::backend::{Backend, RolloutEnv, RolloutStep};
+use crate::wire;
+use rand::Rng;
+use std::collections::VecDeque;
+use std::future::Future;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::time::Duration;
+use tokio::sync::{mpsc, watch};
+use tokio_stream::wrappers::ReceiverStream;
+use tonic::Code;
+use tonic::transport::{Channel, Endpoint};
+use uavirs_proto::PROTOCOL_VERSION;
+use uavirs_proto::bytes::Bytes;
+use uavirs_proto::v1::learner_client::LearnerClient;
+use uavirs_proto::v1::{EpisodeReport, RegisterReply, RegisterRequest, TransitionBatch, WeightsRequest, WeightsUpdate};
+use uavirs_rl::api::{ActMode, Policy, PolicyWeights, TransitionLayout};
+use uavirs_rl::config::RunConfig;
+
+/// Flags of `worker`.
+#[derive(Debug, Clone)]
+pub struct WorkerOptions {
+    pub learner_addr: String,
+    /// K: environment copies.
+    pub envs: usize,
+    /// Stable name; a restarted worker with the same name keeps its id and sequence numbers.
+    pub name: Option<String>,
+    /// If given, the learner refuses this worker unless its run config hashes the same.
+    pub config: Option<RunConfig>,
+    /// Slots per batch (each slot is K rows).
+    pub batch_slots: usize,
+    /// Batches sent but not yet acknowledged, at most.
+    pub max_in_flight: usize,
+    /// Batches waiting in the outbox before the stepping thread blocks.
+    pub outbox: usize,
+    pub backoff_initial: Duration,
+    pub backoff_max: Duration,
+    /// On SIGTERM, how long to keep trying to deliver what is queued.
+    pub flush_timeout: Duration,
+    pub max_message_bytes: usize,
+    /// The protocol version announced (only tests change it).
+    pub protocol_version: u32,
+}
+
+impl Default for WorkerOptions {
+    fn default() -> Self {
+        Self {
+            learner_addr: "http://127.0.0.1:50051".into(),
+            envs: 4,
+            name: None,
+            config: None,
+            batch_slots: 4,
+            max_in_flight: 16,
+            outbox: 16,
+            backoff_initial: Duration::from_millis(100),
+            backoff_max: Duration::from_secs(2),
+            flush_timeout: Duration::from_secs(5),
+            max_message_bytes: 64 << 20,
+            protocol_version: PROTOCOL_VERSION,
+        }
+    }
+}
+
+/// Why a worker stopped.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum WorkerExit {
+    /// The learner said the run is over.
+    RunOver,
+    /// Stopped by the shutdown future; `unflushed` batches could not be delivered in time.
+    Stopped { unflushed: usize },
+}
+
+/// A batch made by the stepping thread, not yet numbered.
+struct Outgoing {
+    policy_version: u64,
+    rows: u32,
+    payload: Bytes,
+    episodes: Vec<EpisodeReport>,
+}
+
+/// Runs a worker until the learner ends the run or `shutdown` resolves.
+pub async fn run(
+    opts: WorkerOptions,
+    backend: Arc<dyn Backend>,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+) -> Result<WorkerExit, ServiceError> {
+    let (stop_tx, mut stop_rx) = watch::channel(false);
+    tokio::spawn(async move {
+        shutdown.await;
+        let _ = stop_tx.send(true);
+    });
+    let run_id: u64 = rand::rng().random();
+    let name = opts
+        .name
+        .clone()
+        .unwrap_or_else(|| format!("worker-{}-{:08x}", std::process::id(), run_id as u32));
+    let mut net = Network::new(&opts, name, run_id);
+    let Some((client, reply)) = net.register(&mut stop_rx).await? else {
+        return Ok(WorkerExit::Stopped { unflushed: 0 });
+    };
+    let cfg = RunConfig::from_toml_str(&reply.config_toml)?;
+    let layout = backend.layout(&cfg)?;
+    check_layout(&reply, layout)?;
+    let env = backend.env(&cfg, reply.seed, reply.first_copy, opts.envs)?;
+    let policy = backend.policy(&cfg)?;
+    tracing::info!(worker = reply.worker_id, first_copy = reply.first_copy, seed = reply.seed, envs = opts.envs, algo = %reply.algo, "registered");
+
+    let (outbox_tx, outbox_rx) = mpsc::channel(opts.outbox.max(1));
+    let (weights_tx, weights_rx) = watch::channel(None);
+    let shared = Arc::new(Progress {
+        episodes: AtomicU64::new(reply.episodes_done),
+        budget: reply.episode_budget.max(1),
+        stop: AtomicBool::new(false),
+    });
+    let stepper = Stepper::new(env, policy, layout, opts.batch_slots, weights_rx, shared.clone(), outbox_tx, cfg.train.seed ^ run_id);
+    let stepping = std::thread::Builder::new()
+        .name("uavirs-stepper".into())
+        .spawn(move || stepper.run())
+        .map_err(|e| ServiceError::io("stepping thread", e))?;
+    let exit = net.stream(client, reply, outbox_rx, weights_tx, shared.clone(), stop_rx).await;
+    shared.stop.store(true, Ordering::Relaxed);
+    let stepped = tokio::task::spawn_blocking(move || stepping.join())
+        .await
+        .map_err(|e| ServiceError::Other(e.to_string()))?
+        .map_err(|_| ServiceError::Other("stepping thread panicked".into()))?;
+    let exit = exit?;
+    // A stepping failure matters only if the run was not over anyway.
+    if exit != WorkerExit::RunOver {
+        stepped?;
+    }
+    Ok(exit)
+}
+
+fn check_layout(reply: &RegisterReply, layout: TransitionLayout) -> Result<(), ServiceError> {
+    let theirs = (reply.state_dim as usize, reply.agents as usize, reply.action_dim as usize);
+    if theirs != (layout.state_dim, layout.agents, layout.action_dim) {
+        return Err(ServiceError::Refused(format!(
+            "learner's transition layout {theirs:?} differs from this worker's {layout:?}"
+        )));
+    }
+    Ok(())
+}
+
+/// Shared between the network loop and the stepping thread.
+struct Progress {
+    /// Episodes the learner has counted (for the training progress ζ = n / N_E).
+    episodes: AtomicU64,
+    budget: u64,
+    stop: AtomicBool,
+}
+
+/// The stepping thread's state; buffers are allocated once.
+struct Stepper {
+    env: Box<dyn RolloutEnv>,
+    policy: Box<dyn Policy>,
+    layout: TransitionLayout,
+    batch_slots: usize,
+    weights: watch::Receiver<Option<Arc<WeightsUpdate>>>,
+    shared: Arc<Progress>,
+    outbox: mpsc::Sender<Outgoing>,
+    rng: rand::rngs::StdRng,
+    obs: Vec<f32>,
+    actions: Vec<f32>,
+    logp: Vec<f32>,
+    step: RolloutStep,
+}
+
+impl Stepper {
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        env: Box<dyn RolloutEnv>,
+        policy: Box<dyn Policy>,
+        layout: TransitionLayout,
+        batch_slots: usize,
+        weights: watch::Receiver<Option<Arc<WeightsUpdate>>>,
+        shared: Arc<Progress>,
+        outbox: mpsc::Sender<Outgoing>,
+        seed: u64,
+    ) -> Self {
+        let k = env.copies();
+        Self {
+            obs: vec![0.0; k * layout.state_dim],
+            actions: vec![0.0; k * layout.agents * layout.action_dim],
+            logp: vec![0.0; k * layout.agents],
+            step: RolloutStep::new(layout, k),
+            env,
+            policy,
+            layout,
+            batch_slots: batch_slots.max(1),
+            weights,
+            shared,
+            outbox,
+            rng: rand::SeedableRng::seed_from_u64(seed),
+        }
+    }
+
+    fn run(mut self) -> Result<(), ServiceError> {
+        while !self.shared.stop.load(Ordering::Relaxed) {
+            self.swap_weights();
+            let k = self.env.copies();
+            let mut payload = Vec::with_capacity(self.batch_slots * k * self.layout.width() * 4);
+            let mut episodes = Vec::new();
+            for _ in 0..self.batch_slots {
+                self.step_slot(&mut payload, &mut episodes)?;
+            }
+            let batch = Outgoing {
+                policy_version: self.policy.version(),
+                rows: (self.batch_slots * k) as u32,
+                payload: payload.into(),
+                episodes,
+            };
+            // Blocks while the outbox is full: backpressure from the learner reaches the env.
+            if self.outbox.blocking_send(batch).is_err() {
+                break;
+            }
+        }
+        Ok(())
+    }
+
+    /// Loads the newest weights, between batches only, so a batch has one policy version.
+    fn swap_weights(&mut self) {
+        if !self.weights.has_changed().unwrap_or(false) {
+            return;
+        }
+        let Some(w) = self.weights.borrow_and_update().clone() else { return };
+        if w.version <= self.policy.version() {
+            return;
+        }
+        let weights = PolicyWeights {
+            version: w.version,
+            algo: w.algo.clone(),
+            bytes: w.weights.to_vec(),
+        };
+        match self.policy.load(&weights) {
+            Ok(()) => tracing::info!(version = w.version, "applied weights"),
+            Err(e) => tracing::error!(version = w.version, error = %e, "weights rejected"),
+        }
+    }
+
+    /// One slot of all K copies, appended as K rows in copy order.
+    fn step_slot(&mut self, payload: &mut Vec<u8>, episodes: &mut Vec<EpisodeReport>) -> Result<(), ServiceError> {
+        let l = self.layout;
+        let k = self.env.copies();
+        let done = self.shared.episodes.load(Ordering::Relaxed) as f32;
+        let progress = (done / self.shared.budget as f32).clamp(0.0, 1.0);
+        self.env.observe(&mut self.obs);
+        if self.policy.version() == 0 {
+            // Version 0 is the untrained policy: uniform random actions (the warm-up).
+            self.actions.iter_mut().for_each(|a| *a = self.rng.random_range(-1.0..=1.0));
+            self.logp.fill(-(l.action_dim as f32) * std::f32::consts::LN_2);
+        } else {
+            self.policy
+                .act(&self.obs, k, ActMode::Explore { progress }, &mut self.actions, &mut self.logp)?;
+        }
+        self.env.step(&self.actions, &mut self.step)?;
+        let (sd, na) = (l.state_dim, l.agents * l.action_dim);
+        for c in 0..k {
+            wire::encode_f32(&self.obs[c * sd..(c + 1) * sd], payload);
+            wire::encode_f32(&self.actions[c * na..(c + 1) * na], payload);
+            wire::encode_f32(&self.step.rewards[c * l.agents..(c + 1) * l.agents], payload);
+            wire::encode_f32(&self.step.next_obs[c * sd..(c + 1) * sd], payload);
+            wire::encode_f32(&self.logp[c * l.agents..(c + 1) * l.agents], payload);
+            let end = if self.step.episode_end[c] { 1.0 } else { 0.0 };
+            wire::encode_f32(&[end, progress], payload);
+        }
+        episodes.extend(self.step.finished.iter().map(EpisodeReport::from));
+        Ok(())
+    }
+}
+
+/// How one ingest session ended.
+enum SessionEnd {
+    RunOver,
+    Stopped { unflushed: usize },
+    Broken(String),
+}
+
+/// The network side: registration, the outbox of unacknowledged batches, reconnects.
+struct Network {
+    opts: WorkerOptions,
+    name: String,
+    run_id: u64,
+    unacked: VecDeque<TransitionBatch>,
+    next_seq: u64,
+    worker_id: u32,
+    have_version: u64,
+}
+
+impl Network {
+    fn new(opts: &WorkerOptions, name: String, run_id: u64) -> Self {
+        Self {
+            opts: opts.clone(),
+            name,
+            run_id,
+            unacked: VecDeque::new(),
+            next_seq: 0,
+            worker_id: 0,
+            have_version: 0,
+        }
+    }
+
+    async fn connect(&self) -> Result<LearnerClient<Channel>, ServiceError> {
+        let addr = if self.opts.learner_addr.contains("://") {
+            self.opts.learner_addr.clone()
+        } else {
+            format!("http://{}", self.opts.learner_addr)
+        };
+        let channel = Endpoint::from_shared(addr)
+            .map_err(|e| ServiceError::Config(format!("--learner-addr: {e}")))?
+            .connect_timeout(Duration::from_secs(2))
+            .tcp_nodelay(true)
+            .http2_keep_alive_interval(Duration::from_secs(10))
+            .keep_alive_timeout(Duration::from_secs(20))
+            .connect()
+            .await?;
+        Ok(LearnerClient::new(channel)
+            .max_decoding_message_size(self.opts.max_message_bytes)
+            .max_encoding_message_size(self.opts.max_message_bytes))
+    }
+
+    async fn try_register(&self) -> Result<(LearnerClient<Channel>, RegisterReply), ServiceError> {
+        let mut client = self.connect().await?;
+        let reply = client
+            .register(RegisterRequest {
+                protocol_version: self.opts.protocol_version,
+                name: self.name.clone(),
+                envs: self.opts.envs as u32,
+                config_hash: self.opts.config.as_ref().map(RunConfig::hash),
+                run_id: self.run_id,
+            })
+            .await
+            .map_err(|s| match s.code() {
+                Code::FailedPrecondition | Code::InvalidArgument => ServiceError::Refused(s.message().to_string()),
+                _ => ServiceError::Rpc(s),
+            })?
+            .into_inner();
+        Ok((client, reply))
+    }
+
+    /// Registers, retrying with capped exponential backoff and jitter until it succeeds, is
+    /// refused, or `stop` fires (`None`).
+    async fn register(
+        &mut self,
+        stop: &mut watch::Receiver<bool>,
+    ) -> Result<Option<(LearnerClient<Channel>, RegisterReply)>, ServiceError> {
+        let mut delay = self.opts.backoff_initial;
+        loop {
+            match self.try_register().await {
+                Ok((client, reply)) => {
+                    self.adopt(&reply);
+                    return Ok(Some((client, reply)));
+                }
+                Err(e @ (ServiceError::Refused(_) | ServiceError::Config(_))) => return Err(e),
+                Err(e) => tracing::warn!(error = %e, retry_in_ms = delay.as_millis() as u64, "learner unreachable"),
+            }
+            let jittered = delay.mul_f64(rand::rng().random_range(0.5..=1.0));
+            tokio::select! {
+                () = tokio::time::sleep(jittered) => {}
+                _ = stop.wait_for(|s| *s) => return Ok(None),
+            }
+            delay = (delay * 2).min(self.opts.backoff_max);
+        }
+    }
+
+    /// Takes the learner's view of this worker: drops batches it already applied and numbers
+    /// the rest from the sequence it expects (which, after the learner restarted from an
+    /// older checkpoint, may be lower than ours).
+    fn adopt(&mut self, reply: &RegisterReply) {
+        self.worker_id = reply.worker_id;
+        self.unacked.retain(|b| b.sequence >= reply.next_sequence);
+        let mut seq = reply.next_sequence;
+        for b in &mut self.unacked {
+            b.sequence = seq;
+            b.worker_id = reply.worker_id;
+            seq += 1;
+        }
+        self.next_seq = seq;
+        self.have_version = self.have_version.min(reply.policy_version);
+    }
+
+    /// Streams until the run is over or `stop` fires, reconnecting as needed.
+    async fn stream(
+        &mut self,
+        mut client: LearnerClient<Channel>,
+        mut reply: RegisterReply,
+        mut outbox: mpsc::Receiver<Outgoing>,
+        weights: watch::Sender<Option<Arc<WeightsUpdate>>>,
+        shared: Arc<Progress>,
+        mut stop: watch::Receiver<bool>,
+    ) -> Result<WorkerExit, ServiceError> {
+        let (run_over_tx, run_over_rx) = watch::channel(false);
+        loop {
+            shared.episodes.store(reply.episodes_done, Ordering::Relaxed);
+            let weights_task = tokio::spawn(follow_weights(
+                client.clone(),
+                WeightsRequest { worker_id: self.worker_id, have_version: self.have_version },
+                weights.clone(),
+                run_over_tx.clone(),
+            ));
+            let end = self
+                .session(&mut client, &mut outbox, &shared, &mut stop, run_over_rx.clone())
+                .await;
+            weights_task.abort();
+            self.have_version = weights.borrow().as_ref().map_or(0, |w| w.version);
+            match end {
+                SessionEnd::RunOver => return Ok(WorkerExit::RunOver),
+                SessionEnd::Stopped { unflushed } => return Ok(WorkerExit::Stopped { unflushed }),
+                SessionEnd::Broken(why) => {
+                    tracing::warn!(reason = %why, unacked = self.unacked.len(), "connection lost; reconnecting")
+                }
+            }
+            if *stop.borrow() {
+                // Stopping and the learner is gone: the flush cannot complete.
+                shared.stop.store(true, Ordering::Relaxed);
+                return Ok(WorkerExit::Stopped { unflushed: self.unacked.len() + outbox.len() });
+            }
+            match self.register(&mut stop).await? {
+                Some((c, r)) => (client, reply) = (c, r),
+                None => return Ok(WorkerExit::Stopped { unflushed: self.unacked.len() + outbox.len() }),
+            }
+        }
+    }
+
+    fn number(&mut self, o: Outgoing) -> TransitionBatch {
+        let b = TransitionBatch {
+            worker_id: self.worker_id,
+            run_id: self.run_id,
+            sequence: self.next_seq,
+            policy_version: o.policy_version,
+            rows: o.rows,
+            payload: o.payload,
+            episodes: o.episodes,
+        };
+        self.next_seq += 1;
+        b
+    }
+
+    /// One ingest stream: re-send the unacknowledged batches, then new ones, within the
+    /// in-flight window.
+    async fn session(
+        &mut self,
+        client: &mut LearnerClient<Channel>,
+        outbox: &mut mpsc::Receiver<Outgoing>,
+        shared: &Progress,
+        stop: &mut watch::Receiver<bool>,
+        mut run_over: watch::Receiver<bool>,
+    ) -> SessionEnd {
+        let window = self.opts.max_in_flight.max(1);
+        let (tx, rx) = mpsc::channel(window + self.unacked.len());
+        for b in &self.unacked {
+            let _ = tx.try_send(b.clone());
+        }
+        let mut acks = match client.ingest(ReceiverStream::new(rx)).await {
+            Ok(r) => r.into_inner(),
+            Err(s) => return SessionEnd::Broken(s.to_string()),
+        };
+        let mut stopping = *stop.borrow();
+        let mut outbox_closed = false;
+        let flush_deadline = tokio::time::sleep(self.opts.flush_timeout);
+        tokio::pin!(flush_deadline);
+        if stopping {
+            shared.stop.store(true, Ordering::Relaxed);
+        }
+        loop {
+            if stopping && outbox_closed && self.unacked.is_empty() {
+                return SessionEnd::Stopped { unflushed: 0 };
+            }
+            let room = self.unacked.len() < window;
+            tokio::select! {
+                ack = acks.message() => match ack {
+                    Ok(Some(a)) => {
+                        while self.unacked.front().is_some_and(|b| b.sequence <= a.sequence) {
+                            self.unacked.pop_front();
+                        }
+                        shared.episodes.store(a.episodes_done, Ordering::Relaxed);
+                        if a.shutdown {
+                            return SessionEnd::RunOver;
+                        }
+                    }
+                    Ok(None) => return SessionEnd::Broken("ingest stream closed".into()),
+                    Err(s) => return SessionEnd::Broken(s.to_string()),
+                },
+                o = outbox.recv(), if room && !outbox_closed => match o {
+                    Some(o) => {
+                        let b = self.number(o);
+                        self.unacked.push_back(b.clone());
+                        if tx.send(b).await.is_err() {
+                            return SessionEnd::Broken("request stream closed".into());
+                        }
+                    }
+                    None => outbox_closed = true,
+                },
+                _ = stop.wait_for(|s| *s), if !stopping => {
+                    tracing::info!(queued = self.unacked.len() + outbox.len(), "stopping: flushing");
+                    stopping = true;
+                    shared.stop.store(true, Ordering::Relaxed);
+                    flush_deadline.as_mut().reset(tokio::time::Instant::now() + self.opts.flush_timeout);
+                },
+                () = &mut flush_deadline, if stopping => {
+                    return SessionEnd::Stopped { unflushed: self.unacked.len() + outbox.len() };
+                },
+                _ = run_over.wait_for(|s| *s) => return SessionEnd::RunOver,
+            }
+        }
+    }
+}
+
+/// Relays weight publications into the stepping thread's `watch`; flags the end of the run.
+async fn follow_weights(
+    mut client: LearnerClient<Channel>,
+    req: WeightsRequest,
+    weights: watch::Sender<Option<Arc<WeightsUpdate>>>,
+    run_over: watch::Sender<bool>,
+) {
+    let Ok(resp) = client.weights(req).await else { return };
+    let mut stream = resp.into_inner();
+    while let Ok(Some(w)) = stream.message().await {
+        if w.shutdown {
+            let _ = run_over.send(true);
+            return;
+        }
+        weights.send_replace(Some(Arc::new(w)));
+    }
+}

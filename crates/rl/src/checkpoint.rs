@@ -70,11 +70,13 @@ pub fn flat_to_safetensors(items: &[(&str, Vec<f32>)]) -> Result<Vec<u8>, RlErro
 }
 
 pub fn flat_from_safetensors(bytes: &[u8]) -> Result<Vec<(String, Vec<f32>)>, RlError> {
-    let st =
-        safetensors::SafeTensors::deserialize(bytes).map_err(|e| RlError::Weights(e.to_string()))?;
+    let st = safetensors::SafeTensors::deserialize(bytes)
+        .map_err(|e| RlError::Weights(e.to_string()))?;
     let mut out = Vec::new();
     for name in st.names() {
-        let view = st.tensor(name).map_err(|e| RlError::Weights(e.to_string()))?;
+        let view = st
+            .tensor(name)
+            .map_err(|e| RlError::Weights(e.to_string()))?;
         let v = view
             .data()
             .chunks_exact(4)
@@ -86,7 +88,10 @@ pub fn flat_from_safetensors(bytes: &[u8]) -> Result<Vec<(String, Vec<f32>)>, Rl
 }
 
 /// Write a checkpoint atomically: `fill` writes into `<dir>.tmp`, which then replaces `dir`.
-pub fn atomic_dir(dir: &Path, fill: impl FnOnce(&Path) -> Result<(), RlError>) -> Result<(), RlError> {
+pub fn atomic_dir(
+    dir: &Path,
+    fill: impl FnOnce(&Path) -> Result<(), RlError>,
+) -> Result<(), RlError> {
     let tmp = dir.with_extension("tmp");
     if tmp.exists() {
         std::fs::remove_dir_all(&tmp)?;

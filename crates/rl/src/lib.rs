@@ -18,6 +18,7 @@ pub mod optim;
 pub mod policy;
 pub mod random;
 pub mod replay;
+pub mod trainer;
 
 pub use error::RlError;
 
@@ -25,7 +26,10 @@ use api::{Learner, Policy, TransitionLayout};
 use config::{Algo, RunConfig};
 
 /// The learner of `cfg.train.algo`.
-pub fn make_learner(cfg: &RunConfig, layout: TransitionLayout) -> Result<Box<dyn Learner>, RlError> {
+pub fn make_learner(
+    cfg: &RunConfig,
+    layout: TransitionLayout,
+) -> Result<Box<dyn Learner>, RlError> {
     cfg.train.validate()?;
     Ok(match cfg.train.algo {
         Algo::Hmca | Algo::Masac | Algo::Maddpg | Algo::Sal => {

@@ -117,12 +117,8 @@ impl ParamSet {
             .iter()
             .zip(&blobs)
             .map(|(n, (shape, bytes))| {
-                safetensors::tensor::TensorView::new(
-                    safetensors::Dtype::F32,
-                    shape.clone(),
-                    bytes,
-                )
-                .map(|v| (n.clone(), v))
+                safetensors::tensor::TensorView::new(safetensors::Dtype::F32, shape.clone(), bytes)
+                    .map(|v| (n.clone(), v))
             })
             .collect::<Result<Vec<_>, _>>()
             .map_err(|e| RlError::Weights(e.to_string()))?;
@@ -212,7 +208,8 @@ pub fn softmax_last(x: &Tensor) -> candle_core::Result<Tensor> {
 pub fn tanh_gaussian_logp(u: &Tensor, z: &Tensor, log_std: &Tensor) -> candle_core::Result<Tensor> {
     let half_log_2pi = 0.5 * (2.0 * std::f64::consts::PI).ln();
     let normal = (z.sqr()?.affine(-0.5, -half_log_2pi)? - log_std)?;
-    let corr = (softplus(&u.affine(-2.0, 0.0)?)? + u)?.affine(-2.0, 2.0 * std::f64::consts::LN_2)?;
+    let corr =
+        (softplus(&u.affine(-2.0, 0.0)?)? + u)?.affine(-2.0, 2.0 * std::f64::consts::LN_2)?;
     (normal - corr)?.sum(candle_core::D::Minus1)
 }
 
@@ -274,7 +271,11 @@ impl ActorArch {
     }
 
     /// Gaussian actor: `(mean, log σ)`, each `[agents, B, action_dim]`, log σ clamped.
-    pub fn mean_log_std(&self, p: &[Tensor], obs: &Tensor) -> candle_core::Result<(Tensor, Tensor)> {
+    pub fn mean_log_std(
+        &self,
+        p: &[Tensor],
+        obs: &Tensor,
+    ) -> candle_core::Result<(Tensor, Tensor)> {
         let out = self.head(p, obs)?;
         let d = self.action_dim;
         let mean = out.narrow(2, 0, d)?;
@@ -309,7 +310,13 @@ impl AttentionCriticArch {
     pub fn shapes(&self) -> Shapes {
         let (t, n, d) = (self.twins, self.twins * self.agents, self.attention_dim);
         let mut s = Vec::new();
-        linear_shapes(&mut s, "critic.g", n, self.state_dim + self.action_dim, self.hidden);
+        linear_shapes(
+            &mut s,
+            "critic.g",
+            n,
+            self.state_dim + self.action_dim,
+            self.hidden,
+        );
         s.push(("critic.wq".into(), vec![t, self.hidden, d]));
         s.push(("critic.wk".into(), vec![t, self.action_dim, d]));
         s.push(("critic.wv".into(), vec![t, self.action_dim, d]));
@@ -348,8 +355,13 @@ impl AttentionCriticArch {
             .reshape((t, a, b, d))?
             .transpose(1, 2)?
             .contiguous()?; // [t, b, a, d]
-        let acts = others.transpose(0, 1)?.contiguous()?.reshape((1, b * a, self.action_dim))?;
-        let acts = acts.broadcast_as((t, b * a, self.action_dim))?.contiguous()?;
+        let acts = others
+            .transpose(0, 1)?
+            .contiguous()?
+            .reshape((1, b * a, self.action_dim))?;
+        let acts = acts
+            .broadcast_as((t, b * a, self.action_dim))?
+            .contiguous()?;
         let k = acts.matmul(&p[3])?.reshape((t, b, a, d))?;
         let v = acts.matmul(&p[4])?.reshape((t, b, a, d))?;
         let (x_att, w) = if a > 1 {
@@ -372,7 +384,13 @@ impl AttentionCriticArch {
 /// `[a, a]` additive mask: −inf on the diagonal (never attend to self), 0 elsewhere.
 fn self_mask(a: usize) -> candle_core::Result<Tensor> {
     let data: Vec<f32> = (0..a * a)
-        .map(|i| if i / a == i % a { f32::NEG_INFINITY } else { 0.0 })
+        .map(|i| {
+            if i / a == i % a {
+                f32::NEG_INFINITY
+            } else {
+                0.0
+            }
+        })
         .collect();
     Tensor::from_vec(data, (a, a), &Device::Cpu)
 }
@@ -422,7 +440,10 @@ impl MlpCriticArch {
         let b = s.dim(0)?;
         let x = if self.centralised && same {
             // One input row for all copies: [B, S + A*act].
-            let joint = own.transpose(0, 1)?.contiguous()?.reshape((b, a * self.action_dim))?;
+            let joint = own
+                .transpose(0, 1)?
+                .contiguous()?
+                .reshape((b, a * self.action_dim))?;
             Tensor::cat(&[s, &joint], 1)?
         } else {
             let per_agent = if self.centralised {
@@ -455,7 +476,13 @@ impl MlpCriticArch {
             .broadcast_as((a, b, a * d))?;
         let own_tiled = own.repeat((1, 1, a))?; // [a, b, a*d], block n = own_m
         let mask: Vec<f32> = (0..a * a * d)
-            .map(|i| if (i % (a * d)) / d == i / (a * d) { 1.0 } else { 0.0 })
+            .map(|i| {
+                if (i % (a * d)) / d == i / (a * d) {
+                    1.0
+                } else {
+                    0.0
+                }
+            })
             .collect();
         let mask = Tensor::from_vec(mask, (a, 1, a * d), own.device())?;
         let keep = mask.affine(-1.0, 1.0)?;

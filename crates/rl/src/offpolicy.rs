@@ -56,7 +56,9 @@ impl CriticArch {
             })),
             Algo::Masac | Algo::Maddpg => Ok(mlp(true)),
             Algo::Sal => Ok(mlp(false)),
-            other => Err(RlError::Config(format!("{other} is not an off-policy actor-critic"))),
+            other => Err(RlError::Config(format!(
+                "{other} is not an off-policy actor-critic"
+            ))),
         }
     }
 
@@ -165,7 +167,9 @@ impl Temperature {
     fn load_flat(&mut self, flat: &[f32]) -> Result<(), RlError> {
         let a = self.log_alpha.len();
         if flat.len() != 3 * a + 1 {
-            return Err(RlError::Shape("temperature state has the wrong size".into()));
+            return Err(RlError::Shape(
+                "temperature state has the wrong size".into(),
+            ));
         }
         self.log_alpha.copy_from_slice(&flat[..a]);
         self.m.copy_from_slice(&flat[a..2 * a]);
@@ -210,7 +214,9 @@ impl BatchTensors {
         let a = Tensor::from_slice(&b.actions, (n, l.agents, l.action_dim), &dev)?
             .transpose(0, 1)?
             .contiguous()?;
-        let r = Tensor::from_slice(&b.rewards, (n, l.agents), &dev)?.t()?.contiguous()?;
+        let r = Tensor::from_slice(&b.rewards, (n, l.agents), &dev)?
+            .t()?
+            .contiguous()?;
         Ok(Self { s, a, r, s2 })
     }
 }
@@ -289,28 +295,33 @@ impl ActorCritic {
         Ok((loss.to_scalar::<f32>()?, mean_q))
     }
 
-    /// The policy loss of all agents (Σ_m of each agent's loss) and mean log π per agent.
-    /// Critic weights are detached: only the actors get gradients.
-    pub fn actor_loss(&mut self, bt: &BatchTensors) -> Result<(Tensor, Vec<f32>), RlError> {
-        let b = bt.s.dim(0)?;
+    /// The policy loss of each agent `[A]` (Eq. (27)) and mean log π per agent. Agent m's loss
+    /// uses its own fresh action and the others' replayed actions; critic weights are detached,
+    /// so only the actors get gradients.
+    pub fn actor_loss_per_agent(
+        &mut self,
+        bt: &BatchTensors,
+    ) -> Result<(Tensor, Vec<f32>), RlError> {
+        let b = bt.s.dim(0)? as f64;
         let pa = self.actor.tensors();
         let pc = self.critic.detached();
         if self.sac() {
             let (mean, log_std) = self.actor_arch.mean_log_std(&pa, &bt.s)?;
-            let eps = self.noise(b)?;
+            let eps = self.noise(bt.s.dim(0)?)?;
             let (a_new, logp) = nets::tanh_gaussian_sample(&mean, &log_std, &eps)?;
             let q = self.critic_arch.min_q(&pc, &bt.s, &a_new, &bt.a, false)?;
-            let loss = ((logp.broadcast_mul(&self.alpha_tensor()?)? - q)?.sum_all()? / b as f64)?;
+            let per_agent = ((logp.broadcast_mul(&self.alpha_tensor()?)? - q)?.sum(1)? / b)?;
             let mean_logp = logp.mean(1)?.to_vec1::<f32>()?;
-            Ok((loss, mean_logp))
+            Ok((per_agent, mean_logp))
         } else {
             let head = self.actor_arch.head(&pa, &bt.s)?;
             let a_new = head.tanh()?;
             let q = self.critic_arch.min_q(&pc, &bt.s, &a_new, &bt.a, false)?;
             // A small pre-activation penalty keeps MADDPG's Q from diverging (openai/maddpg #19).
-            let reg = (head.sqr()?.mean_all()? * self.cfg.maddpg_action_reg)?;
-            let loss = ((q.sum_all()? / (-(b as f64)))? + reg)?;
-            Ok((loss, vec![0.0; self.layout.agents]))
+            let d = (head.dim(1)? * head.dim(2)?) as f64;
+            let reg = (head.sqr()?.sum((1, 2))? * (self.cfg.maddpg_action_reg / d))?;
+            let per_agent = ((q.sum(1)? / (-b))? + reg)?;
+            Ok((per_agent, vec![0.0; self.layout.agents]))
         }
     }
 
@@ -318,7 +329,8 @@ impl ActorCritic {
     pub fn update_on(&mut self, bt: &BatchTensors) -> Result<UpdateStats, RlError> {
         let y = self.td_target(bt)?;
         let (critic_loss, mean_q) = self.critic_step(bt, &y)?;
-        let (loss, mean_logp) = self.actor_loss(bt)?;
+        let (per_agent, mean_logp) = self.actor_loss_per_agent(bt)?;
+        let loss = per_agent.sum_all()?;
         let grads = loss.backward()?;
         self.actor_opt.step(&self.actor, &grads)?;
         self.temperature.update(&mean_logp);
@@ -358,14 +370,20 @@ impl ActorCritic {
             ("critic_target", &self.critic_target),
         ];
         for (name, p) in files {
-            std::fs::write(dir.join(format!("{name}.safetensors")), p.to_safetensors(None)?)?;
+            std::fs::write(
+                dir.join(format!("{name}.safetensors")),
+                p.to_safetensors(None)?,
+            )?;
         }
         let flat = [
             ("actor_adam", self.actor_opt.to_flat()),
             ("critic_adam", self.critic_opt.to_flat()),
             ("temperature", self.temperature.to_flat()),
         ];
-        std::fs::write(dir.join("optim.safetensors"), crate::checkpoint::flat_to_safetensors(&flat)?)?;
+        std::fs::write(
+            dir.join("optim.safetensors"),
+            crate::checkpoint::flat_to_safetensors(&flat)?,
+        )?;
         Ok(())
     }
 
@@ -394,7 +412,9 @@ impl ActorCritic {
         };
         self.actor_opt.load_flat(get("actor_adam")?).map_err(ck)?;
         self.critic_opt.load_flat(get("critic_adam")?).map_err(ck)?;
-        self.temperature.load_flat(get("temperature")?).map_err(ck)?;
+        self.temperature
+            .load_flat(get("temperature")?)
+            .map_err(ck)?;
         Ok(())
     }
 }
@@ -428,7 +448,9 @@ impl OffPolicyLearner {
 pub fn check_layout(cfg: &RunConfig, layout: TransitionLayout) -> Result<(), RlError> {
     let _ = cfg;
     if layout.agents == 0 || layout.state_dim == 0 || layout.action_dim == 0 {
-        return Err(RlError::Shape(format!("degenerate transition layout {layout:?}")));
+        return Err(RlError::Shape(format!(
+            "degenerate transition layout {layout:?}"
+        )));
     }
     Ok(())
 }

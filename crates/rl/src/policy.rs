@@ -90,7 +90,13 @@ impl ActorPolicy {
         })
     }
 
-    fn check_shapes(&self, obs: &[f32], n: usize, actions: &[f32], logp: &[f32]) -> Result<(), RlError> {
+    fn check_shapes(
+        &self,
+        obs: &[f32],
+        n: usize,
+        actions: &[f32],
+        logp: &[f32],
+    ) -> Result<(), RlError> {
         let a = self.arch;
         if obs.len() != n * a.state_dim
             || actions.len() != n * a.agents * a.action_dim
@@ -246,7 +252,9 @@ impl Policy for RandomPolicy {
             || actions.len() != n * self.agents * self.action_dim
             || logp.len() != n * self.agents
         {
-            return Err(RlError::Shape("random policy: buffer sizes do not match n".into()));
+            return Err(RlError::Shape(
+                "random policy: buffer sizes do not match n".into(),
+            ));
         }
         for x in actions.iter_mut() {
             *x = self.rng.random_range(-1.0..=1.0);

@@ -30,7 +30,10 @@ impl Learner for RandomLearner {
     fn insert(&mut self, rows: &[f32], _policy_version: u64) -> Result<usize, RlError> {
         let w = self.layout.width();
         if rows.len() % w != 0 {
-            return Err(RlError::Shape(format!("{} values is not a multiple of {w}", rows.len())));
+            return Err(RlError::Shape(format!(
+                "{} values is not a multiple of {w}",
+                rows.len()
+            )));
         }
         self.inserted += (rows.len() / w) as u64;
         Ok(rows.len() / w)

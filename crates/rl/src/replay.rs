@@ -241,7 +241,10 @@ mod tests {
             let base = b.states[i * 3];
             assert_eq!(b.actions[i * 4], base + l.actions().start as f32);
             assert_eq!(b.rewards[i * 2 + 1], base + (l.rewards().start + 1) as f32);
-            assert_eq!(b.next_states[i * 3 + 2], base + (l.next_state().start + 2) as f32);
+            assert_eq!(
+                b.next_states[i * 3 + 2],
+                base + (l.next_state().start + 2) as f32
+            );
         }
     }
 

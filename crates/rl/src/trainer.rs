@@ -1,0 +1,437 @@
+//! The single-process trainer: VecEnv + Policy + Learner, driven exactly as the service does.
+//!
+//! act → step → pack rows ([`TransitionLayout`]) → `insert` → updates to keep
+//! updates ≈ replay_ratio × inserted once `ready()` → refresh the policy from
+//! `export_policy()` every `publish_every` updates. Writes the run directory:
+//! `config.toml`, `metrics.jsonl` (one line per finished episode, flushed), `checkpoint/`
+//! (atomic) and `summary.json`.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use serde::{Deserialize, Serialize};
+use uavirs_env::{EpisodeMetrics, StepOut, VecEnv};
+
+use crate::RlError;
+use crate::api::{ActMode, Learner, Policy, TransitionLayout};
+use crate::checkpoint::{self, Counters};
+use crate::config::RunConfig;
+
+/// One line of `metrics.jsonl`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeRecord {
+    /// Global, 0-based, in the order the trainer counted it.
+    pub episode: u64,
+    pub algo: String,
+    pub slots: u32,
+    pub mean_reward: f64,
+    pub total_reward: f64,
+    pub secrecy_rate: f64,
+    pub max_sll: f64,
+    pub max_sll_db: f64,
+    pub energy_j: f64,
+    pub violations: u32,
+    pub updates: u64,
+    pub wall_s: f64,
+}
+
+/// Mean SPEC §7 figures over a set of episodes (`summary.json`, `uavirs eval --json`).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct MeanMetrics {
+    pub episodes: u64,
+    pub mean_reward: f64,
+    pub total_reward: f64,
+    pub secrecy_rate: f64,
+    pub max_sll: f64,
+    pub max_sll_db: f64,
+    pub energy_j: f64,
+    pub violations: f64,
+}
+
+impl MeanMetrics {
+    pub fn of(eps: &[EpisodeMetrics]) -> Self {
+        let n = eps.len().max(1) as f64;
+        let mean = |f: fn(&EpisodeMetrics) -> f64| eps.iter().map(f).sum::<f64>() / n;
+        Self {
+            episodes: eps.len() as u64,
+            mean_reward: mean(|e| e.mean_reward),
+            total_reward: mean(|e| e.total_reward),
+            secrecy_rate: mean(|e| e.secrecy_rate),
+            max_sll: mean(|e| e.max_sll),
+            max_sll_db: mean(|e| e.max_sll_db),
+            energy_j: mean(|e| e.energy_j),
+            violations: mean(|e| f64::from(e.violations)),
+        }
+    }
+}
+
+/// `summary.json`: mean metrics of the last 10 % of episodes plus run totals.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Summary {
+    pub algo: String,
+    pub episodes: u64,
+    pub updates: u64,
+    pub transitions: u64,
+    pub wall_s: f64,
+    pub last_10pct: MeanMetrics,
+}
+
+/// What the episode callback sees besides the record.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Progress {
+    pub episodes_done: u64,
+    pub episodes_total: u64,
+    pub updates: u64,
+    /// Updates per second over the run so far (this process).
+    pub updates_per_s: f64,
+}
+
+/// Options of a run that are not part of the [`RunConfig`] (they do not change the result).
+#[derive(Debug, Clone, Default)]
+pub struct TrainerOptions {
+    /// Run directory; `None` trains without writing anything (tests).
+    pub out: Option<PathBuf>,
+    /// Environment copies stepped together.
+    pub copies: usize,
+    /// Include the replay buffer in checkpoints (large: width × 4 bytes per transition).
+    pub checkpoint_replay: bool,
+    /// Continue from `out/checkpoint`.
+    pub resume: bool,
+}
+
+pub struct Trainer {
+    cfg: RunConfig,
+    layout: TransitionLayout,
+    env: VecEnv,
+    policy: Box<dyn Policy>,
+    learner: Box<dyn Learner>,
+    opts: TrainerOptions,
+    metrics: Option<std::io::BufWriter<std::fs::File>>,
+    episodes_done: u64,
+    inserted: u64,
+    update_credit: f64,
+    last_published: u64,
+    wall_offset: f64,
+    start: Instant,
+    updates_at_start: u64,
+    history: Vec<EpisodeMetrics>,
+    // Preallocated step buffers.
+    obs: Vec<f32>,
+    actions: Vec<f32>,
+    logp: Vec<f32>,
+    rows: Vec<f32>,
+    step: StepOut,
+}
+
+impl Trainer {
+    pub fn new(cfg: RunConfig, opts: TrainerOptions) -> Result<Self, RlError> {
+        cfg.validate()?;
+        let copies = opts.copies.max(1);
+        let layout = crate::layout_of(&cfg.scenario);
+        let mut learner = crate::make_learner(&cfg, layout)?;
+        let mut policy = crate::make_policy(&cfg, layout)?;
+        let mut counters = Counters::default();
+        let mut wall_offset = 0.0;
+        if opts.resume {
+            let dir = opts
+                .out
+                .as_ref()
+                .ok_or_else(|| RlError::Config("--resume needs a run directory".into()))?
+                .join("checkpoint");
+            learner.load(&dir)?;
+            counters = checkpoint::read_counters(&dir)?;
+            wall_offset = read_wall(&dir);
+            if learner.updates() > 0 {
+                policy.load(&learner.export_policy()?)?;
+            }
+        }
+        // A resumed run must not replay the episodes it already saw: shift the seeds.
+        let salt = counters.episodes.wrapping_mul(0x9E37_79B9_7F4A_7C15);
+        let seed = cfg.train.seed.wrapping_add(salt);
+        policy.set_seed(seed ^ 0x5eed_0001);
+        let env =
+            VecEnv::new(&cfg.scenario, seed, copies).map_err(|e| RlError::Config(e.to_string()))?;
+        let metrics = match &opts.out {
+            Some(dir) => Some(open_run_dir(dir, &cfg, opts.resume)?),
+            None => None,
+        };
+        let step = StepOut::new(&env);
+        Ok(Self {
+            obs: vec![0.0; copies * layout.state_dim],
+            actions: vec![0.0; copies * layout.agents * layout.action_dim],
+            logp: vec![0.0; copies * layout.agents],
+            rows: vec![0.0; copies * layout.width()],
+            step,
+            env,
+            layout,
+            updates_at_start: learner.updates(),
+            last_published: learner.updates(),
+            policy,
+            learner,
+            metrics,
+            episodes_done: counters.episodes,
+            inserted: counters.inserted,
+            update_credit: 0.0,
+            wall_offset,
+            start: Instant::now(),
+            history: Vec::new(),
+            opts,
+            cfg,
+        })
+    }
+
+    pub fn learner(&self) -> &dyn Learner {
+        self.learner.as_ref()
+    }
+
+    pub fn episodes_done(&self) -> u64 {
+        self.episodes_done
+    }
+
+    fn wall_s(&self) -> f64 {
+        self.wall_offset + self.start.elapsed().as_secs_f64()
+    }
+
+    /// Train until `cfg.train.episodes` episodes are done; `on_episode` sees each one.
+    pub fn run(
+        &mut self,
+        on_episode: &mut dyn FnMut(&EpisodeRecord, &Progress),
+    ) -> Result<Summary, RlError> {
+        self.env.reset();
+        let total = self.cfg.train.episodes;
+        while self.episodes_done < total {
+            self.step_once()?;
+            self.train_step()?;
+            self.finish_episodes(on_episode)?;
+        }
+        self.checkpoint()?;
+        let summary = self.summary();
+        if let Some(dir) = &self.opts.out {
+            checkpoint::write_json(&dir.join("summary.json"), &summary)?;
+        }
+        Ok(summary)
+    }
+
+    /// act → step → pack → insert.
+    fn step_once(&mut self) -> Result<(), RlError> {
+        self.env.observe(&mut self.obs);
+        let progress = self.episodes_done as f32 / self.cfg.train.episodes as f32;
+        let copies = self.env.copies();
+        self.policy.act(
+            &self.obs,
+            copies,
+            ActMode::Explore { progress },
+            &mut self.actions,
+            &mut self.logp,
+        )?;
+        self.env
+            .step(&self.actions, &mut self.step)
+            .map_err(|e| RlError::Shape(e.to_string()))?;
+        pack_rows(
+            self.layout,
+            &self.obs,
+            &self.actions,
+            &self.step,
+            &self.logp,
+            progress,
+            &mut self.rows,
+        );
+        self.learner.insert(&self.rows, self.policy.version())?;
+        self.inserted += copies as u64;
+        if self.learner.ready() {
+            self.update_credit += self.cfg.train.replay_ratio * copies as f64;
+        }
+        Ok(())
+    }
+
+    /// Run the updates the replay ratio asks for, then publish if due.
+    fn train_step(&mut self) -> Result<(), RlError> {
+        if self.learner.on_policy() {
+            while self.learner.ready() {
+                self.learner.update()?;
+                self.publish()?;
+            }
+            return Ok(());
+        }
+        while self.update_credit >= 1.0 && self.learner.ready() {
+            self.learner.update()?;
+            self.update_credit -= 1.0;
+            if self.learner.updates() - self.last_published >= self.cfg.train.publish_every {
+                self.publish()?;
+            }
+        }
+        Ok(())
+    }
+
+    fn publish(&mut self) -> Result<(), RlError> {
+        self.policy.load(&self.learner.export_policy()?)?;
+        self.last_published = self.learner.updates();
+        Ok(())
+    }
+
+    fn finish_episodes(
+        &mut self,
+        on_episode: &mut dyn FnMut(&EpisodeRecord, &Progress),
+    ) -> Result<(), RlError> {
+        for i in 0..self.step.finished.len() {
+            let Some(m) = self.step.finished[i] else {
+                continue;
+            };
+            let record = self.record(&m);
+            if let Some(f) = &mut self.metrics {
+                serde_json::to_writer(&mut *f, &record).map_err(|e| RlError::Io(e.into()))?;
+                f.write_all(b"\n")?;
+                f.flush()?;
+            }
+            self.history.push(m);
+            self.episodes_done += 1;
+            let elapsed = self.start.elapsed().as_secs_f64().max(1e-9);
+            let progress = Progress {
+                episodes_done: self.episodes_done,
+                episodes_total: self.cfg.train.episodes,
+                updates: self.learner.updates(),
+                updates_per_s: (self.learner.updates() - self.updates_at_start) as f64 / elapsed,
+            };
+            on_episode(&record, &progress);
+            let every = self.cfg.train.checkpoint_every;
+            if every > 0
+                && self.episodes_done % every == 0
+                && self.episodes_done < self.cfg.train.episodes
+            {
+                self.checkpoint()?;
+            }
+        }
+        Ok(())
+    }
+
+    fn record(&self, m: &EpisodeMetrics) -> EpisodeRecord {
+        EpisodeRecord {
+            episode: self.episodes_done,
+            algo: self.cfg.train.algo.name().to_string(),
+            slots: m.slots,
+            mean_reward: m.mean_reward,
+            total_reward: m.total_reward,
+            secrecy_rate: m.secrecy_rate,
+            max_sll: m.max_sll,
+            max_sll_db: m.max_sll_db,
+            energy_j: m.energy_j,
+            violations: m.violations,
+            updates: self.learner.updates(),
+            wall_s: self.wall_s(),
+        }
+    }
+
+    /// Write `out/checkpoint/` atomically (no-op without a run directory).
+    pub fn checkpoint(&self) -> Result<(), RlError> {
+        let Some(dir) = &self.opts.out else {
+            return Ok(());
+        };
+        let (episodes, inserted, wall) = (self.episodes_done, self.inserted, self.wall_s());
+        checkpoint::atomic_dir(&dir.join("checkpoint"), |tmp| {
+            self.learner.save(tmp, self.opts.checkpoint_replay)?;
+            let mut c = checkpoint::read_counters(tmp)?;
+            c.episodes = episodes;
+            c.inserted = inserted;
+            checkpoint::write_json(&tmp.join("counters.json"), &c)?;
+            std::fs::write(tmp.join("wall_s"), format!("{wall}"))?;
+            std::fs::write(tmp.join("config.toml"), self.cfg.to_toml_string())?;
+            Ok(())
+        })
+    }
+
+    pub fn summary(&self) -> Summary {
+        let n = self.history.len();
+        let tail = (n / 10).max(1).min(n);
+        Summary {
+            algo: self.cfg.train.algo.name().to_string(),
+            episodes: self.episodes_done,
+            updates: self.learner.updates(),
+            transitions: self.inserted,
+            wall_s: self.wall_s(),
+            last_10pct: MeanMetrics::of(&self.history[n - tail..]),
+        }
+    }
+}
+
+fn read_wall(dir: &Path) -> f64 {
+    std::fs::read_to_string(dir.join("wall_s"))
+        .ok()
+        .and_then(|s| s.trim().parse().ok())
+        .unwrap_or(0.0)
+}
+
+/// Create the run directory, write `config.toml`, open `metrics.jsonl` (appending on resume).
+fn open_run_dir(
+    dir: &Path,
+    cfg: &RunConfig,
+    resume: bool,
+) -> Result<std::io::BufWriter<std::fs::File>, RlError> {
+    std::fs::create_dir_all(dir)?;
+    std::fs::write(dir.join("config.toml"), cfg.to_toml_string())?;
+    let file = std::fs::OpenOptions::new()
+        .create(true)
+        .append(resume)
+        .write(true)
+        .truncate(!resume)
+        .open(dir.join("metrics.jsonl"))?;
+    Ok(std::io::BufWriter::new(file))
+}
+
+/// Pack one joint transition per copy into `rows` (see [`TransitionLayout`]).
+pub fn pack_rows(
+    l: TransitionLayout,
+    obs: &[f32],
+    actions: &[f32],
+    step: &StepOut,
+    logp: &[f32],
+    progress: f32,
+    rows: &mut [f32],
+) {
+    let (s, na, a) = (l.state_dim, l.agents * l.action_dim, l.agents);
+    for (c, row) in rows.chunks_exact_mut(l.width()).enumerate() {
+        row[l.state()].copy_from_slice(&obs[c * s..(c + 1) * s]);
+        row[l.actions()].copy_from_slice(&actions[c * na..(c + 1) * na]);
+        row[l.rewards()].copy_from_slice(&step.rewards[c * a..(c + 1) * a]);
+        row[l.next_state()].copy_from_slice(&step.next_obs[c * s..(c + 1) * s]);
+        row[l.behaviour_logp()].copy_from_slice(&logp[c * a..(c + 1) * a]);
+        row[l.episode_end()] = if step.episode_end[c] { 1.0 } else { 0.0 };
+        row[l.progress()] = progress;
+    }
+}
+
+/// Run `episodes` episodes with the deterministic action of `policy` (the random policy
+/// ignores the mode) and return the per-episode metrics.
+pub fn evaluate(
+    cfg: &RunConfig,
+    policy: &mut dyn Policy,
+    episodes: u64,
+    seed: u64,
+    copies: usize,
+) -> Result<Vec<EpisodeMetrics>, RlError> {
+    let layout = crate::layout_of(&cfg.scenario);
+    let copies = copies.max(1);
+    let mut env =
+        VecEnv::new(&cfg.scenario, seed, copies).map_err(|e| RlError::Config(e.to_string()))?;
+    env.reset();
+    let mut obs = vec![0.0; copies * layout.state_dim];
+    let mut actions = vec![0.0; copies * layout.agents * layout.action_dim];
+    let mut logp = vec![0.0; copies * layout.agents];
+    let mut step = StepOut::new(&env);
+    let mut out = Vec::new();
+    while (out.len() as u64) < episodes {
+        env.observe(&mut obs);
+        policy.act(
+            &obs,
+            copies,
+            ActMode::Deterministic,
+            &mut actions,
+            &mut logp,
+        )?;
+        env.step(&actions, &mut step)
+            .map_err(|e| RlError::Shape(e.to_string()))?;
+        out.extend(step.finished.iter().flatten().copied());
+    }
+    out.truncate(episodes as usize);
+    Ok(out)
+}

@@ -9,7 +9,9 @@
 //! The protocol is `proto/uavirs/v1/learner.proto` (crate `uavirs-proto`).
 
 pub mod backend;
+pub mod backends;
 pub mod error;
+pub mod health;
 pub mod learner;
 pub mod metrics;
 pub mod stand_in;

@@ -14,28 +14,116 @@ use tokio::net::TcpListener;
 pub fn render(s: &Stats) -> String {
     let g = |c: &std::sync::atomic::AtomicU64| c.load(Ordering::Relaxed) as f64;
     let rows: [(&str, &str, &str, f64); 18] = [
-        ("uavirs_policy_version", "gauge", "Version of the latest published actor weights", g(&s.policy_version)),
-        ("uavirs_replay_size", "gauge", "Transitions held by the learner", g(&s.replay_size)),
-        ("uavirs_transitions_ingested_total", "counter", "Transitions inserted", g(&s.transitions_ingested)),
-        ("uavirs_transitions_duplicate_total", "counter", "Re-sent transitions dropped by (worker, sequence)", g(&s.transitions_duplicate)),
-        ("uavirs_transitions_stale_total", "counter", "On-policy transitions dropped as too old", g(&s.transitions_stale)),
-        ("uavirs_batches_rejected_total", "counter", "Batches refused as invalid", g(&s.batches_rejected)),
-        ("uavirs_sequence_gaps_total", "counter", "Batches that skipped sequence numbers", g(&s.sequence_gaps)),
-        ("uavirs_updates_total", "counter", "Learner updates", g(&s.updates)),
-        ("uavirs_episodes_total", "counter", "Episodes reported by workers", g(&s.episodes)),
-        ("uavirs_episode_budget", "gauge", "Episodes after which the run ends", g(&s.episode_budget)),
-        ("uavirs_workers_connected", "gauge", "Workers with an open ingest stream", f64::from(s.workers_connected.load(Ordering::Relaxed))),
-        ("uavirs_ingest_queue_full_total", "counter", "Times a handler waited on a full ingest queue", g(&s.ingest_queue_full)),
-        ("uavirs_episode_secrecy_rate", "gauge", "Mean secrecy rate of the latest episode (bit/s)", s.last_secrecy_rate.get()),
-        ("uavirs_episode_max_sll_db", "gauge", "Max side-lobe level of the latest episode (dB)", s.last_max_sll_db.get()),
-        ("uavirs_episode_energy_j", "gauge", "Energy of the latest episode, all UAVs (J)", s.last_energy_j.get()),
-        ("uavirs_episode_mean_reward", "gauge", "Mean reward of the latest episode", s.last_mean_reward.get()),
-        ("uavirs_run_done", "gauge", "1 once the episode budget is reached", f64::from(u8::from(s.done.load(Ordering::Relaxed)))),
+        (
+            "uavirs_policy_version",
+            "gauge",
+            "Version of the latest published actor weights",
+            g(&s.policy_version),
+        ),
+        (
+            "uavirs_replay_size",
+            "gauge",
+            "Transitions held by the learner",
+            g(&s.replay_size),
+        ),
+        (
+            "uavirs_transitions_ingested_total",
+            "counter",
+            "Transitions inserted",
+            g(&s.transitions_ingested),
+        ),
+        (
+            "uavirs_transitions_duplicate_total",
+            "counter",
+            "Re-sent transitions dropped by (worker, sequence)",
+            g(&s.transitions_duplicate),
+        ),
+        (
+            "uavirs_transitions_stale_total",
+            "counter",
+            "On-policy transitions dropped as too old",
+            g(&s.transitions_stale),
+        ),
+        (
+            "uavirs_batches_rejected_total",
+            "counter",
+            "Batches refused as invalid",
+            g(&s.batches_rejected),
+        ),
+        (
+            "uavirs_sequence_gaps_total",
+            "counter",
+            "Batches that skipped sequence numbers",
+            g(&s.sequence_gaps),
+        ),
+        (
+            "uavirs_updates_total",
+            "counter",
+            "Learner updates",
+            g(&s.updates),
+        ),
+        (
+            "uavirs_episodes_total",
+            "counter",
+            "Episodes reported by workers",
+            g(&s.episodes),
+        ),
+        (
+            "uavirs_episode_budget",
+            "gauge",
+            "Episodes after which the run ends",
+            g(&s.episode_budget),
+        ),
+        (
+            "uavirs_workers_connected",
+            "gauge",
+            "Workers with an open ingest stream",
+            f64::from(s.workers_connected.load(Ordering::Relaxed)),
+        ),
+        (
+            "uavirs_ingest_queue_full_total",
+            "counter",
+            "Times a handler waited on a full ingest queue",
+            g(&s.ingest_queue_full),
+        ),
+        (
+            "uavirs_episode_secrecy_rate",
+            "gauge",
+            "Mean secrecy rate of the latest episode (bit/s)",
+            s.last_secrecy_rate.get(),
+        ),
+        (
+            "uavirs_episode_max_sll_db",
+            "gauge",
+            "Max side-lobe level of the latest episode (dB)",
+            s.last_max_sll_db.get(),
+        ),
+        (
+            "uavirs_episode_energy_j",
+            "gauge",
+            "Energy of the latest episode, all UAVs (J)",
+            s.last_energy_j.get(),
+        ),
+        (
+            "uavirs_episode_mean_reward",
+            "gauge",
+            "Mean reward of the latest episode",
+            s.last_mean_reward.get(),
+        ),
+        (
+            "uavirs_run_done",
+            "gauge",
+            "1 once the episode budget is reached",
+            f64::from(u8::from(s.done.load(Ordering::Relaxed))),
+        ),
         ("uavirs_up", "gauge", "The learner is serving", 1.0),
     ];
     let mut out = String::with_capacity(4096);
     for (name, kind, help, value) in rows {
-        let _ = writeln!(out, "# HELP {name} {help}\n# TYPE {name} {kind}\n{name} {value}");
+        let _ = writeln!(
+            out,
+            "# HELP {name} {help}\n# TYPE {name} {kind}\n{name} {value}"
+        );
     }
     out
 }
@@ -49,10 +137,13 @@ pub async fn serve(listener: TcpListener, stats: Arc<Stats>) {
         let stats = stats.clone();
         tokio::spawn(async move {
             let mut buf = [0u8; 1024];
-            let n = match tokio::time::timeout(std::time::Duration::from_secs(5), sock.read(&mut buf)).await {
-                Ok(Ok(n)) => n,
-                _ => return,
-            };
+            let n =
+                match tokio::time::timeout(std::time::Duration::from_secs(5), sock.read(&mut buf))
+                    .await
+                {
+                    Ok(Ok(n)) => n,
+                    _ => return,
+                };
             let head = String::from_utf8_lossy(&buf[..n]);
             let response = if head.starts_with("GET /metrics") {
                 let body = render(&stats);
@@ -61,7 +152,8 @@ pub async fn serve(listener: TcpListener, stats: Arc<Stats>) {
                     body.len()
                 )
             } else {
-                "HTTP/1.1 404 Not Found\r\nContent-Length: 0\r\nConnection: close\r\n\r\n".to_string()
+                "HTTP/1.1 404 Not Found\r\nContent-Length: 0\r\nConnection: close\r\n\r\n"
+                    .to_string()
             };
             let _ = sock.write_all(response.as_bytes()).await;
             let _ = sock.shutdown().await;
@@ -79,7 +171,11 @@ mod tests {
         s.updates.store(7, Ordering::Relaxed);
         let text = render(&s);
         assert!(text.contains("\nuavirs_updates_total 7\n"));
-        for name in ["uavirs_policy_version", "uavirs_workers_connected", "uavirs_episode_energy_j"] {
+        for name in [
+            "uavirs_policy_version",
+            "uavirs_workers_connected",
+            "uavirs_episode_energy_j",
+        ] {
             assert!(text.contains(name), "{name}");
         }
     }

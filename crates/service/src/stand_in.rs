@@ -5,13 +5,13 @@
 //! cost of physics or neural networks: `bench ingest` measures the service, not candle.
 //! Selected with `--backend stand-in`.
 
-use crate::backend::{Backend, EpisodeSummary, RolloutEnv, RolloutStep};
 use crate::ServiceError;
+use crate::backend::{Backend, EpisodeSummary, RolloutEnv, RolloutStep};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
+use uavirs_rl::RlError;
 use uavirs_rl::api::{ActMode, Learner, Policy, PolicyWeights, TransitionLayout, UpdateStats};
 use uavirs_rl::config::RunConfig;
-use uavirs_rl::RlError;
 
 /// Shape of the stand-in problem.
 #[derive(Debug, Clone, Copy)]
@@ -49,7 +49,11 @@ impl Backend for StandIn {
         Ok(StandIn::layout(self))
     }
     fn learner(&self, cfg: &RunConfig) -> Result<Box<dyn Learner>, ServiceError> {
-        Ok(Box::new(StandInLearner::new(cfg, StandIn::layout(self), self.weight_bytes)))
+        Ok(Box::new(StandInLearner::new(
+            cfg,
+            StandIn::layout(self),
+            self.weight_bytes,
+        )))
     }
     fn policy(&self, cfg: &RunConfig) -> Result<Box<dyn Policy>, ServiceError> {
         Ok(Box::new(StandInPolicy::new(cfg, StandIn::layout(self))))
@@ -275,7 +279,10 @@ impl Learner for StandInLearner {
     fn insert(&mut self, rows: &[f32], policy_version: u64) -> Result<usize, RlError> {
         let w = self.layout.width();
         if rows.len() % w != 0 {
-            return Err(RlError::Shape(format!("{} values is not rows of {w}", rows.len())));
+            return Err(RlError::Shape(format!(
+                "{} values is not rows of {w}",
+                rows.len()
+            )));
         }
         let stale = self.on_policy()
             && self.updates.saturating_sub(policy_version) > self.cfg.train.mappo_max_staleness;
@@ -329,7 +336,10 @@ impl Learner for StandInLearner {
     }
     fn save(&self, dir: &std::path::Path, with_replay: bool) -> Result<(), RlError> {
         std::fs::create_dir_all(dir)?;
-        std::fs::write(dir.join("stand_in.json"), format!("{{\"updates\":{}}}", self.updates))?;
+        std::fs::write(
+            dir.join("stand_in.json"),
+            format!("{{\"updates\":{}}}", self.updates),
+        )?;
         if with_replay {
             let bytes: Vec<u8> = self.rows.iter().flat_map(|v| v.to_le_bytes()).collect();
             std::fs::write(dir.join("stand_in_replay.bin"), bytes)?;
@@ -363,7 +373,10 @@ mod tests {
 
     #[test]
     fn env_reports_episodes_after_the_configured_slots() {
-        let shape = StandIn { slots: 3, ..StandIn::default() };
+        let shape = StandIn {
+            slots: 3,
+            ..StandIn::default()
+        };
         let mut env = StandInEnv::new(shape, 1, 0, 2);
         let mut out = RolloutStep::new(shape.layout(), 2);
         let actions = vec![0.0; 2 * 3 * 4];
@@ -383,9 +396,16 @@ mod tests {
         let layout = StandIn::default().layout();
         let mut l = StandInLearner::new(&cfg, layout, 8);
         let row = vec![0.5; layout.width()];
-        assert_eq!(l.insert(&[row.clone(), row.clone()].concat(), 0).unwrap(), 2);
+        assert_eq!(
+            l.insert(&[row.clone(), row.clone()].concat(), 0).unwrap(),
+            2
+        );
         assert!(l.update().unwrap().is_some());
-        assert_eq!(l.insert(&row, 0).unwrap(), 0, "version 0 is stale after an update");
+        assert_eq!(
+            l.insert(&row, 0).unwrap(),
+            0,
+            "version 0 is stale after an update"
+        );
         assert_eq!(l.insert(&row, 1).unwrap(), 1);
     }
 }

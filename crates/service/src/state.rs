@@ -165,7 +165,10 @@ mod tests {
         assert_eq!(r.admit(0, 1, 0), (Admission::Apply, false));
         assert_eq!(r.admit(0, 1, 0), (Admission::Duplicate, false));
         let again = r.register("a", 4, 1);
-        assert_eq!((again.id, again.next_sequence, again.incarnation), (0, 1, 0));
+        assert_eq!(
+            (again.id, again.next_sequence, again.incarnation),
+            (0, 1, 0)
+        );
         let restarted = r.register("a", 4, 9);
         assert_eq!(restarted.incarnation, 1);
         assert_eq!(r.admit(0, 1, 1).0, Admission::Superseded);

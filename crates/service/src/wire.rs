@@ -26,7 +26,11 @@ pub fn decode_f32(bytes: &[u8], out: &mut Vec<f32>) {
 }
 
 /// Checks what can be checked without the learner's state: shape and finiteness.
-pub fn validate_batch(batch: &TransitionBatch, width: usize, max_rows: usize) -> Result<(), Status> {
+pub fn validate_batch(
+    batch: &TransitionBatch,
+    width: usize,
+    max_rows: usize,
+) -> Result<(), Status> {
     let rows = batch.rows as usize;
     if rows == 0 || rows > max_rows {
         return Err(Status::invalid_argument(format!(
@@ -53,7 +57,14 @@ pub fn validate_batch(batch: &TransitionBatch, width: usize, max_rows: usize) ->
         )));
     }
     for e in &batch.episodes {
-        let values = [e.mean_reward, e.total_reward, e.secrecy_rate, e.max_sll, e.max_sll_db, e.energy_j];
+        let values = [
+            e.mean_reward,
+            e.total_reward,
+            e.secrecy_rate,
+            e.max_sll,
+            e.max_sll_db,
+            e.energy_j,
+        ];
         if values.iter().any(|v| !v.is_finite()) {
             return Err(Status::invalid_argument(format!(
                 "batch {}: episode report with a non-finite metric",
@@ -145,7 +156,10 @@ mod tests {
     fn refuses_wrong_length_nan_and_too_many_rows() {
         let code = |b: &TransitionBatch, max| validate_batch(b, 2, max).unwrap_err().code();
         assert_eq!(code(&batch(3, &[1.0; 4]), 8), tonic::Code::InvalidArgument);
-        assert_eq!(code(&batch(2, &[1.0, f32::NAN, 0.0, 0.0]), 8), tonic::Code::InvalidArgument);
+        assert_eq!(
+            code(&batch(2, &[1.0, f32::NAN, 0.0, 0.0]), 8),
+            tonic::Code::InvalidArgument
+        );
         assert_eq!(code(&batch(2, &[1.0; 4]), 1), tonic::Code::InvalidArgument);
         assert_eq!(code(&batch(0, &[]), 8), tonic::Code::InvalidArgument);
     }

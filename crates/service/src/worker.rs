@@ -25,7 +25,9 @@ use tonic::transport::{Channel, Endpoint};
 use uavirs_proto::PROTOCOL_VERSION;
 use uavirs_proto::bytes::Bytes;
 use uavirs_proto::v1::learner_client::LearnerClient;
-use uavirs_proto::v1::{EpisodeReport, RegisterReply, RegisterRequest, TransitionBatch, WeightsRequest, WeightsUpdate};
+use uavirs_proto::v1::{
+    EpisodeReport, RegisterReply, RegisterRequest, TransitionBatch, WeightsRequest, WeightsUpdate,
+};
 use uavirs_rl::api::{ActMode, Policy, PolicyWeights, TransitionLayout};
 use uavirs_rl::config::RunConfig;
 
@@ -124,12 +126,30 @@ pub async fn run(
         budget: reply.episode_budget.max(1),
         stop: AtomicBool::new(false),
     });
-    let stepper = Stepper::new(env, policy, layout, opts.batch_slots, weights_rx, shared.clone(), outbox_tx, cfg.train.seed ^ run_id);
+    let stepper = Stepper::new(
+        env,
+        policy,
+        layout,
+        opts.batch_slots,
+        weights_rx,
+        shared.clone(),
+        outbox_tx,
+        cfg.train.seed ^ run_id,
+    );
     let stepping = std::thread::Builder::new()
         .name("uavirs-stepper".into())
         .spawn(move || stepper.run())
         .map_err(|e| ServiceError::io("stepping thread", e))?;
-    let exit = net.stream(client, reply, outbox_rx, weights_tx, shared.clone(), stop_rx).await;
+    let exit = net
+        .stream(
+            client,
+            reply,
+            outbox_rx,
+            weights_tx,
+            shared.clone(),
+            stop_rx,
+        )
+        .await;
     shared.stop.store(true, Ordering::Relaxed);
     let stepped = tokio::task::spawn_blocking(move || stepping.join())
         .await
@@ -144,7 +164,11 @@ pub async fn run(
 }
 
 fn check_layout(reply: &RegisterReply, layout: TransitionLayout) -> Result<(), ServiceError> {
-    let theirs = (reply.state_dim as usize, reply.agents as usize, reply.action_dim as usize);
+    let theirs = (
+        reply.state_dim as usize,
+        reply.agents as usize,
+        reply.action_dim as usize,
+    );
     if theirs != (layout.state_dim, layout.agents, layout.action_dim) {
         return Err(ServiceError::Refused(format!(
             "learner's transition layout {theirs:?} differs from this worker's {layout:?}"
@@ -234,7 +258,9 @@ impl Stepper {
         if !self.weights.has_changed().unwrap_or(false) {
             return;
         }
-        let Some(w) = self.weights.borrow_and_update().clone() else { return };
+        let Some(w) = self.weights.borrow_and_update().clone() else {
+            return;
+        };
         if w.version <= self.policy.version() {
             return;
         }
@@ -250,7 +276,11 @@ impl Stepper {
     }
 
     /// One slot of all K copies, appended as K rows in copy order.
-    fn step_slot(&mut self, payload: &mut Vec<u8>, episodes: &mut Vec<EpisodeReport>) -> Result<(), ServiceError> {
+    fn step_slot(
+        &mut self,
+        payload: &mut Vec<u8>,
+        episodes: &mut Vec<EpisodeReport>,
+    ) -> Result<(), ServiceError> {
         let l = self.layout;
         let k = self.env.copies();
         let done = self.shared.episodes.load(Ordering::Relaxed) as f32;
@@ -258,18 +288,29 @@ impl Stepper {
         self.env.observe(&mut self.obs);
         if self.policy.version() == 0 {
             // Version 0 is the untrained policy: uniform random actions (the warm-up).
-            self.actions.iter_mut().for_each(|a| *a = self.rng.random_range(-1.0..=1.0));
-            self.logp.fill(-(l.action_dim as f32) * std::f32::consts::LN_2);
+            self.actions
+                .iter_mut()
+                .for_each(|a| *a = self.rng.random_range(-1.0..=1.0));
+            self.logp
+                .fill(-(l.action_dim as f32) * std::f32::consts::LN_2);
         } else {
-            self.policy
-                .act(&self.obs, k, ActMode::Explore { progress }, &mut self.actions, &mut self.logp)?;
+            self.policy.act(
+                &self.obs,
+                k,
+                ActMode::Explore { progress },
+                &mut self.actions,
+                &mut self.logp,
+            )?;
         }
         self.env.step(&self.actions, &mut self.step)?;
         let (sd, na) = (l.state_dim, l.agents * l.action_dim);
         for c in 0..k {
             wire::encode_f32(&self.obs[c * sd..(c + 1) * sd], payload);
             wire::encode_f32(&self.actions[c * na..(c + 1) * na], payload);
-            wire::encode_f32(&self.step.rewards[c * l.agents..(c + 1) * l.agents], payload);
+            wire::encode_f32(
+                &self.step.rewards[c * l.agents..(c + 1) * l.agents],
+                payload,
+            );
             wire::encode_f32(&self.step.next_obs[c * sd..(c + 1) * sd], payload);
             wire::encode_f32(&self.logp[c * l.agents..(c + 1) * l.agents], payload);
             let end = if self.step.episode_end[c] { 1.0 } else { 0.0 };
@@ -342,7 +383,9 @@ impl Network {
             })
             .await
             .map_err(|s| match s.code() {
-                Code::FailedPrecondition | Code::InvalidArgument => ServiceError::Refused(s.message().to_string()),
+                Code::FailedPrecondition | Code::InvalidArgument => {
+                    ServiceError::Refused(s.message().to_string())
+                }
                 _ => ServiceError::Rpc(s),
             })?
             .into_inner();
@@ -363,7 +406,9 @@ impl Network {
                     return Ok(Some((client, reply)));
                 }
                 Err(e @ (ServiceError::Refused(_) | ServiceError::Config(_))) => return Err(e),
-                Err(e) => tracing::warn!(error = %e, retry_in_ms = delay.as_millis() as u64, "learner unreachable"),
+                Err(e) => {
+                    tracing::warn!(error = %e, retry_in_ms = delay.as_millis() as u64, "learner unreachable")
+                }
             }
             let jittered = delay.mul_f64(rand::rng().random_range(0.5..=1.0));
             tokio::select! {
@@ -402,15 +447,26 @@ impl Network {
     ) -> Result<WorkerExit, ServiceError> {
         let (run_over_tx, run_over_rx) = watch::channel(false);
         loop {
-            shared.episodes.store(reply.episodes_done, Ordering::Relaxed);
+            shared
+                .episodes
+                .store(reply.episodes_done, Ordering::Relaxed);
             let weights_task = tokio::spawn(follow_weights(
                 client.clone(),
-                WeightsRequest { worker_id: self.worker_id, have_version: self.have_version },
+                WeightsRequest {
+                    worker_id: self.worker_id,
+                    have_version: self.have_version,
+                },
                 weights.clone(),
                 run_over_tx.clone(),
             ));
             let end = self
-                .session(&mut client, &mut outbox, &shared, &mut stop, run_over_rx.clone())
+                .session(
+                    &mut client,
+                    &mut outbox,
+                    &shared,
+                    &mut stop,
+                    run_over_rx.clone(),
+                )
                 .await;
             weights_task.abort();
             self.have_version = weights.borrow().as_ref().map_or(0, |w| w.version);
@@ -424,11 +480,17 @@ impl Network {
             if *stop.borrow() {
                 // Stopping and the learner is gone: the flush cannot complete.
                 shared.stop.store(true, Ordering::Relaxed);
-                return Ok(WorkerExit::Stopped { unflushed: self.unacked.len() + outbox.len() });
+                return Ok(WorkerExit::Stopped {
+                    unflushed: self.unacked.len() + outbox.len(),
+                });
             }
             match self.register(&mut stop).await? {
                 Some((c, r)) => (client, reply) = (c, r),
-                None => return Ok(WorkerExit::Stopped { unflushed: self.unacked.len() + outbox.len() }),
+                None => {
+                    return Ok(WorkerExit::Stopped {
+                        unflushed: self.unacked.len() + outbox.len(),
+                    });
+                }
             }
         }
     }
@@ -524,7 +586,9 @@ async fn follow_weights(
     weights: watch::Sender<Option<Arc<WeightsUpdate>>>,
     run_over: watch::Sender<bool>,
 ) {
-    let Ok(resp) = client.weights(req).await else { return };
+    let Ok(resp) = client.weights(req).await else {
+        return;
+    };
     let mut stream = resp.into_inner();
     while let Ok(Some(w)) = stream.message().await {
         if w.shutdown {

@@ -1,1 +1,243 @@
-fn main() {}
+//! `learner`: the training service's learner (`learner serve`) and its health probe.
+
+use anyhow::{Context, Result, bail};
+use clap::{Args, Parser, Subcommand};
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::process::{Child, Command};
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+use std::time::Duration;
+use uavirs_rl::config::{Algo, RunConfig};
+use uavirs_service::learner::{self, LearnerOptions};
+use uavirs_service::state::Stats;
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "learner",
+    version,
+    about = "The uavirs learner: replay, critics, training; serves workers over gRPC"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Cmd,
+}
+
+#[derive(Debug, Subcommand)]
+enum Cmd {
+    /// Serve a training run until its episode budget is reached.
+    Serve(ServeArgs),
+    /// Exit 0 if the learner at --addr reports SERVING on the gRPC health service.
+    Health(HealthArgs),
+}
+
+#[derive(Debug, Args)]
+struct ServeArgs {
+    /// gRPC address to listen on.
+    #[arg(long, default_value = "127.0.0.1:50051")]
+    listen: SocketAddr,
+    /// Address of the Prometheus `/metrics` endpoint (off when absent).
+    #[arg(long)]
+    metrics_addr: Option<SocketAddr>,
+    /// Run config (TOML with [scenario] and [train]); default: the built-in defaults.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Algorithm (overrides the config's train.algo).
+    #[arg(long)]
+    algo: Option<Algo>,
+    /// Run directory: config.toml, metrics.jsonl, checkpoint/, summary.json.
+    #[arg(long, default_value = "runs/serve")]
+    out: PathBuf,
+    /// Continue from the checkpoint in this run directory (starts afresh if there is none).
+    #[arg(long)]
+    resume: Option<PathBuf>,
+    /// Also start this many `worker` processes on loopback.
+    #[arg(long, default_value_t = 0)]
+    local_workers: usize,
+    /// Environment copies of each local worker.
+    #[arg(long, default_value_t = 4)]
+    envs: usize,
+    /// Episode budget (default: the config's train.episodes, N_E).
+    #[arg(long)]
+    episodes: Option<u64>,
+    /// Include the replay buffer in checkpoints.
+    #[arg(long)]
+    save_replay: bool,
+    /// Batches the ingest queue holds before backpressure reaches the workers.
+    #[arg(long, default_value_t = 64)]
+    ingest_queue: usize,
+    /// Largest gRPC message accepted or sent (MiB).
+    #[arg(long, default_value_t = 64)]
+    max_message_mb: usize,
+    /// What trains and what is simulated (`stand-in`: the protocol test double).
+    #[arg(long, default_value = uavirs_service::backends::DEFAULT)]
+    backend: String,
+}
+
+#[derive(Debug, Args)]
+struct HealthArgs {
+    #[arg(long, default_value = "127.0.0.1:50051")]
+    addr: String,
+    #[arg(long, default_value_t = 3.0)]
+    timeout_s: f64,
+}
+
+fn main() {
+    uavirs_cli::logging::init();
+    let cli = Cli::parse();
+    let result = tokio::runtime::Runtime::new()
+        .context("tokio runtime")
+        .and_then(|rt| {
+            rt.block_on(async {
+                match cli.command {
+                    Cmd::Serve(a) => serve(a).await,
+                    Cmd::Health(a) => health(a).await,
+                }
+            })
+        });
+    if let Err(e) = result {
+        eprintln!("error: {e:#}");
+        std::process::exit(1);
+    }
+}
+
+async fn health(a: HealthArgs) -> Result<()> {
+    uavirs_service::health::check(&a.addr, Duration::from_secs_f64(a.timeout_s)).await?;
+    println!("SERVING");
+    Ok(())
+}
+
+fn load_config(a: &ServeArgs) -> Result<Option<RunConfig>> {
+    let Some(path) = &a.config else {
+        return Ok(a.algo.map(|algo| {
+            let mut c = RunConfig::default();
+            c.train.algo = algo;
+            c
+        }));
+    };
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let mut cfg =
+        RunConfig::from_toml_str(&text).with_context(|| format!("parsing {}", path.display()))?;
+    if let Some(algo) = a.algo {
+        cfg.train.algo = algo;
+    }
+    Ok(Some(cfg))
+}
+
+async fn serve(a: ServeArgs) -> Result<()> {
+    let backend = uavirs_service::backends::by_name(&a.backend)?;
+    let opts = LearnerOptions {
+        listen: a.listen,
+        metrics_addr: a.metrics_addr,
+        config: load_config(&a)?,
+        out: a.out.clone(),
+        resume: a.resume.clone(),
+        episodes: a.episodes,
+        ingest_queue: a.ingest_queue,
+        max_message_bytes: a.max_message_mb << 20,
+        save_replay: a.save_replay,
+        ..LearnerOptions::default()
+    };
+    let handle = learner::start(opts, backend, stop_signal()).await?;
+    eprintln!("learner listening on {}", handle.addr);
+    if let Some(m) = handle.metrics_addr {
+        eprintln!("metrics on http://{m}/metrics");
+    }
+    let mut children = spawn_local_workers(a.local_workers, a.envs, handle.addr, &a.backend)?;
+    let progress = tokio::spawn(progress_line(handle.stats.clone()));
+    let exit = handle.wait().await;
+    progress.abort();
+    reap(&mut children);
+    let exit = exit?;
+    eprintln!("learner: {exit:?}");
+    Ok(())
+}
+
+/// Resolves on SIGTERM or SIGINT.
+async fn stop_signal() {
+    let mut term = match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+        Ok(s) => s,
+        Err(_) => {
+            let _ = tokio::signal::ctrl_c().await;
+            return;
+        }
+    };
+    tokio::select! {
+        _ = term.recv() => {}
+        _ = tokio::signal::ctrl_c() => {}
+    }
+}
+
+fn spawn_local_workers(
+    n: usize,
+    envs: usize,
+    addr: SocketAddr,
+    backend: &str,
+) -> Result<Vec<Child>> {
+    if n == 0 {
+        return Ok(Vec::new());
+    }
+    let exe = std::env::current_exe()?.with_file_name("worker");
+    if !exe.is_file() {
+        bail!(
+            "--local-workers needs the `worker` program next to this one ({} is missing)",
+            exe.display()
+        );
+    }
+    let target = format!("127.0.0.1:{}", addr.port());
+    (0..n)
+        .map(|i| {
+            Command::new(&exe)
+                .args(["--learner-addr", &target, "--envs", &envs.to_string()])
+                .args(["--id", &format!("local-{i}"), "--backend", backend])
+                .spawn()
+                .with_context(|| format!("starting {}", exe.display()))
+        })
+        .collect()
+}
+
+/// Waits (bounded) for local workers to exit after the stop signal, then kills stragglers.
+fn reap(children: &mut [Child]) {
+    let deadline = std::time::Instant::now() + Duration::from_secs(10);
+    for child in children.iter_mut() {
+        loop {
+            match child.try_wait() {
+                Ok(Some(_)) | Err(_) => break,
+                Ok(None) if std::time::Instant::now() >= deadline => {
+                    let _ = child.kill();
+                    let _ = child.wait();
+                    break;
+                }
+                Ok(None) => std::thread::sleep(Duration::from_millis(50)),
+            }
+        }
+    }
+}
+
+/// A progress line on stderr when it is a terminal.
+async fn progress_line(stats: Arc<Stats>) {
+    use std::io::IsTerminal;
+    if !std::io::stderr().is_terminal() {
+        return;
+    }
+    let bar = indicatif::ProgressBar::new(Stats::get(&stats.episode_budget));
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{bar:30} {pos}/{len} episodes {msg} [{elapsed_precise}]",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    loop {
+        bar.set_position(Stats::get(&stats.episodes));
+        bar.set_message(format!(
+            "| v{} | {} updates | replay {} | {} workers | R_sec {:.3e}",
+            Stats::get(&stats.policy_version),
+            Stats::get(&stats.updates),
+            Stats::get(&stats.replay_size),
+            stats.workers_connected.load(Ordering::Relaxed),
+            stats.last_secrecy_rate.get(),
+        ));
+        tokio::time::sleep(Duration::from_millis(250)).await;
+    }
+}

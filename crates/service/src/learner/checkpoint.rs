@@ -53,7 +53,8 @@ pub fn write(
     }
     std::fs::create_dir_all(&tmp).map_err(io(&tmp))?;
     learner.save(&tmp, with_replay)?;
-    let text = serde_json::to_string_pretty(counters).map_err(|e| ServiceError::Checkpoint(e.to_string()))?;
+    let text = serde_json::to_string_pretty(counters)
+        .map_err(|e| ServiceError::Checkpoint(e.to_string()))?;
     std::fs::write(tmp.join("counters.json"), text).map_err(io(&tmp))?;
     std::fs::write(tmp.join("config.toml"), cfg.to_toml_string()).map_err(io(&tmp))?;
     if dst.exists() {
@@ -69,10 +70,25 @@ pub fn write(
     Ok(dst)
 }
 
+/// Whether `path` holds a checkpoint [`find`] would accept.
+pub fn exists(path: &Path) -> bool {
+    [
+        path.join("checkpoint"),
+        path.join("checkpoint.old"),
+        path.to_path_buf(),
+    ]
+    .iter()
+    .any(|d| d.join("counters.json").is_file())
+}
+
 /// Finds the checkpoint of `path`: a run directory (its `checkpoint/`, else
 /// `checkpoint.old/`) or a checkpoint directory itself.
 pub fn find(path: &Path) -> Result<Found, ServiceError> {
-    let candidates = [path.join("checkpoint"), path.join("checkpoint.old"), path.to_path_buf()];
+    let candidates = [
+        path.join("checkpoint"),
+        path.join("checkpoint.old"),
+        path.to_path_buf(),
+    ];
     let dir = candidates
         .into_iter()
         .find(|d| d.join("counters.json").is_file())
@@ -90,7 +106,11 @@ pub fn find(path: &Path) -> Result<Found, ServiceError> {
     let cfg_path = dir.join("config.toml");
     let cfg_text = std::fs::read_to_string(&cfg_path).map_err(io(&cfg_path))?;
     let config = RunConfig::from_toml_str(&cfg_text)?;
-    Ok(Found { dir, config, counters })
+    Ok(Found {
+        dir,
+        config,
+        counters,
+    })
 }
 
 #[cfg(test)]
@@ -104,7 +124,10 @@ mod tests {
         let _ = std::fs::remove_dir_all(&dir);
         let cfg = RunConfig::default();
         let learner = StandInLearner::new(&cfg, StandIn::default().layout(), 4);
-        let mut counters = Counters { episodes: 3, ..Counters::default() };
+        let mut counters = Counters {
+            episodes: 3,
+            ..Counters::default()
+        };
         counters.registry.register("w", 2, 1);
         write(&dir, &learner, &cfg, &counters, false).unwrap();
         counters.episodes = 5;

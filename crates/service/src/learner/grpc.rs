@@ -16,8 +16,8 @@ use tonic::{Request, Response, Status, Streaming};
 use uavirs_proto::PROTOCOL_VERSION;
 use uavirs_proto::v1::learner_server::Learner as LearnerRpc;
 use uavirs_proto::v1::{
-    Ack, RegisterReply, RegisterRequest, StatusReply, StatusRequest, TransitionBatch, WeightsRequest,
-    WeightsUpdate,
+    Ack, RegisterReply, RegisterRequest, StatusReply, StatusRequest, TransitionBatch,
+    WeightsRequest, WeightsUpdate,
 };
 use uavirs_rl::api::TransitionLayout;
 use uavirs_rl::config::RunConfig;
@@ -73,14 +73,19 @@ impl LearnerService {
             )));
         }
         if r.envs == 0 {
-            return Err(Status::invalid_argument("a worker needs at least one environment copy"));
+            return Err(Status::invalid_argument(
+                "a worker needs at least one environment copy",
+            ));
         }
         Ok(())
     }
 
     /// The learner-side checks of one batch; an error ends the stream, nothing else.
     fn check_batch(&self, b: &TransitionBatch) -> Result<(), Status> {
-        let registry = self.registry.lock().map_err(|_| Status::internal("registry lock poisoned"))?;
+        let registry = self
+            .registry
+            .lock()
+            .map_err(|_| Status::internal("registry lock poisoned"))?;
         let Some(w) = registry.get(b.worker_id) else {
             return Err(Status::invalid_argument(format!(
                 "unknown worker id {}: register first",
@@ -109,7 +114,11 @@ impl LearnerService {
 }
 
 /// Reads one worker's batches into the ingest queue until the stream ends or fails.
-async fn pump(svc: Arc<LearnerService>, mut inbound: Streaming<TransitionBatch>, acks: mpsc::UnboundedSender<Result<Ack, Status>>) {
+async fn pump(
+    svc: Arc<LearnerService>,
+    mut inbound: Streaming<TransitionBatch>,
+    acks: mpsc::UnboundedSender<Result<Ack, Status>>,
+) {
     let _connected = Connected::new(svc.stats.clone());
     loop {
         let batch = tokio::select! {
@@ -138,7 +147,10 @@ async fn pump(svc: Arc<LearnerService>, mut inbound: Streaming<TransitionBatch>,
             continue;
         }
         let sequence = batch.sequence;
-        let item = IngestItem { batch, ack: acks.clone() };
+        let item = IngestItem {
+            batch,
+            ack: acks.clone(),
+        };
         let item = match svc.ingest.try_send(item) {
             Ok(()) => continue,
             Err(mpsc::error::TrySendError::Full(item)) => item,
@@ -169,7 +181,10 @@ impl std::ops::Deref for Rpc {
 
 #[tonic::async_trait]
 impl LearnerRpc for Rpc {
-    async fn register(&self, req: Request<RegisterRequest>) -> Result<Response<RegisterReply>, Status> {
+    async fn register(
+        &self,
+        req: Request<RegisterRequest>,
+    ) -> Result<Response<RegisterReply>, Status> {
         let r = req.into_inner();
         if let Err(status) = self.check_register(&r) {
             tracing::warn!(name = %r.name, %status, "registration refused");
@@ -201,7 +216,10 @@ impl LearnerRpc for Rpc {
 
     type IngestStream = AckStream;
 
-    async fn ingest(&self, req: Request<Streaming<TransitionBatch>>) -> Result<Response<AckStream>, Status> {
+    async fn ingest(
+        &self,
+        req: Request<Streaming<TransitionBatch>>,
+    ) -> Result<Response<AckStream>, Status> {
         let (tx, rx) = mpsc::unbounded_channel();
         // Acks are bounded by the worker's in-flight window, so the channel stays small.
         tokio::spawn(pump(self.0.clone(), req.into_inner(), tx));
@@ -210,7 +228,10 @@ impl LearnerRpc for Rpc {
 
     type WeightsStream = WeightsStream;
 
-    async fn weights(&self, req: Request<WeightsRequest>) -> Result<Response<WeightsStream>, Status> {
+    async fn weights(
+        &self,
+        req: Request<WeightsRequest>,
+    ) -> Result<Response<WeightsStream>, Status> {
         let mut have = req.into_inner().have_version;
         let mut rx = self.weights.clone();
         let (tx, out) = mpsc::channel(1);

@@ -90,11 +90,24 @@ struct Prepared {
 }
 
 fn prepare(opts: &LearnerOptions, backend: &dyn Backend) -> Result<Prepared, ServiceError> {
-    let Some(resume) = &opts.resume else {
+    // `--resume DIR` with nothing in DIR starts afresh, so a supervisor can always pass it
+    // (a restarted container resumes, a first start begins).
+    let resume = opts.resume.as_ref().filter(|dir| {
+        let found = checkpoint::exists(dir);
+        if !found {
+            tracing::warn!(dir = %dir.display(), "--resume: no checkpoint there yet, starting a new run");
+        }
+        found
+    });
+    let Some(resume) = resume else {
         let cfg = opts.config.clone().unwrap_or_default();
         cfg.validate()?;
         let learner = backend.learner(&cfg)?;
-        return Ok(Prepared { cfg, counters: Counters::default(), learner });
+        return Ok(Prepared {
+            cfg,
+            counters: Counters::default(),
+            learner,
+        });
     };
     let found = checkpoint::find(resume)?;
     if let Some(given) = &opts.config
@@ -110,7 +123,11 @@ fn prepare(opts: &LearnerOptions, backend: &dyn Backend) -> Result<Prepared, Ser
     let mut learner = backend.learner(&found.config)?;
     learner.load(&found.dir)?;
     tracing::info!(dir = %found.dir.display(), episodes = found.counters.episodes, updates = learner.updates(), "resumed");
-    Ok(Prepared { cfg: found.config, counters: found.counters, learner })
+    Ok(Prepared {
+        cfg: found.config,
+        counters: found.counters,
+        learner,
+    })
 }
 
 fn write_config(out: &std::path::Path, cfg: &RunConfig) -> Result<(), ServiceError> {
@@ -122,9 +139,15 @@ fn write_config(out: &std::path::Path, cfg: &RunConfig) -> Result<(), ServiceErr
 fn seed_stats(stats: &Stats, c: &Counters, budget: u64, replay: usize, updates: u64) {
     stats.episodes.store(c.episodes, Ordering::Relaxed);
     stats.episode_budget.store(budget, Ordering::Relaxed);
-    stats.transitions_ingested.store(c.transitions_inserted, Ordering::Relaxed);
-    stats.transitions_duplicate.store(c.transitions_duplicate, Ordering::Relaxed);
-    stats.transitions_stale.store(c.transitions_stale, Ordering::Relaxed);
+    stats
+        .transitions_ingested
+        .store(c.transitions_inserted, Ordering::Relaxed);
+    stats
+        .transitions_duplicate
+        .store(c.transitions_duplicate, Ordering::Relaxed);
+    stats
+        .transitions_stale
+        .store(c.transitions_stale, Ordering::Relaxed);
     stats.updates.store(updates, Ordering::Relaxed);
     stats.replay_size.store(replay as u64, Ordering::Relaxed);
 }
@@ -136,7 +159,11 @@ pub async fn start(
     backend: Arc<dyn Backend>,
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> Result<LearnerHandle, ServiceError> {
-    let Prepared { cfg, counters, learner } = prepare(&opts, backend.as_ref())?;
+    let Prepared {
+        cfg,
+        counters,
+        learner,
+    } = prepare(&opts, backend.as_ref())?;
     let layout = backend.layout(&cfg)?;
     if learner.layout() != layout {
         return Err(ServiceError::Config(format!(
@@ -149,7 +176,13 @@ pub async fn start(
     let log = run_dir::EpisodeLog::open(&opts.out, counters.episodes)?;
 
     let stats = Arc::new(Stats::default());
-    seed_stats(&stats, &counters, budget, learner.stored(), learner.updates());
+    seed_stats(
+        &stats,
+        &counters,
+        budget,
+        learner.stored(),
+        learner.updates(),
+    );
     let mut registry: Registry = counters.registry.clone();
     registry.reindex();
     let registry = Arc::new(Mutex::new(registry));
@@ -163,7 +196,9 @@ pub async fn start(
     let listener = tokio::net::TcpListener::bind(opts.listen)
         .await
         .map_err(|e| ServiceError::io(opts.listen.to_string(), e))?;
-    let addr = listener.local_addr().map_err(|e| ServiceError::io("listener", e))?;
+    let addr = listener
+        .local_addr()
+        .map_err(|e| ServiceError::io("listener", e))?;
     let metrics_addr = spawn_metrics(opts.metrics_addr, stats.clone()).await?;
 
     let trainer = Trainer {
@@ -202,17 +237,30 @@ pub async fn start(
         .map_err(|e| ServiceError::io("trainer thread", e))?;
 
     let (done_tx, done_rx) = oneshot::channel();
-    tokio::spawn(serve(service, listener, opts, exit_rx, control_tx, shutdown, done_tx));
+    tokio::spawn(serve(
+        service, listener, opts, exit_rx, control_tx, shutdown, done_tx,
+    ));
     tracing::info!(%addr, ?metrics_addr, algo = %cfg.train.algo, budget, hash = format!("{:016x}", cfg.hash()), "learner serving");
-    Ok(LearnerHandle { addr, metrics_addr, stats, config: cfg, done: done_rx })
+    Ok(LearnerHandle {
+        addr,
+        metrics_addr,
+        stats,
+        config: cfg,
+        done: done_rx,
+    })
 }
 
-async fn spawn_metrics(addr: Option<SocketAddr>, stats: Arc<Stats>) -> Result<Option<SocketAddr>, ServiceError> {
+async fn spawn_metrics(
+    addr: Option<SocketAddr>,
+    stats: Arc<Stats>,
+) -> Result<Option<SocketAddr>, ServiceError> {
     let Some(addr) = addr else { return Ok(None) };
     let l = tokio::net::TcpListener::bind(addr)
         .await
         .map_err(|e| ServiceError::io(addr.to_string(), e))?;
-    let bound = l.local_addr().map_err(|e| ServiceError::io("metrics listener", e))?;
+    let bound = l
+        .local_addr()
+        .map_err(|e| ServiceError::io("metrics listener", e))?;
     tokio::spawn(crate::metrics::serve(l, stats));
     Ok(Some(bound))
 }
@@ -228,7 +276,9 @@ async fn serve(
     done: oneshot::Sender<Result<TrainerExit, ServiceError>>,
 ) {
     let (health_reporter, health) = tonic_health::server::health_reporter();
-    health_reporter.set_serving::<LearnerServer<grpc::Rpc>>().await;
+    health_reporter
+        .set_serving::<LearnerServer<grpc::Rpc>>()
+        .await;
     let stats = service.stats.clone();
     let grpc = LearnerServer::new(grpc::Rpc(service))
         .max_decoding_message_size(opts.max_message_bytes)
@@ -261,7 +311,9 @@ async fn serve(
     if matches!(exit, Ok(TrainerExit::Finished { .. })) {
         drain(&stats, opts.drain).await;
     }
-    health_reporter.set_not_serving::<LearnerServer<grpc::Rpc>>().await;
+    health_reporter
+        .set_not_serving::<LearnerServer<grpc::Rpc>>()
+        .await;
     let _ = stop_server_tx.send(());
     // Streams still open (workers that did not hang up) must not hold the exit hostage.
     let _ = tokio::time::timeout(Duration::from_secs(2), server).await;
@@ -271,7 +323,9 @@ async fn serve(
 /// Waits (bounded) until every worker has hung up after seeing the stop flag.
 async fn drain(stats: &Stats, limit: Duration) {
     let deadline = tokio::time::Instant::now() + limit;
-    while stats.workers_connected.load(Ordering::Relaxed) > 0 && tokio::time::Instant::now() < deadline {
+    while stats.workers_connected.load(Ordering::Relaxed) > 0
+        && tokio::time::Instant::now() < deadline
+    {
         // Polling a gauge: no event to await, and the wait is bounded and off the hot path.
         tokio::time::sleep(Duration::from_millis(20)).await;
     }

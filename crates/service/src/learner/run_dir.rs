@@ -65,7 +65,8 @@ impl EpisodeLog {
             updates,
             wall_s,
         };
-        let mut text = serde_json::to_string(&line).map_err(|e| ServiceError::Other(e.to_string()))?;
+        let mut text =
+            serde_json::to_string(&line).map_err(|e| ServiceError::Other(e.to_string()))?;
         text.push('\n');
         self.file
             .write_all(text.as_bytes())
@@ -89,19 +90,35 @@ fn truncate_to(path: &Path, keep: u64) -> Result<(), ServiceError> {
 }
 
 fn episode_of(line: &str) -> Option<u64> {
-    serde_json::from_str::<serde_json::Value>(line).ok()?.get("episode")?.as_u64()
+    serde_json::from_str::<serde_json::Value>(line)
+        .ok()?
+        .get("episode")?
+        .as_u64()
 }
 
 /// Writes `summary.json`: mean metrics over the last 10 % of the logged episodes.
-pub fn write_summary(dir: &Path, algo: &str, episodes: u64, updates: u64, wall_s: f64) -> Result<(), ServiceError> {
+pub fn write_summary(
+    dir: &Path,
+    algo: &str,
+    episodes: u64,
+    updates: u64,
+    wall_s: f64,
+) -> Result<(), ServiceError> {
     let path = dir.join("metrics.jsonl");
     let text = std::fs::read_to_string(&path).unwrap_or_default();
-    let rows: Vec<serde_json::Value> = text.lines().filter_map(|l| serde_json::from_str(l).ok()).collect();
+    let rows: Vec<serde_json::Value> = text
+        .lines()
+        .filter_map(|l| serde_json::from_str(l).ok())
+        .collect();
     let tail = rows.len().div_ceil(10).max(1).min(rows.len());
     let last = &rows[rows.len() - tail..];
     let mean = |key: &str| {
         let v: Vec<f64> = last.iter().filter_map(|r| r.get(key)?.as_f64()).collect();
-        if v.is_empty() { 0.0 } else { v.iter().sum::<f64>() / v.len() as f64 }
+        if v.is_empty() {
+            0.0
+        } else {
+            v.iter().sum::<f64>() / v.len() as f64
+        }
     };
     let summary = serde_json::json!({
         "algo": algo,
@@ -118,8 +135,11 @@ pub fn write_summary(dir: &Path, algo: &str, episodes: u64, updates: u64, wall_s
         "violations": mean("violations"),
     });
     let out = dir.join("summary.json");
-    std::fs::write(&out, serde_json::to_string_pretty(&summary).unwrap_or_default())
-        .map_err(|e| ServiceError::io(&out, e))
+    std::fs::write(
+        &out,
+        serde_json::to_string_pretty(&summary).unwrap_or_default(),
+    )
+    .map_err(|e| ServiceError::io(&out, e))
 }
 
 #[cfg(test)]
@@ -133,14 +153,18 @@ mod tests {
         let _ = std::fs::remove_file(dir.join("metrics.jsonl"));
         let mut log = EpisodeLog::open(&dir, 0).unwrap();
         for n in 0..20 {
-            let m = EpisodeSummary { mean_reward: n as f64, ..EpisodeSummary::default() };
+            let m = EpisodeSummary {
+                mean_reward: n as f64,
+                ..EpisodeSummary::default()
+            };
             log.append(n, "hmca", &m, n, 0.0).unwrap();
         }
         drop(log);
         EpisodeLog::open(&dir, 15).unwrap();
         write_summary(&dir, "hmca", 15, 15, 1.0).unwrap();
         let s: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+            serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap())
+                .unwrap();
         // 15 lines kept; the last 2 (episodes 13, 14) average 13.5.
         assert_eq!(s["mean_reward"].as_f64().unwrap(), 13.5);
         std::fs::remove_dir_all(&dir).unwrap();

@@ -59,7 +59,13 @@ impl RateLimiter {
         Self { ratio, base: None }
     }
     /// Whether the next step should be an update rather than an insert.
-    pub fn should_update(&mut self, ready: bool, on_policy: bool, inserted: u64, updates: u64) -> bool {
+    pub fn should_update(
+        &mut self,
+        ready: bool,
+        on_policy: bool,
+        inserted: u64,
+        updates: u64,
+    ) -> bool {
         if !ready {
             return false;
         }
@@ -143,7 +149,9 @@ impl Trainer {
         }
         let updates = self.learner.updates();
         self.stats.updates.store(updates, Ordering::Relaxed);
-        self.stats.replay_size.store(self.learner.stored() as u64, Ordering::Relaxed);
+        self.stats
+            .replay_size
+            .store(self.learner.stored() as u64, Ordering::Relaxed);
         if updates % self.cfg.train.publish_every == 0 || self.learner.on_policy() {
             // On-policy data must come from the newest actor: publish after every update.
             self.publish()?;
@@ -157,7 +165,9 @@ impl Trainer {
             return Ok(());
         }
         self.counters.policy_version = w.version;
-        self.stats.policy_version.store(w.version, Ordering::Relaxed);
+        self.stats
+            .policy_version
+            .store(w.version, Ordering::Relaxed);
         self.weights.send_replace(Arc::new(WeightsUpdate {
             version: w.version,
             algo: w.algo,
@@ -177,7 +187,11 @@ impl Trainer {
             .admit(b.worker_id, b.run_id, b.sequence);
         if gap {
             self.stats.sequence_gaps.fetch_add(1, Ordering::Relaxed);
-            tracing::warn!(worker = b.worker_id, sequence = b.sequence, "sequence gap: earlier batches were lost");
+            tracing::warn!(
+                worker = b.worker_id,
+                sequence = b.sequence,
+                "sequence gap: earlier batches were lost"
+            );
         }
         let mut ack = Ack {
             sequence: b.sequence,
@@ -188,7 +202,9 @@ impl Trainer {
             Admission::Duplicate => {
                 ack.duplicate = true;
                 self.counters.transitions_duplicate += u64::from(b.rows);
-                self.stats.transitions_duplicate.fetch_add(u64::from(b.rows), Ordering::Relaxed);
+                self.stats
+                    .transitions_duplicate
+                    .fetch_add(u64::from(b.rows), Ordering::Relaxed);
             }
             Admission::Superseded | Admission::UnknownWorker => {}
         }
@@ -206,9 +222,15 @@ impl Trainer {
         let stale = (b.rows as usize).saturating_sub(kept) as u64;
         self.counters.transitions_inserted += kept as u64;
         self.counters.transitions_stale += stale;
-        self.stats.transitions_ingested.fetch_add(kept as u64, Ordering::Relaxed);
-        self.stats.transitions_stale.fetch_add(stale, Ordering::Relaxed);
-        self.stats.replay_size.store(self.learner.stored() as u64, Ordering::Relaxed);
+        self.stats
+            .transitions_ingested
+            .fetch_add(kept as u64, Ordering::Relaxed);
+        self.stats
+            .transitions_stale
+            .fetch_add(stale, Ordering::Relaxed);
+        self.stats
+            .replay_size
+            .store(self.learner.stored() as u64, Ordering::Relaxed);
         for e in &b.episodes {
             self.episode(&EpisodeSummary::from(e))?;
         }
@@ -221,7 +243,13 @@ impl Trainer {
         }
         let n = self.counters.episodes;
         let wall = self.wall_s();
-        self.log.append(n, self.cfg.train.algo.name(), m, self.learner.updates(), wall)?;
+        self.log.append(
+            n,
+            self.cfg.train.algo.name(),
+            m,
+            self.learner.updates(),
+            wall,
+        )?;
         self.counters.episodes += 1;
         let s = &self.stats;
         s.episodes.store(self.counters.episodes, Ordering::Relaxed);
@@ -230,7 +258,8 @@ impl Trainer {
         s.last_energy_j.set(m.energy_j);
         s.last_mean_reward.set(m.mean_reward);
         let every = self.cfg.train.checkpoint_every;
-        if every > 0 && self.counters.episodes % every == 0 && self.counters.episodes < self.budget {
+        if every > 0 && self.counters.episodes % every == 0 && self.counters.episodes < self.budget
+        {
             self.checkpoint()?;
         }
         Ok(())
@@ -251,7 +280,13 @@ impl Trainer {
             .lock()
             .map_err(|_| ServiceError::Other("registry lock poisoned".into()))?
             .clone();
-        let dir = checkpoint::write(&self.out, self.learner.as_ref(), &self.cfg, &c, self.save_replay)?;
+        let dir = checkpoint::write(
+            &self.out,
+            self.learner.as_ref(),
+            &self.cfg,
+            &c,
+            self.save_replay,
+        )?;
         tracing::info!(episodes = c.episodes, updates = c.updates, dir = %dir.display(), "checkpoint written");
         Ok(dir)
     }
@@ -259,9 +294,19 @@ impl Trainer {
     fn finish(mut self) -> Result<TrainerExit, ServiceError> {
         self.checkpoint()?;
         let updates = self.learner.updates();
-        run_dir::write_summary(&self.out, self.cfg.train.algo.name(), self.counters.episodes, updates, self.wall_s())?;
+        run_dir::write_summary(
+            &self.out,
+            self.cfg.train.algo.name(),
+            self.counters.episodes,
+            updates,
+            self.wall_s(),
+        )?;
         self.tell_workers_to_stop();
-        tracing::info!(episodes = self.counters.episodes, updates, "episode budget reached");
+        tracing::info!(
+            episodes = self.counters.episodes,
+            updates,
+            "episode budget reached"
+        );
         Ok(TrainerExit::Finished {
             episodes: self.counters.episodes,
             updates,
@@ -316,6 +361,9 @@ mod tests {
         let mut one = RateLimiter::new(1.0);
         assert!(one.should_update(true, false, 10, 5));
         assert!(!one.should_update(true, false, 10, 6));
-        assert!(one.should_update(true, true, 10, 60), "on-policy: update whenever ready");
+        assert!(
+            one.should_update(true, true, 10, 60),
+            "on-policy: update whenever ready"
+        );
     }
 }

@@ -1,0 +1,22 @@
+//! The backends a binary can select by name (`--backend`).
+
+use crate::ServiceError;
+use crate::backend::Backend;
+use std::sync::Arc;
+
+/// Names accepted by [`by_name`].
+pub const NAMES: &[&str] = &["stand-in"];
+
+/// The default backend of the binaries.
+pub const DEFAULT: &str = "stand-in";
+
+/// Looks a backend up by name.
+pub fn by_name(name: &str) -> Result<Arc<dyn Backend>, ServiceError> {
+    match name {
+        "stand-in" => Ok(Arc::new(crate::stand_in::StandIn::default())),
+        other => Err(ServiceError::Config(format!(
+            "unknown backend '{other}' (expected one of {})",
+            NAMES.join(", ")
+        ))),
+    }
+}

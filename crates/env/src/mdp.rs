@@ -417,3 +417,24 @@ impl Env {
         }
     }
 }
+
+/// Uniform random actions in [−1, 1] from their own seeded stream: the `random` baseline of
+/// the `simulate` and `bench env` commands.
+#[derive(Debug, Clone)]
+pub struct UniformActions {
+    rng: ChaCha8Rng,
+}
+
+impl UniformActions {
+    pub fn new(seed: u64) -> Self {
+        // A stream no environment copy uses (copies use streams 0, 1, 2, ...).
+        Self {
+            rng: copy_rng(seed, u64::MAX),
+        }
+    }
+    pub fn fill(&mut self, out: &mut [f32]) {
+        use rand::Rng;
+        out.iter_mut()
+            .for_each(|a| *a = self.rng.random_range(-1.0..=1.0));
+    }
+}

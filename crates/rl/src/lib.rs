@@ -7,6 +7,7 @@
 //! [`make_learner`] and [`make_policy`].
 
 pub mod api;
+pub mod bench;
 pub mod checkpoint;
 pub mod config;
 pub mod error;

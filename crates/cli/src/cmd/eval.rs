@@ -1,8 +1,108 @@
-//! `uavirs eval` (placeholder until its issue lands).
+//! `uavirs eval`: run the deterministic policy of a checkpoint (or the random policy) and print
+//! the mean SPEC §7 metrics; `--json` prints one JSON object.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use serde::Serialize;
+use uavirs_rl::config::Algo;
+use uavirs_rl::trainer::{MeanMetrics, evaluate};
 
 #[derive(Debug, clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// A checkpoint directory (DIR/checkpoint of a run, or the run directory itself).
+    #[arg(long)]
+    pub checkpoint: Option<PathBuf>,
+    /// Evaluate this algorithm without a checkpoint (only `random` makes sense).
+    #[arg(long)]
+    pub algo: Option<String>,
+    /// Scenario/run config for `--algo random` (default: the embedded one).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    #[arg(long, default_value_t = 10)]
+    pub episodes: u64,
+    /// Evaluation seed (independent of the training seed).
+    #[arg(long, default_value_t = 12345)]
+    pub seed: u64,
+    /// Environment copies stepped together.
+    #[arg(long, default_value_t = 1)]
+    pub envs: usize,
+    /// Print one JSON object instead of text.
+    #[arg(long)]
+    pub json: bool,
+    /// Also write the result to this file (JSON).
+    #[arg(long)]
+    pub write: Option<PathBuf>,
+}
 
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    super::not_yet("eval")
+#[derive(Debug, Serialize)]
+struct EvalOut {
+    algo: String,
+    policy_version: u64,
+    seed: u64,
+    #[serde(flatten)]
+    metrics: MeanMetrics,
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let (cfg, mut policy) = match (&args.checkpoint, &args.algo) {
+        (Some(dir), _) => {
+            let dir = if dir.join("checkpoint").is_dir() {
+                dir.join("checkpoint")
+            } else {
+                dir.clone()
+            };
+            let cfg = super::train::load_config(Some(&dir.join("config.toml")), None, None, None)?;
+            let layout = uavirs_rl::layout_of(&cfg.scenario);
+            let mut learner = uavirs_rl::make_learner(&cfg, layout)?;
+            learner
+                .load(&dir)
+                .with_context(|| format!("loading checkpoint {}", dir.display()))?;
+            let mut policy = uavirs_rl::make_policy(&cfg, layout)?;
+            policy.load(&learner.export_policy()?)?;
+            (cfg, policy)
+        }
+        (None, Some(algo)) => {
+            let algo: Algo = algo.parse()?;
+            anyhow::ensure!(
+                algo == Algo::Random,
+                "--algo {algo} needs --checkpoint (only random evaluates without one)"
+            );
+            let cfg =
+                super::train::load_config(args.config.as_deref(), Some("random"), None, None)?;
+            let policy = uavirs_rl::make_policy(&cfg, uavirs_rl::layout_of(&cfg.scenario))?;
+            (cfg, policy)
+        }
+        (None, None) => anyhow::bail!("give --checkpoint DIR, or --algo random"),
+    };
+    let episodes = evaluate(&cfg, policy.as_mut(), args.episodes, args.seed, args.envs)?;
+    let out = EvalOut {
+        algo: cfg.train.algo.name().to_string(),
+        policy_version: policy.version(),
+        seed: args.seed,
+        metrics: MeanMetrics::of(&episodes),
+    };
+    let json = serde_json::to_string(&out)?;
+    if let Some(path) = &args.write {
+        std::fs::write(path, &json).with_context(|| format!("writing {}", path.display()))?;
+    }
+    if args.json {
+        println!("{json}");
+    } else {
+        let m = &out.metrics;
+        println!(
+            "{} (policy version {}), {} episodes, seed {}:\n  secrecy rate {:.4} Mbit/s\n  max SLL {:.3} ({:.2} dB)\n  energy {:.1} J per episode\n  violations {:.2} per episode\n  mean reward {:.4}",
+            out.algo,
+            out.policy_version,
+            m.episodes,
+            out.seed,
+            m.secrecy_rate / 1e6,
+            m.max_sll,
+            m.max_sll_db,
+            m.energy_j,
+            m.violations,
+            m.mean_reward
+        );
+    }
+    Ok(())
 }

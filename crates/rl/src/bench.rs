@@ -1,0 +1,66 @@
+//! Helpers for benchmarks: FLOP count of one update and random replay rows.
+
+use rand::{Rng, SeedableRng};
+
+use crate::api::TransitionLayout;
+use crate::config::RunConfig;
+use crate::nets::Shapes;
+use crate::offpolicy::CriticArch;
+
+/// Matmul FLOPs (2 × multiply-adds) of one forward pass of a network over a batch `b`.
+/// Per-agent weights `[copies, in, out]` see `b` rows per copy; the attention's shared
+/// `W_q, W_k, W_v` (`[twins, in, out]`) see `agents × b` rows per twin.
+fn forward_flops(shapes: &Shapes, b: usize, agents: usize) -> f64 {
+    shapes
+        .iter()
+        .filter(|(n, s)| s.len() == 3 && !n.ends_with(".b"))
+        .map(|(n, s)| {
+            let rows = if n.ends_with(".wq") || n.ends_with(".wk") || n.ends_with(".wv") {
+                agents * b
+            } else {
+                b
+            };
+            2.0 * (s[0] * rows * s[1] * s[2]) as f64
+        })
+        .sum()
+}
+
+/// FLOPs of one full off-policy update counted from the layer shapes (what the work needs,
+/// not what candle does): target pass (actor + critic forward), critic step (forward +
+/// backward ≈ 3 forwards), actor step (actor forward and backward ≈ 3, critic forward and its
+/// input-gradient backward ≈ 2): 4 F_actor + 6 F_critic, plus the attention products.
+pub fn update_flops(cfg: &RunConfig, layout: TransitionLayout) -> f64 {
+    let b = cfg.train.batch;
+    let a = layout.agents;
+    let actor = crate::policy::actor_arch(cfg, layout).shapes();
+    let Ok(critic_arch) = CriticArch::for_algo(&cfg.train, layout) else {
+        return 0.0;
+    };
+    let mut fc = forward_flops(&critic_arch.shapes(), b, a);
+    if let CriticArch::Attention(att) = critic_arch {
+        // q·k and w·v: 2 products of [a, d] × [d, a] per twin and sample.
+        fc += 2.0 * 2.0 * (att.twins * b * a * a * att.attention_dim) as f64;
+    }
+    4.0 * forward_flops(&actor, b, a) + 6.0 * fc
+}
+
+/// `n` rows of uniform noise in [−1, 1] (benchmark replay content).
+pub fn random_rows(layout: TransitionLayout, n: usize, seed: u64) -> Vec<f32> {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    (0..n * layout.width())
+        .map(|_| rng.random_range(-1.0f32..1.0))
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn paper_size_hmca_update_is_about_6_5_gflop() {
+        let cfg = RunConfig::default();
+        let layout = crate::layout_of(&cfg.scenario);
+        let g = update_flops(&cfg, layout) / 1e9;
+        assert!((6.2..6.8).contains(&g), "{g} GFLOP");
+    }
+}

@@ -10,6 +10,7 @@
 # Environment:
 #   UAVIRS_TAG         image tag (default: latest)
 #   UAVIRS_SKIP_CARGO  set to 1 to use target/release/{learner,worker} as they are
+#   UAVIRS_STRIP       set to 0 to keep the debug line tables in the images' binaries
 #   CARGO              cargo executable (default: cargo)
 set -euo pipefail
 
@@ -61,6 +62,14 @@ copy_into_rootfs() {
     cp -L "$src" "$rootfs$src"
 }
 
+# The release profile keeps line tables (`debug = "line-tables-only"`), ~90 % of the file;
+# images ship without them but keep the symbols, so backtraces still name functions.
+strip_debug_info() {
+    if [[ "${UAVIRS_STRIP:-1}" == 1 ]] && command -v strip >/dev/null; then
+        strip --strip-debug "$1"
+    fi
+}
+
 stage_rootfs() {
     rm -rf "$ctx"
     mkdir -p "$rootfs"/{etc,tmp,usr/local/bin} "$ctx/bin" "$ctx/data"
@@ -68,6 +77,7 @@ stage_rootfs() {
     local lib libc_dir
     for bin in learner worker; do
         cp "$repo/target/release/$bin" "$ctx/bin/$bin"
+        strip_debug_info "$ctx/bin/$bin"
         for lib in $(shared_objects "$repo/target/release/$bin"); do
             copy_into_rootfs "$lib"
         done

@@ -24,7 +24,7 @@ repo=$(cd "$(dirname "$0")/.." && pwd)
 compose_file="$repo/deploy/docker-compose.yml"
 test_config="$repo/deploy/test/config.toml"
 project="uavirs-e2e-$$"
-stack="uavirs-e2e-$$"
+stack="uavirs-e2e-stack-$$"
 started=$SECONDS
 
 export UAVIRS_TAG=${UAVIRS_TAG:-latest}
@@ -77,7 +77,7 @@ learner_metrics_url() {
     cid=$(compose ps -q learner)
     [[ -n "$cid" ]] || return 1
     # The host port is ephemeral and may change when the container restarts: ask each time.
-    hostport=$(docker port "$cid" 9090/tcp | head -n1) || return 1
+    hostport=$(docker port "$cid" 9090/tcp | sed -n 1p) || return 1
     [[ -n "$hostport" ]] || return 1
     metrics_url="http://127.0.0.1:${hostport##*:}/metrics"
 }
@@ -113,21 +113,33 @@ learner_healthy() {
         [[ $(docker inspect -f '{{.State.Health.Status}}' "$cid") == healthy ]]
 }
 
-# Wait for the policy version and the replay size to grow past their current values.
+# The replay capacity of the test config: a full replay stops growing, rightly.
+replay_capacity() { awk -F= '$1 ~ /^ *replay_capacity *$/ { gsub(/[ _]/, "", $2); print $2 }' "$test_config"; }
+
+replay_grows_or_full() {
+    local r
+    r=$(metric uavirs_replay_size) && { ((r > $1)) || ((r >= $(replay_capacity))); }
+}
+
+# Wait for the policy version, the inserted-transitions counter and the replay size (unless
+# the replay is full) to grow past their current values.
 expect_training_advances() {
-    local limit=$1 v r
+    local limit=$1 v n r
     v=$(metric uavirs_policy_version) || fail "no uavirs_policy_version"
+    n=$(metric uavirs_transitions_ingested_total) || fail "no uavirs_transitions_ingested_total"
     r=$(metric uavirs_replay_size) || fail "no uavirs_replay_size"
     wait_until "$limit" "policy version advances past $v" metric_at_least uavirs_policy_version $((v + 1)) ||
         fail "policy version stuck at $v"
-    wait_until "$limit" "replay size advances past $r" metric_at_least uavirs_replay_size $((r + 1)) ||
+    wait_until "$limit" "transitions inserted advance past $n" metric_at_least uavirs_transitions_ingested_total $((n + 1)) ||
+        fail "inserted transitions stuck at $n"
+    wait_until "$limit" "replay size advances past $r (or is full)" replay_grows_or_full "$r" ||
         fail "replay size stuck at $r"
 }
 
 dump_logs() {
     [[ -n "$proj" && -n "$impl" ]] || return 0
     log "last log lines of $proj:"
-    compose logs --no-color --tail=40 >&2 2>/dev/null || true
+    compose logs --no-color --tail=15 >&2 2>/dev/null || true
 }
 
 # ---------------------------------------------------------------- cleanup
@@ -147,7 +159,7 @@ cleanup() {
         compose down --volumes --remove-orphans --timeout 5 >/dev/null 2>&1 || true
         docker volume rm -f "${proj}_checkpoints" >/dev/null 2>&1 || true
     done
-    if docker stack ls --format '{{.Name}}' 2>/dev/null | grep -qx "$stack"; then
+    if docker stack ls --format '{{.Name}}' 2>/dev/null | grep -x "$stack" >/dev/null; then
         docker stack rm "$stack" >/dev/null 2>&1 || true
         # Stack volumes outlive `stack rm`; they can go once the task containers are gone.
         wait_until 90 "stack containers gone" no_stack_containers || true
@@ -177,7 +189,7 @@ no_stack_containers() {
 
 container_of() { compose ps -q "$1" | sed -n "${2}p"; }
 network_of() {
-    docker inspect -f '{{range $k, $v := .NetworkSettings.Networks}}{{$k}}{{"\n"}}{{end}}' "$1" | head -n1
+    docker inspect -f '{{range $k, $v := .NetworkSettings.Networks}}{{$k}}{{"\n"}}{{end}}' "$1" | sed -n 1p
 }
 
 # Checkpoint files on the learner's volume, listed through a stopped helper container (the
@@ -237,35 +249,58 @@ phase_restart_learner() {
     expect_training_advances 180
 }
 
+# Log lines of the worker program this test relies on (crates/service/src/worker.rs).
+WORKER_LOG_WEIGHTS="applied weights"
+WORKER_LOG_RECONNECT="connection lost; reconnecting"
+
+# grep without -q reads to the end: an early exit would SIGPIPE docker logs, failing the pipe.
+worker_active_since() { docker logs --since "$2" "$1" 2>&1 | grep "$WORKER_LOG_WEIGHTS" >/dev/null; }
+
 phase_network_partition() {
-    local victim net dup_before dup_after
+    local victim net dup_before dup_after gaps_before gaps_after back reconnects
     victim=$(container_of worker 2)
     net=$(network_of "$victim")
     dup_before=$(metric uavirs_transitions_duplicate_total) || fail "no uavirs_transitions_duplicate_total"
-    log "disconnect worker $victim from $net for 20 s"
+    gaps_before=$(metric uavirs_sequence_gaps_total) || fail "no uavirs_sequence_gaps_total"
+    log "disconnect worker ${victim:0:12} from $net for 20 s"
     docker network disconnect "$net" "$victim"
     # The outage itself is what is under test, so this sleep is the scenario, not a wait.
     sleep 20
+    back=$(date +%s)
     docker network connect "$net" "$victim"
+    wait_until 120 "partitioned worker receives weights again" worker_active_since "$victim" "$back" ||
+        fail "worker ${victim:0:12} shows no activity after reconnecting"
     wait_until 120 "partitioned worker rejoins (3 connected)" metric_equals uavirs_workers_connected 3 ||
         fail "after reconnecting workers_connected is $(metric uavirs_workers_connected || echo '?')"
     expect_training_advances 120
     dup_after=$(metric uavirs_transitions_duplicate_total)
+    gaps_after=$(metric uavirs_sequence_gaps_total)
     ((dup_after >= dup_before)) || fail "duplicate counter went backwards ($dup_before -> $dup_after)"
-    check_no_double_insert
-    log "duplicates dropped across the partition: $((dup_after - dup_before))"
+    ((gaps_after == gaps_before)) || fail "sequence gaps across the partition: batches were lost"
+    reconnects=$(docker logs --since "$back" "$victim" 2>&1 | grep -c "$WORKER_LOG_RECONNECT" || true)
+    log "ok: across the partition: $((dup_after - dup_before)) re-sent transitions dropped as duplicates, $reconnects reconnect(s), no sequence gap"
 }
 
-# Every transition the learner accepted went into the replay once: when the buffer has not
-# wrapped, its size is exactly the count of inserted (non-duplicate) rows since the resume.
-check_no_double_insert() {
-    local inserted size
-    inserted=$(metric uavirs_transitions_inserted_total 2>/dev/null) || {
-        log "note: no uavirs_transitions_inserted_total metric; double-insert check limited to the duplicate counter"
+# Exactly once over the whole run, from the learner's final checkpoint: every applied batch
+# of worker w carries batch_slots x envs_w rows, so the rows the learner inserted (or dropped
+# as stale) must equal sum_w batch_slots envs_w next_sequence_w. A double insert makes the
+# left side larger, a lost batch smaller. 4 is the worker's default --batch-slots, which the
+# compose file leaves alone.
+WORKER_BATCH_SLOTS=4
+check_exactly_once() {
+    local volume=$1 helper counters inserted expected
+    command -v jq >/dev/null || {
+        log "note: jq not installed: exactly-once check of the final checkpoint skipped"
         return 0
     }
-    size=$(metric uavirs_replay_size)
-    ((size <= inserted)) || fail "replay holds $size rows but only $inserted were inserted"
+    helper=$(docker create -v "$volume:/data" "uavirs-learner:$UAVIRS_TAG")
+    counters=$(docker cp "$helper:/data/run/checkpoint/counters.json" - | tar -xO)
+    docker rm "$helper" >/dev/null
+    inserted=$(jq '.transitions_inserted + .transitions_stale' <<<"$counters")
+    expected=$(jq --argjson s "$WORKER_BATCH_SLOTS" '[.registry.workers[] | $s * .envs * .next_sequence] | add // 0' <<<"$counters")
+    ((inserted == expected)) ||
+        fail "final checkpoint: $inserted rows inserted, but the workers' applied batches hold $expected"
+    log "ok: exactly once: $inserted rows inserted = rows of the $(jq '[.registry.workers[].next_sequence] | add // 0' <<<"$counters") applied batches ($(jq '.transitions_duplicate' <<<"$counters") duplicate rows dropped)"
 }
 
 phase_down_keeps_checkpoint() {
@@ -275,6 +310,7 @@ phase_down_keeps_checkpoint() {
     docker volume inspect "$volume" >/dev/null 2>&1 || fail "volume $volume is gone after compose down"
     checkpoint_present "$volume" || fail "no checkpoint left on $volume after compose down"
     log "ok: checkpoint kept on $volume: $(checkpoint_files "$volume" | tr '\n' ' ')"
+    check_exactly_once "$volume"
 }
 
 phase_smoke_down() {
@@ -286,9 +322,9 @@ phase_smoke_down() {
 stack_metrics_url() {
     local cid hostport
     # The learner publishes in host mode (no routing mesh): ask its task container.
-    cid=$(docker ps -q --filter "label=com.docker.swarm.service.name=${stack}_learner" | head -n1)
+    cid=$(docker ps -q --filter "label=com.docker.swarm.service.name=${stack}_learner" | sed -n 1p)
     [[ -n "$cid" ]] || return 1
-    hostport=$(docker port "$cid" 9090/tcp | head -n1) || return 1
+    hostport=$(docker port "$cid" 9090/tcp | sed -n 1p) || return 1
     [[ -n "$hostport" ]] || return 1
     metrics_url="http://127.0.0.1:${hostport##*:}/metrics"
 }
@@ -338,9 +374,9 @@ skip() {
 # learner/worker programs do not offer the interface the compose file relies on yet.
 check_binaries_interface() {
     local rel="$repo/target/release" missing=()
-    "$rel/learner" serve --help 2>/dev/null | grep -q -- '--listen' || missing+=("learner serve --listen/--metrics-addr/--out/--resume/--config")
-    "$rel/learner" health --help 2>/dev/null | grep -q -- '--addr' || missing+=("learner health --addr (the container health check)")
-    "$rel/worker" --help 2>/dev/null | grep -q -- '--learner-addr' || missing+=("worker --learner-addr")
+    "$rel/learner" serve --help 2>/dev/null | grep -- '--listen' >/dev/null || missing+=("learner serve --listen/--metrics-addr/--out/--resume/--config")
+    "$rel/learner" health --help 2>/dev/null | grep -- '--addr' >/dev/null || missing+=("learner health --addr (the container health check)")
+    "$rel/worker" --help 2>/dev/null | grep -- '--learner-addr' >/dev/null || missing+=("worker --learner-addr")
     ((${#missing[@]} == 0)) || skip "the binaries lack: $(IFS=';'; echo "${missing[*]}")"
 }
 

@@ -288,19 +288,25 @@ phase_network_partition() {
 # compose file leaves alone.
 WORKER_BATCH_SLOTS=4
 check_exactly_once() {
-    local volume=$1 helper counters inserted expected
-    command -v jq >/dev/null || {
-        log "note: jq not installed: exactly-once check of the final checkpoint skipped"
-        return 0
-    }
+    local volume=$1 helper verdict
     helper=$(docker create -v "$volume:/data" "uavirs-learner:$UAVIRS_TAG")
-    counters=$(docker cp "$helper:/data/run/checkpoint/counters.json" - | tar -xO)
+    # python3 (which every machine of this project has) rather than jq (which some lack).
+    verdict=$(docker cp "$helper:/data/run/checkpoint/counters.json" - | tar -xO | python3 -c '
+import json, sys
+c = json.load(sys.stdin)
+slots = int(sys.argv[1])
+inserted = c["transitions_inserted"] + c["transitions_stale"]
+batches = sum(w["next_sequence"] for w in c["registry"]["workers"])
+expected = sum(slots * w["envs"] * w["next_sequence"] for w in c["registry"]["workers"])
+dup = c["transitions_duplicate"]
+print(f"{inserted} rows inserted, {expected} rows in the {batches} applied batches, "
+      f"{dup} duplicate rows dropped")
+sys.exit(0 if inserted == expected else 1)' "$WORKER_BATCH_SLOTS") || {
+        docker rm "$helper" >/dev/null
+        fail "final checkpoint not exactly once: ${verdict:-counters.json unreadable}"
+    }
     docker rm "$helper" >/dev/null
-    inserted=$(jq '.transitions_inserted + .transitions_stale' <<<"$counters")
-    expected=$(jq --argjson s "$WORKER_BATCH_SLOTS" '[.registry.workers[] | $s * .envs * .next_sequence] | add // 0' <<<"$counters")
-    ((inserted == expected)) ||
-        fail "final checkpoint: $inserted rows inserted, but the workers' applied batches hold $expected"
-    log "ok: exactly once: $inserted rows inserted = rows of the $(jq '[.registry.workers[].next_sequence] | add // 0' <<<"$counters") applied batches ($(jq '.transitions_duplicate' <<<"$counters") duplicate rows dropped)"
+    log "ok: exactly once: $verdict"
 }
 
 phase_down_keeps_checkpoint() {

@@ -7,17 +7,19 @@
 #  4. restart the learner container: it resumes from the checkpoint volume, workers reconnect;
 #  5. disconnect a worker from the network for 20 s and reconnect it: it rejoins, and re-sent
 #     batches are counted as duplicates, never inserted twice;
-#  6. compose down (without -v) leaves the checkpoint on the volume;
-#  7. the same compose file as a Swarm stack on a one-node swarm (made, and left, by the test
+#  6. scale the workers to 4 (`--scale worker=4`): the fourth joins;
+#  7. compose down (without -v) leaves the checkpoint on the volume, and its counters show
+#     every applied batch inserted exactly once;
+#  8. the same compose file as a Swarm stack on a one-node swarm (made, and left, by the test
 #     when the engine was not in a swarm already);
-#  8. every other Compose implementation found (docker-compose v1, `docker compose` v2) gets
+#  9. every other Compose implementation found (docker-compose v1, `docker compose` v2) gets
 #     a smoke run: up, 3 workers join, training advances, down.
 #
 # Everything it creates (containers, networks, volumes, stack, swarm, node label) is removed
 # on exit, also on failure or SIGTERM from `timeout`. The images are kept.
 #
 # Environment: COMPOSE (force one implementation, e.g. "docker-compose"), UAVIRS_TAG,
-# UAVIRS_SKIP_CARGO=1 (use the existing target/release binaries), UAVIRS_TEST_SWARM=0 (skip 7).
+# UAVIRS_SKIP_CARGO=1 (use the existing target/release binaries), UAVIRS_TEST_SWARM=0 (skip 8).
 set -euo pipefail
 
 repo=$(cd "$(dirname "$0")/.." && pwd)
@@ -229,24 +231,41 @@ phase_kill_worker() {
         fail "restarted worker did not rejoin: workers_connected is $(metric uavirs_workers_connected || echo '?')"
 }
 
+# Log line of the learner program on resume (crates/service/src/learner/mod.rs).
+LEARNER_LOG_RESUMED="resumed"
+
 phase_restart_learner() {
-    local volume="${proj}_checkpoints" episodes_before v_after e_after
+    local volume="${proj}_checkpoints" learner v_before e_before v_after e_after since
     wait_until 180 "a checkpoint is on the volume" checkpoint_present "$volume" ||
         fail "no checkpoint appeared in $volume:/run/checkpoint"
-    episodes_before=$(metric uavirs_episodes_total) || fail "no uavirs_episodes_total"
-    log "restart the learner (episodes so far: $episodes_before)"
-    compose restart learner >/dev/null 2>&1
+    learner=$(container_of learner 1)
+    v_before=$(metric uavirs_policy_version) || fail "no uavirs_policy_version"
+    e_before=$(metric uavirs_episodes_total) || fail "no uavirs_episodes_total"
+    since=$(date +%s)
+    log "restart the learner (policy version $v_before, $e_before episodes so far)"
+    # SIGTERM makes the learner write a final checkpoint; give it the time to.
+    compose restart -t 30 learner >/dev/null 2>&1
     wait_until 60 "restarted learner answers" metrics_up || fail "restarted learner never answered"
-    # Resumed, not restarted from scratch: a fresh learner would count episodes from 0 and
-    # publish version 0 first; the checkpointed one carries on from the saved counters.
+    # Resumed, not started afresh: the counters carry on from the final checkpoint, written
+    # after the values read above, and the learner says so.
     v_after=$(metric uavirs_policy_version)
     e_after=$(metric uavirs_episodes_total)
-    log "after restart: policy version $v_after, episodes $e_after"
-    ((v_after > 0)) || fail "learner restarted at policy version 0: not resumed from the checkpoint"
-    ((e_after > 0)) || fail "learner restarted at 0 episodes: not resumed from the checkpoint"
+    log "after restart: policy version $v_after, $e_after episodes"
+    ((v_after >= v_before && e_after >= e_before)) ||
+        fail "learner restarted behind its last state ($v_before/$e_before -> $v_after/$e_after): not resumed"
+    docker logs --since "$since" "$learner" 2>&1 | grep "$LEARNER_LOG_RESUMED" >/dev/null ||
+        fail "the restarted learner did not log '$LEARNER_LOG_RESUMED'"
     wait_until 120 "workers reconnect (3 connected)" metric_equals uavirs_workers_connected 3 ||
         fail "after the learner restart workers_connected is $(metric uavirs_workers_connected || echo '?')"
     expect_training_advances 180
+}
+
+phase_scale() {
+    log "scale the workers to 4"
+    compose up -d --no-recreate --scale worker=4 >/dev/null 2>&1 || fail "compose up --scale worker=4"
+    wait_until 90 "4 workers connected" metric_equals uavirs_workers_connected 4 ||
+        fail "after scaling workers_connected is $(metric uavirs_workers_connected || echo '?'), expected 4"
+    expect_training_advances 120
 }
 
 # Log lines of the worker program this test relies on (crates/service/src/worker.rs).
@@ -401,6 +420,7 @@ main() {
     phase_kill_worker
     phase_restart_learner
     phase_network_partition
+    phase_scale
     phase_down_keeps_checkpoint
 
     local i

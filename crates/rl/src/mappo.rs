@@ -1,0 +1,1037 @@
+//! MAPPO (Yu et al. 2022; reference `marlbenchmark/on-policy`), the on-policy baseline of SPEC §8:
+//! per-agent tanh-Gaussian actors, one shared centralised value network, GAE, clipped surrogate.
+//!
+//! Data flow. Workers sample with the actor of some version `v` and send rows tagged with `v`;
+//! [`MappoLearner::insert`] keeps rows with `updates − v ≤ mappo_max_staleness` (the importance
+//! ratio against the stored `behaviour_logp` corrects for the lag) and links each row to its
+//! copy's next row ([`crate::gae::SegmentLinker`]: `next_state` of one slot is bit-identical
+//! to `state` of the next). Once `mappo_rollout` rows are held, [`MappoLearner::update`] runs
+//! `mappo_epochs` passes of shuffled minibatches over everything held, then clears it.
+//!
+//! Value function. The state is global (SPEC §7), so one centralised V(s) serves every agent,
+//! but rewards are per agent (the incentive b_m and the constraint penalties differ by UAV), so
+//! the value network has one output per agent: V(s) ∈ R^agents, a shared trunk with per-agent
+//! heads. A single scalar V would be a wrong baseline for every agent whose reward differs
+//! from the mean.
+//!
+//! Losses per minibatch, all agents at once:
+//! * policy: −mean(min(ρ A, clip(ρ, 1 ± ε) A)), ρ = exp(log π_θ(a|s) − behaviour_logp), with
+//!   the stored action inverted through atanh (clamped) and advantages normalised over the
+//!   rollout (mean/std of all agents' advantages, as the reference);
+//! * entropy bonus: −log π of a fresh reparameterised sample (a tanh-Gaussian has no closed-form
+//!   entropy). −log π of the *stored* action would be a score-function estimate whose expected
+//!   gradient is zero at ρ = 1, i.e. no bonus at all;
+//! * value: MSE to the λ-returns, optionally PPO-clipped around the pre-update values
+//!   ([`MappoLearner::set_value_clip`]; off by default, see research notes §7.3).
+//!
+//! Actor and value have separate Adam optimisers over disjoint parameters, so one backward pass
+//! of the summed loss serves both and a value-loss coefficient would be a no-op under Adam's
+//! scale invariance; none is used.
+
+use std::collections::HashMap;
+use std::path::Path;
+
+use candle_core::{DType, Device, Tensor};
+use rand::SeedableRng;
+use rand::seq::SliceRandom;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::RlError;
+use crate::api::{Learner, PolicyWeights, TransitionLayout, UpdateStats};
+use crate::checkpoint::{flat_from_safetensors, flat_to_safetensors, write_counters};
+use crate::config::{Algo, RunConfig};
+use crate::gae::{GaeInput, SegmentLinker, gae};
+use crate::nets::{
+    ActorArch, ParamSet, Shapes, normal_tensor, tanh_gaussian_logp_of_action, tanh_gaussian_sample,
+};
+use crate::optim::{Adam, with_f32};
+
+/// Name written into [`PolicyWeights::algo`].
+pub const ALGO: &str = "mappo";
+
+/// Added to the advantage standard deviation before dividing (as the reference).
+const ADV_STD_EPS: f32 = 1e-5;
+
+/// MAPPO's hyper-parameters, taken from [`crate::config::TrainConfig`] once.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Hyper {
+    gamma: f32,
+    lambda: f32,
+    clip: f32,
+    entropy: f32,
+    epochs: usize,
+    minibatch: usize,
+    rollout: usize,
+    max_staleness: u64,
+}
+
+/// Why rows were refused by [`MappoLearner::insert`].
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct DropCounts {
+    /// Sampled by a policy more than `mappo_max_staleness` updates old (or newer than ours:
+    /// rows from before a rollback to an older checkpoint).
+    pub stale: u64,
+    /// All `behaviour_logp` exactly 0: not sampled from a Gaussian actor (deterministic mode or
+    /// a uniform warm-up policy), so no importance ratio exists.
+    pub no_logp: u64,
+    /// A NaN or infinite entry.
+    pub non_finite: u64,
+}
+
+impl DropCounts {
+    pub fn total(&self) -> u64 {
+        self.stale + self.no_logp + self.non_finite
+    }
+}
+
+/// Diagnostics of the last update beyond [`UpdateStats`].
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct MappoDiagnostics {
+    /// Rows consumed.
+    pub rows: usize,
+    /// Fraction of rows whose successor was found (the rest bootstrap after one step).
+    pub linked: f32,
+    /// Mean entropy estimate (nats per agent) over all minibatches.
+    pub entropy: f32,
+    /// Fraction of (row, agent) ratios outside 1 ± ε.
+    pub clip_fraction: f32,
+    /// Mean of (ρ − 1) − log ρ, an unbiased, non-negative KL(behaviour ‖ current) estimate.
+    pub approx_kl: f32,
+}
+
+/// Centralised value network: state → hidden → hidden → one value per agent, ReLU. Stored as a
+/// single stacked copy (`[1, in, out]`) so it shares the actor's init and optimiser code.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct ValueArch {
+    state_dim: usize,
+    hidden: usize,
+    agents: usize,
+}
+
+impl ValueArch {
+    fn shapes(&self) -> Shapes {
+        let (s, h, m) = (self.state_dim, self.hidden, self.agents);
+        vec![
+            ("value.l1.w".into(), vec![1, s, h]),
+            ("value.l1.b".into(), vec![1, 1, h]),
+            ("value.l2.w".into(), vec![1, h, h]),
+            ("value.l2.b".into(), vec![1, 1, h]),
+            ("value.out.w".into(), vec![1, h, m]),
+            ("value.out.b".into(), vec![1, 1, m]),
+        ]
+    }
+
+    /// `obs` `[B, state_dim]` → `[B, agents]`.
+    fn forward(&self, p: &[Tensor], obs: &Tensor) -> candle_core::Result<Tensor> {
+        let layer = |x: &Tensor, i: usize| x.broadcast_matmul(&p[i])?.broadcast_add(&p[i + 1]);
+        let h = layer(obs, 0)?.relu()?;
+        let h = layer(&h, 2)?.relu()?;
+        layer(&h, 4)?.squeeze(0)
+    }
+}
+
+/// The rows held for the next update, in arrival order, with their successor links.
+#[derive(Debug, Clone)]
+struct Rollout {
+    layout: TransitionLayout,
+    rows: Vec<f32>,
+    linker: SegmentLinker,
+}
+
+impl Rollout {
+    fn new(layout: TransitionLayout, capacity_rows: usize) -> Self {
+        Self {
+            layout,
+            rows: Vec::with_capacity(capacity_rows * layout.width()),
+            linker: SegmentLinker::new(),
+        }
+    }
+
+    fn len(&self) -> usize {
+        self.linker.len()
+    }
+
+    fn row(&self, i: usize) -> &[f32] {
+        let w = self.layout.width();
+        &self.rows[i * w..(i + 1) * w]
+    }
+
+    fn push(&mut self, row: &[f32]) {
+        let l = self.layout;
+        let w = l.width();
+        let i = self.len();
+        self.rows.extend_from_slice(row);
+        let rows = &self.rows;
+        let states = |j: usize| {
+            let r = &rows[j * w..(j + 1) * w];
+            (&r[l.state()], &r[l.next_state()])
+        };
+        let (state, next_state) = states(i);
+        let end = rows[i * w + l.episode_end()] > 0.5;
+        self.linker.push(state, next_state, end, states);
+    }
+
+    fn clear(&mut self) {
+        self.rows.clear();
+        self.linker.clear();
+    }
+}
+
+/// One rollout as tensors, agent-major where the actor's outputs are (`[agents, n, ..]`).
+struct RolloutTensors {
+    states: Tensor,      // [n, S]
+    next_states: Tensor, // [n, S]
+    actions: Tensor,     // [agents, n, A]
+    behaviour: Tensor,   // [agents, n]
+    rewards: Vec<f32>,   // [n, agents]
+}
+
+/// One minibatch: the rollout tensors and the derived targets at the sampled rows.
+struct Minibatch {
+    states: Tensor,     // [b, S]
+    actions: Tensor,    // [agents, b, A]
+    behaviour: Tensor,  // [agents, b]
+    advantage: Tensor,  // [agents, b]
+    returns: Tensor,    // [b, agents]
+    old_values: Tensor, // [b, agents]
+}
+
+/// Scalars of one minibatch step (host values).
+#[derive(Default, Clone, Copy)]
+struct StepStats {
+    policy_loss: f32,
+    value_loss: f32,
+    entropy: f32,
+    clip_fraction: f32,
+    approx_kl: f32,
+}
+
+/// Counters persisted beside the networks.
+#[derive(Debug, Serialize, Deserialize)]
+struct SavedState {
+    algo: String,
+    layout: TransitionLayout,
+    updates: u64,
+    inserted: u64,
+    dropped: DropCounts,
+    rng_seed: [u8; 32],
+    /// `u128` as a decimal string (JSON numbers are not 128-bit safe).
+    rng_word_pos: String,
+    value_clip: Option<f32>,
+}
+
+const STATE_FILE: &str = "mappo.state.json";
+const ACTOR_FILE: &str = "mappo.actor.safetensors";
+const VALUE_FILE: &str = "mappo.value.safetensors";
+const OPTIM_FILE: &str = "mappo.optim.safetensors";
+const ROLLOUT_FILE: &str = "mappo.rollout.safetensors";
+
+/// Multi-agent PPO learner (see the module docs).
+pub struct MappoLearner {
+    layout: TransitionLayout,
+    hp: Hyper,
+    actor_arch: ActorArch,
+    value_arch: ValueArch,
+    actor: ParamSet,
+    value: ParamSet,
+    actor_opt: Adam,
+    value_opt: Adam,
+    rollout: Rollout,
+    updates: u64,
+    /// Rows accepted over the learner's life.
+    inserted: u64,
+    dropped: DropCounts,
+    value_clip: Option<f32>,
+    rng: ChaCha8Rng,
+    last: MappoDiagnostics,
+}
+
+impl MappoLearner {
+    pub fn new(cfg: &RunConfig, layout: TransitionLayout) -> Result<Self, RlError> {
+        let t = &cfg.train;
+        t.validate()?;
+        if layout.state_dim == 0 || layout.agents == 0 || layout.action_dim == 0 {
+            return Err(RlError::Shape(format!(
+                "mappo needs positive layout dimensions, got {layout:?}"
+            )));
+        }
+        let hp = Hyper {
+            gamma: t.gamma as f32,
+            lambda: t.mappo_gae_lambda as f32,
+            clip: t.mappo_clip as f32,
+            entropy: t.mappo_entropy as f32,
+            epochs: t.mappo_epochs,
+            minibatch: t.mappo_minibatch,
+            rollout: t.mappo_rollout,
+            max_staleness: t.mappo_max_staleness,
+        };
+        if !(0.0..=1.0).contains(&hp.lambda) {
+            return Err(RlError::Config(format!(
+                "mappo_gae_lambda must lie in [0, 1], got {}",
+                hp.lambda
+            )));
+        }
+        let actor_arch = ActorArch {
+            agents: layout.agents,
+            state_dim: layout.state_dim,
+            hidden: t.hidden,
+            action_dim: layout.action_dim,
+            gaussian: true,
+        };
+        let value_arch = ValueArch {
+            state_dim: layout.state_dim,
+            hidden: t.hidden,
+            agents: layout.agents,
+        };
+        // The actor takes the run seed, as `policy::ActorPolicy` does: a worker that samples
+        // before its first weight download already acts with version 0 of this actor, so its
+        // behaviour_logp is right. The value init and the minibatch/entropy noise get streams
+        // of their own.
+        let actor = ParamSet::init(&actor_arch.shapes(), t.seed)?;
+        let value = ParamSet::init(&value_arch.shapes(), t.seed ^ 0x3a99_0001)?;
+        let rng = ChaCha8Rng::seed_from_u64(t.seed ^ 0x3a99_0002);
+        Ok(Self {
+            layout,
+            hp,
+            actor_arch,
+            value_arch,
+            actor_opt: Adam::new(&actor, t.lr),
+            value_opt: Adam::new(&value, t.lr),
+            actor,
+            value,
+            rollout: Rollout::new(layout, hp.rollout),
+            updates: 0,
+            inserted: 0,
+            dropped: DropCounts::default(),
+            value_clip: None,
+            rng,
+            last: MappoDiagnostics::default(),
+        })
+    }
+
+    /// Rows refused so far (all reasons); see [`Self::drop_counts`].
+    pub fn dropped(&self) -> u64 {
+        self.dropped.total()
+    }
+
+    pub fn drop_counts(&self) -> DropCounts {
+        self.dropped
+    }
+
+    /// Diagnostics of the last update (zeros before the first).
+    pub fn diagnostics(&self) -> MappoDiagnostics {
+        self.last
+    }
+
+    /// Clip the value prediction to within `clip` of its pre-update value (PPO2 value
+    /// clipping); `None` (the default) is plain MSE.
+    pub fn set_value_clip(&mut self, clip: Option<f32>) {
+        self.value_clip = clip.filter(|c| c.is_finite() && *c > 0.0);
+    }
+
+    /// The actor architecture (the rollout policy must use the same one).
+    pub fn actor_arch(&self) -> ActorArch {
+        self.actor_arch
+    }
+
+    /// Whether rows sampled by policy `version` are fresh enough to train on now.
+    fn accepts(&self, version: u64) -> bool {
+        version <= self.updates && self.updates - version <= self.hp.max_staleness
+    }
+
+    /// Copy the held rows into tensors (with atanh-able actions kept as stored).
+    fn rollout_tensors(&self) -> Result<RolloutTensors, RlError> {
+        let l = self.layout;
+        let (n, m, s, a) = (self.rollout.len(), l.agents, l.state_dim, l.action_dim);
+        let mut states = Vec::with_capacity(n * s);
+        let mut next_states = Vec::with_capacity(n * s);
+        let mut actions = vec![0.0f32; m * n * a];
+        let mut behaviour = vec![0.0f32; m * n];
+        let mut rewards = Vec::with_capacity(n * m);
+        for t in 0..n {
+            let row = self.rollout.row(t);
+            states.extend_from_slice(&row[l.state()]);
+            next_states.extend_from_slice(&row[l.next_state()]);
+            rewards.extend_from_slice(&row[l.rewards()]);
+            let acts = &row[l.actions()];
+            let logp = &row[l.behaviour_logp()];
+            for k in 0..m {
+                actions[(k * n + t) * a..(k * n + t + 1) * a]
+                    .copy_from_slice(&acts[k * a..(k + 1) * a]);
+                behaviour[k * n + t] = logp[k];
+            }
+        }
+        let dev = &Device::Cpu;
+        Ok(RolloutTensors {
+            states: Tensor::from_vec(states, (n, s), dev)?,
+            next_states: Tensor::from_vec(next_states, (n, s), dev)?,
+            actions: Tensor::from_vec(actions, (m, n, a), dev)?,
+            behaviour: Tensor::from_vec(behaviour, (m, n), dev)?,
+            rewards,
+        })
+    }
+
+    /// V(s) of a batch as a host vector `[n, agents]` (no graph).
+    fn values_of(&self, states: &Tensor) -> Result<Vec<f32>, RlError> {
+        let v = self.value_arch.forward(&self.value.detached(), states)?;
+        Ok(v.flatten_all()?.to_vec1::<f32>()?)
+    }
+
+    /// One clipped-surrogate + value + entropy step on a minibatch; steps both optimisers.
+    fn step(&mut self, mb: &Minibatch) -> Result<StepStats, RlError> {
+        let actor = self.actor.tensors();
+        let (mean, log_std) = self.actor_arch.mean_log_std(&actor, &mb.states)?;
+        let logp = tanh_gaussian_logp_of_action(&mean, &log_std, &mb.actions)?; // [m, b]
+        let log_ratio = (&logp - &mb.behaviour)?;
+        let ratio = log_ratio.exp()?;
+        let policy_loss = clipped_surrogate_loss(&ratio, &mb.advantage, self.hp.clip)?;
+
+        let eps = normal_tensor(&mut self.rng, mean.dims())?;
+        let (_, fresh_logp) = tanh_gaussian_sample(&mean, &log_std, &eps)?;
+        let entropy = fresh_logp.mean_all()?.neg()?;
+
+        let v = self.value_arch.forward(&self.value.tensors(), &mb.states)?; // [b, m]
+        let value_loss = self.value_loss(&v, mb)?;
+
+        let total = ((&policy_loss - (&entropy * f64::from(self.hp.entropy))?)? + &value_loss)?;
+        let grads = total.backward()?;
+        self.actor_opt.step(&self.actor, &grads)?;
+        self.value_opt.step(&self.value, &grads)?;
+
+        let r = ratio.detach();
+        let outside = r
+            .affine(1.0, -1.0)?
+            .abs()?
+            .gt(f64::from(self.hp.clip))?
+            .to_dtype(DType::F32)?
+            .mean_all()?;
+        let lr = log_ratio.detach();
+        let kl = ((r - 1.0)? - lr)?.mean_all()?;
+        Ok(StepStats {
+            policy_loss: policy_loss.to_scalar::<f32>()?,
+            value_loss: value_loss.to_scalar::<f32>()?,
+            entropy: entropy.to_scalar::<f32>()?,
+            clip_fraction: outside.to_scalar::<f32>()?,
+            approx_kl: kl.to_scalar::<f32>()?,
+        })
+    }
+
+    fn value_loss(&self, v: &Tensor, mb: &Minibatch) -> Result<Tensor, RlError> {
+        let err = (v - &mb.returns)?.sqr()?;
+        let loss = match self.value_clip {
+            None => err,
+            Some(c) => {
+                let c = f64::from(c);
+                let clipped = (&mb.old_values + (v - &mb.old_values)?.clamp(-c, c)?)?;
+                err.maximum(&(clipped - &mb.returns)?.sqr()?)?
+            }
+        };
+        Ok(loss.mean_all()?)
+    }
+
+    /// GAE over the held rollout: normalised advantages `[agents, n]`, returns and values
+    /// `[n, agents]`, and the fraction of linked rows.
+    fn targets(&self, data: &RolloutTensors) -> Result<(Tensor, Tensor, Tensor, f32), RlError> {
+        let (n, m) = (self.rollout.len(), self.layout.agents);
+        let values = self.values_of(&data.states)?;
+        let next_values = self.values_of(&data.next_states)?;
+        let successors = self.rollout.linker.successors();
+        let mut adv = vec![0.0f32; n * m];
+        let mut ret = vec![0.0f32; n * m];
+        let input = GaeInput {
+            agents: m,
+            rewards: &data.rewards,
+            values: &values,
+            next_values: &next_values,
+            successors,
+        };
+        gae(input, self.hp.gamma, self.hp.lambda, &mut adv, &mut ret)?;
+        normalise(&mut adv);
+        // [n, m] → [m, n] to match the actor's agent-major log-probs.
+        let mut adv_mn = vec![0.0f32; n * m];
+        for t in 0..n {
+            for k in 0..m {
+                adv_mn[k * n + t] = adv[t * m + k];
+            }
+        }
+        let linked = successors.iter().filter(|s| s.is_some()).count() as f32 / n.max(1) as f32;
+        let dev = &Device::Cpu;
+        Ok((
+            Tensor::from_vec(adv_mn, (m, n), dev)?,
+            Tensor::from_vec(ret, (n, m), dev)?,
+            Tensor::from_vec(values, (n, m), dev)?,
+            linked,
+        ))
+    }
+
+    fn save_state(&self, dir: &Path) -> Result<(), RlError> {
+        let state = SavedState {
+            algo: ALGO.into(),
+            layout: self.layout,
+            updates: self.updates,
+            inserted: self.inserted,
+            dropped: self.dropped,
+            rng_seed: self.rng.get_seed(),
+            rng_word_pos: self.rng.get_word_pos().to_string(),
+            value_clip: self.value_clip,
+        };
+        let json = serde_json::to_string_pretty(&state).map_err(|e| checkpoint(dir, e))?;
+        std::fs::write(dir.join(STATE_FILE), json)?;
+        Ok(())
+    }
+
+    fn load_state(&mut self, dir: &Path) -> Result<(), RlError> {
+        let text = std::fs::read_to_string(dir.join(STATE_FILE))?;
+        let state: SavedState = serde_json::from_str(&text).map_err(|e| checkpoint(dir, e))?;
+        if state.algo != ALGO || state.layout != self.layout {
+            return Err(checkpoint(
+                dir,
+                format!(
+                    "holds {} with layout {:?}, this learner is {ALGO} with {:?}",
+                    state.algo, state.layout, self.layout
+                ),
+            ));
+        }
+        let word_pos: u128 = state
+            .rng_word_pos
+            .parse()
+            .map_err(|e| checkpoint(dir, format!("rng_word_pos: {e}")))?;
+        self.updates = state.updates;
+        self.inserted = state.inserted;
+        self.dropped = state.dropped;
+        self.value_clip = state.value_clip;
+        self.rng = ChaCha8Rng::from_seed(state.rng_seed);
+        self.rng.set_word_pos(word_pos);
+        Ok(())
+    }
+}
+
+fn checkpoint(dir: &Path, reason: impl std::fmt::Display) -> RlError {
+    RlError::Checkpoint {
+        path: dir.display().to_string(),
+        reason: reason.to_string(),
+    }
+}
+
+/// In place: subtract the mean, divide by (std + ε).
+fn normalise(x: &mut [f32]) {
+    if x.is_empty() {
+        return;
+    }
+    let n = x.len() as f64;
+    let mean = x.iter().map(|&v| f64::from(v)).sum::<f64>() / n;
+    let var = x
+        .iter()
+        .map(|&v| (f64::from(v) - mean).powi(2))
+        .sum::<f64>()
+        / n;
+    let scale = 1.0 / (var.sqrt() as f32 + ADV_STD_EPS);
+    for v in x {
+        *v = (*v - mean as f32) * scale;
+    }
+}
+
+/// PPO's clipped surrogate, as a loss: −mean(min(ρ A, clip(ρ, 1 − ε, 1 + ε) A)).
+///
+/// The gradient w.r.t. ρ vanishes wherever the clipped term is the minimum, i.e. for ρ > 1 + ε
+/// with A > 0 and ρ < 1 − ε with A < 0: the update cannot push the ratio further out.
+pub fn clipped_surrogate_loss(
+    ratio: &Tensor,
+    advantage: &Tensor,
+    clip: f32,
+) -> candle_core::Result<Tensor> {
+    let c = f64::from(clip);
+    let unclipped = (ratio * advantage)?;
+    let clipped = (ratio.clamp(1.0 - c, 1.0 + c)? * advantage)?;
+    unclipped.minimum(&clipped)?.mean_all()?.neg()
+}
+
+/// Build the index tensor of one minibatch.
+fn index_tensor(idx: &[u32]) -> Result<Tensor, RlError> {
+    Ok(Tensor::from_slice(idx, idx.len(), &Device::Cpu)?)
+}
+
+impl Learner for MappoLearner {
+    fn layout(&self) -> TransitionLayout {
+        self.layout
+    }
+
+    fn on_policy(&self) -> bool {
+        true
+    }
+
+    /// Rows of one call may interleave any number of environment copies, as long as each
+    /// copy's rows arrive in time order (see [`crate::gae::SegmentLinker`]).
+    fn insert(&mut self, rows: &[f32], policy_version: u64) -> Result<usize, RlError> {
+        let l = self.layout;
+        let w = l.width();
+        if !rows.len().is_multiple_of(w) {
+            return Err(RlError::Shape(format!(
+                "{} values is not a multiple of the row width {w}",
+                rows.len()
+            )));
+        }
+        let n = rows.len() / w;
+        if !self.accepts(policy_version) {
+            self.dropped.stale += n as u64;
+            return Ok(0);
+        }
+        let mut kept = 0;
+        for row in rows.chunks_exact(w) {
+            if row.iter().any(|x| !x.is_finite()) {
+                self.dropped.non_finite += 1;
+            } else if row[l.behaviour_logp()].iter().all(|&x| x == 0.0) {
+                self.dropped.no_logp += 1;
+            } else {
+                self.rollout.push(row);
+                kept += 1;
+            }
+        }
+        self.inserted += kept as u64;
+        Ok(kept)
+    }
+
+    fn stored(&self) -> usize {
+        self.rollout.len()
+    }
+
+    fn ready(&self) -> bool {
+        self.rollout.len() >= self.hp.rollout
+    }
+
+    fn update(&mut self) -> Result<Option<UpdateStats>, RlError> {
+        if !self.ready() {
+            return Ok(None);
+        }
+        let data = self.rollout_tensors()?;
+        let (advantage, returns, old_values, linked) = self.targets(&data)?;
+        let n = self.rollout.len();
+        let mut order: Vec<u32> = (0..n as u32).collect();
+        let mut sum = StepStats::default();
+        let mut steps = 0usize;
+        for _ in 0..self.hp.epochs {
+            order.shuffle(&mut self.rng);
+            for chunk in order.chunks(self.hp.minibatch) {
+                let idx = index_tensor(chunk)?;
+                let mb = Minibatch {
+                    states: data.states.index_select(&idx, 0)?,
+                    actions: data.actions.index_select(&idx, 1)?,
+                    behaviour: data.behaviour.index_select(&idx, 1)?,
+                    advantage: advantage.index_select(&idx, 1)?,
+                    returns: returns.index_select(&idx, 0)?,
+                    old_values: old_values.index_select(&idx, 0)?,
+                };
+                let s = self.step(&mb)?;
+                sum.policy_loss += s.policy_loss;
+                sum.value_loss += s.value_loss;
+                sum.entropy += s.entropy;
+                sum.clip_fraction += s.clip_fraction;
+                sum.approx_kl += s.approx_kl;
+                steps += 1;
+            }
+        }
+        let k = 1.0 / steps.max(1) as f32;
+        let mean_v = with_f32(&old_values, |v| {
+            v.iter().sum::<f32>() / v.len().max(1) as f32
+        })?;
+        self.last = MappoDiagnostics {
+            rows: n,
+            linked,
+            entropy: sum.entropy * k,
+            clip_fraction: sum.clip_fraction * k,
+            approx_kl: sum.approx_kl * k,
+        };
+        self.rollout.clear();
+        self.updates += 1;
+        Ok(Some(UpdateStats {
+            critic_loss: sum.value_loss * k,
+            actor_loss: sum.policy_loss * k,
+            alpha: self.hp.entropy,
+            mean_q: mean_v,
+        }))
+    }
+
+    fn updates(&self) -> u64 {
+        self.updates
+    }
+
+    fn export_policy(&self) -> Result<PolicyWeights, RlError> {
+        let meta = HashMap::from([
+            ("algo".to_string(), ALGO.to_string()),
+            ("version".to_string(), self.updates.to_string()),
+        ]);
+        Ok(PolicyWeights {
+            version: self.updates,
+            algo: ALGO.into(),
+            bytes: self.actor.to_safetensors(Some(meta))?,
+        })
+    }
+
+    fn save(&self, dir: &Path, with_replay: bool) -> Result<(), RlError> {
+        std::fs::create_dir_all(dir)?;
+        std::fs::write(dir.join(ACTOR_FILE), self.actor.to_safetensors(None)?)?;
+        std::fs::write(dir.join(VALUE_FILE), self.value.to_safetensors(None)?)?;
+        let optim = [
+            ("actor_adam", self.actor_opt.to_flat()),
+            ("value_adam", self.value_opt.to_flat()),
+        ];
+        std::fs::write(dir.join(OPTIM_FILE), flat_to_safetensors(&optim)?)?;
+        let rollout_path = dir.join(ROLLOUT_FILE);
+        if with_replay && self.rollout.len() > 0 {
+            let rows = [("rows", self.rollout.rows.clone())];
+            std::fs::write(&rollout_path, flat_to_safetensors(&rows)?)?;
+        } else if rollout_path.exists() {
+            // A stale rollout from an earlier save must not be resurrected by `load`.
+            std::fs::remove_file(&rollout_path)?;
+        }
+        // The trainer reads (and extends) the counters every learner writes.
+        write_counters(dir, Algo::Mappo, self.updates, self.inserted)?;
+        self.save_state(dir)
+    }
+
+    fn load(&mut self, dir: &Path) -> Result<(), RlError> {
+        self.load_state(dir)?;
+        self.actor
+            .load_safetensors(&std::fs::read(dir.join(ACTOR_FILE))?)?;
+        self.value
+            .load_safetensors(&std::fs::read(dir.join(VALUE_FILE))?)?;
+        let optim = flat_from_safetensors(&std::fs::read(dir.join(OPTIM_FILE))?)?;
+        for (name, opt) in [
+            ("actor_adam", &mut self.actor_opt),
+            ("value_adam", &mut self.value_opt),
+        ] {
+            let flat = flat_named(&optim, name)
+                .ok_or_else(|| checkpoint(dir, format!("{OPTIM_FILE} lacks {name}")))?;
+            opt.load_flat(flat)?;
+        }
+        self.rollout.clear();
+        let rollout_path = dir.join(ROLLOUT_FILE);
+        if rollout_path.exists() {
+            let saved = flat_from_safetensors(&std::fs::read(&rollout_path)?)?;
+            let rows = flat_named(&saved, "rows")
+                .ok_or_else(|| checkpoint(dir, format!("{ROLLOUT_FILE} lacks rows")))?;
+            if !rows.len().is_multiple_of(self.layout.width()) {
+                return Err(checkpoint(dir, "rollout rows do not match the layout"));
+            }
+            for row in rows.chunks_exact(self.layout.width()) {
+                self.rollout.push(row);
+            }
+        }
+        Ok(())
+    }
+}
+
+fn flat_named<'a>(items: &'a [(String, Vec<f32>)], name: &str) -> Option<&'a [f32]> {
+    items
+        .iter()
+        .find(|(n, _)| n == name)
+        .map(|(_, v)| v.as_slice())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::nets::tanh_gaussian_sample;
+    use candle_core::Var;
+    use rand::Rng;
+
+    const LAYOUT: TransitionLayout = TransitionLayout {
+        state_dim: 3,
+        agents: 2,
+        action_dim: 2,
+    };
+    const TARGET: [[f32; 2]; 2] = [[0.5, -0.3], [-0.6, 0.2]];
+
+    fn small_config(rollout: usize) -> RunConfig {
+        let mut cfg = RunConfig::default();
+        cfg.train.algo = crate::config::Algo::Mappo;
+        cfg.train.hidden = 32;
+        cfg.train.mappo_rollout = rollout;
+        cfg.train.mappo_minibatch = 64;
+        cfg.train.mappo_epochs = 5;
+        cfg.train.seed = 7;
+        cfg
+    }
+
+    /// Samples `n` one-slot bandit episodes from exported weights: reward of agent k is
+    /// −‖a_k − TARGET_k‖², states are noise (the best action does not depend on them).
+    fn bandit_rows(weights: &PolicyWeights, n: usize, rng: &mut ChaCha8Rng) -> Vec<f32> {
+        let l = LAYOUT;
+        let arch = ActorArch {
+            agents: l.agents,
+            state_dim: l.state_dim,
+            hidden: 32,
+            action_dim: l.action_dim,
+            gaussian: true,
+        };
+        let params = ParamSet::init(&arch.shapes(), 0).unwrap();
+        params.load_safetensors(&weights.bytes).unwrap();
+        let states: Vec<f32> = (0..n * l.state_dim)
+            .map(|_| rng.random_range(-1.0..1.0))
+            .collect();
+        let obs = Tensor::from_vec(states.clone(), (n, l.state_dim), &Device::Cpu).unwrap();
+        let (mean, log_std) = arch.mean_log_std(&params.tensors(), &obs).unwrap();
+        let eps = normal_tensor(rng, mean.dims()).unwrap();
+        let (act, logp) = tanh_gaussian_sample(&mean, &log_std, &eps).unwrap();
+        let act = act.to_vec3::<f32>().unwrap(); // [m][n][a]
+        let logp = logp.to_vec2::<f32>().unwrap(); // [m][n]
+        let mut rows = Vec::with_capacity(n * l.width());
+        for t in 0..n {
+            rows.extend_from_slice(&states[t * l.state_dim..(t + 1) * l.state_dim]);
+            for a in &act {
+                rows.extend_from_slice(&a[t]);
+            }
+            for (k, a) in act.iter().enumerate() {
+                let d: f32 = a[t]
+                    .iter()
+                    .zip(TARGET[k])
+                    .map(|(x, y)| (x - y).powi(2))
+                    .sum();
+                rows.push(-d);
+            }
+            rows.extend((0..l.state_dim).map(|_| rng.random_range(-1.0f32..1.0)));
+            rows.extend(logp.iter().map(|lp| lp[t]));
+            rows.push(1.0); // episode end: every slot is a one-step episode
+            rows.push(0.0);
+        }
+        rows
+    }
+
+    fn deterministic_error(learner: &MappoLearner) -> f32 {
+        let obs = Tensor::zeros((1, LAYOUT.state_dim), DType::F32, &Device::Cpu).unwrap();
+        let a = learner
+            .actor_arch
+            .deterministic(&learner.actor.tensors(), &obs)
+            .unwrap()
+            .to_vec3::<f32>()
+            .unwrap();
+        let mut worst = 0.0f32;
+        for (k, target) in TARGET.iter().enumerate() {
+            let d: f32 = a[k][0]
+                .iter()
+                .zip(target)
+                .map(|(x, y)| (x - y).powi(2))
+                .sum();
+            worst = worst.max(d.sqrt());
+        }
+        worst
+    }
+
+    #[test]
+    fn clipped_surrogate_has_no_gradient_outside_the_clip_range() {
+        let ratio = Var::from_vec(vec![1.5f32, 1.1, 0.5, 0.5, 1.5], 5, &Device::Cpu).unwrap();
+        let adv = Tensor::from_vec(vec![1.0f32, 1.0, -1.0, 1.0, -1.0], 5, &Device::Cpu).unwrap();
+        let loss = clipped_surrogate_loss(ratio.as_tensor(), &adv, 0.2).unwrap();
+        let grad = loss.backward().unwrap();
+        let g = grad
+            .get(ratio.as_tensor())
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap();
+        // Clipped (no gradient): ρ=1.5 with A>0, ρ=0.5 with A<0. Elsewhere dL/dρ = −A/n.
+        let expected = [0.0, -0.2, 0.0, -0.2, 0.2];
+        for (g, e) in g.iter().zip(expected) {
+            assert!((g - e).abs() < 1e-6, "{g} vs {e}");
+        }
+    }
+
+    #[test]
+    fn staleness_filter_drops_and_counts_old_rows() {
+        let mut cfg = small_config(8);
+        cfg.train.mappo_epochs = 1;
+        let mut learner = MappoLearner::new(&cfg, LAYOUT).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let rows = bandit_rows(&learner.export_policy().unwrap(), 8, &mut rng);
+        assert_eq!(
+            learner.insert(&rows, 1).unwrap(),
+            0,
+            "newer than the learner"
+        );
+        assert_eq!(learner.insert(&rows, 0).unwrap(), 8);
+        assert!(learner.ready());
+        learner.update().unwrap().unwrap();
+        assert_eq!((learner.updates(), learner.stored()), (1, 0));
+        assert_eq!(learner.insert(&rows, 0).unwrap(), 8, "one update old: kept");
+        learner.update().unwrap().unwrap();
+        assert_eq!(
+            learner.insert(&rows, 0).unwrap(),
+            0,
+            "two updates old: dropped"
+        );
+        assert_eq!(learner.insert(&rows, 2).unwrap(), 8);
+        assert_eq!(learner.drop_counts().stale, 16);
+        assert_eq!(learner.dropped(), 16);
+    }
+
+    #[test]
+    fn insert_refuses_rows_without_logp_or_with_nan_and_bad_lengths() {
+        let mut learner = MappoLearner::new(&small_config(8), LAYOUT).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(2);
+        let mut rows = bandit_rows(&learner.export_policy().unwrap(), 3, &mut rng);
+        let w = LAYOUT.width();
+        for i in LAYOUT.behaviour_logp() {
+            rows[i] = 0.0; // row 0: no behaviour log-prob
+        }
+        rows[w] = f32::NAN; // row 1
+        assert_eq!(learner.insert(&rows, 0).unwrap(), 1);
+        let counts = learner.drop_counts();
+        assert_eq!((counts.no_logp, counts.non_finite), (1, 1));
+        assert!(learner.insert(&rows[..w - 1], 0).is_err());
+        assert!(learner.update().unwrap().is_none(), "not ready");
+    }
+
+    #[test]
+    fn mappo_learns_a_multi_agent_bandit() {
+        let mut learner = MappoLearner::new(&small_config(256), LAYOUT).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let before = deterministic_error(&learner);
+        // The default lr (3e-4) is used: at 3e-3 the state-dependent log σ collapses and the
+        // ratios blow up after ~30 updates (clip fraction 0.6), a known PPO failure mode.
+        for _ in 0..30 {
+            let weights = learner.export_policy().unwrap();
+            let rows = bandit_rows(&weights, 256, &mut rng);
+            assert_eq!(learner.insert(&rows, weights.version).unwrap(), 256);
+            let stats = learner.update().unwrap().unwrap();
+            assert!(stats.actor_loss.is_finite() && stats.critic_loss.is_finite());
+        }
+        let after = deterministic_error(&learner);
+        let diag = learner.diagnostics();
+        assert!(diag.entropy.is_finite() && diag.approx_kl >= -1e-4);
+        assert_eq!(learner.updates(), 30);
+        assert!(after < 0.1 && after < before / 4.0, "{before} -> {after}");
+    }
+
+    #[test]
+    fn gae_uses_linked_successors_of_interleaved_copies() {
+        // Two copies, time-major, 4 slots: every row but the last of each copy links.
+        let mut learner = MappoLearner::new(&small_config(8), LAYOUT).unwrap();
+        let w = LAYOUT.width();
+        let mut rows = Vec::new();
+        for t in 0..4 {
+            for c in 0..2 {
+                let mut row = vec![0.1f32; w];
+                let s = |t: usize| [c as f32, t as f32, 0.0];
+                row[LAYOUT.state()].copy_from_slice(&s(t));
+                row[LAYOUT.next_state()].copy_from_slice(&s(t + 1));
+                row[LAYOUT.episode_end()] = 0.0;
+                rows.extend(row);
+            }
+        }
+        assert_eq!(learner.insert(&rows, 0).unwrap(), 8);
+        let succ = learner.rollout.linker.successors().to_vec();
+        assert_eq!(
+            succ,
+            [
+                Some(2),
+                Some(3),
+                Some(4),
+                Some(5),
+                Some(6),
+                Some(7),
+                None,
+                None
+            ]
+        );
+        learner.update().unwrap().unwrap();
+        assert!((learner.diagnostics().linked - 0.75).abs() < 1e-6);
+    }
+
+    #[test]
+    fn export_loads_into_the_gaussian_actor_and_carries_the_version() {
+        let learner = MappoLearner::new(&small_config(8), LAYOUT).unwrap();
+        let weights = learner.export_policy().unwrap();
+        assert_eq!((weights.version, weights.algo.as_str()), (0, ALGO));
+        let params = ParamSet::init(&learner.actor_arch().shapes(), 99).unwrap();
+        params.load_safetensors(&weights.bytes).unwrap();
+        for (a, b) in params.vars.iter().zip(&learner.actor.vars) {
+            let d = (a.as_tensor() - b.as_tensor()).unwrap().abs().unwrap();
+            assert_eq!(d.max_all().unwrap().to_scalar::<f32>().unwrap(), 0.0);
+        }
+    }
+
+    /// The rollout side is the RL lead's `ActorPolicy`: loading our export must make its
+    /// behaviour log-probs agree with ours on its own samples (importance ratio 1).
+    #[test]
+    fn actor_policy_loads_export_and_its_logp_matches_ours() {
+        let mut cfg = small_config(64);
+        let mut learner = MappoLearner::new(&cfg, LAYOUT).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        // Train a little so the exported actor is not the shared version-0 init.
+        let rows = bandit_rows(&learner.export_policy().unwrap(), 64, &mut rng);
+        learner.insert(&rows, 0).unwrap();
+        learner.update().unwrap().unwrap();
+        cfg.train.seed = 999; // the policy's own init differs: only the load makes them agree
+        let mut policy = crate::make_policy(&cfg, LAYOUT).unwrap();
+        policy.load(&learner.export_policy().unwrap()).unwrap();
+        assert_eq!(policy.version(), 1);
+
+        let n = 256;
+        let obs: Vec<f32> = (0..n * LAYOUT.state_dim)
+            .map(|_| rng.random_range(-1.0..1.0))
+            .collect();
+        let mut actions = vec![0.0; n * LAYOUT.agents * LAYOUT.action_dim];
+        let mut logp = vec![0.0; n * LAYOUT.agents];
+        let explore = crate::api::ActMode::Explore { progress: 1.0 };
+        policy
+            .act(&obs, n, explore, &mut actions, &mut logp)
+            .unwrap();
+
+        let x = Tensor::from_vec(obs, (n, LAYOUT.state_dim), &Device::Cpu).unwrap();
+        let (mean, log_std) = learner
+            .actor_arch
+            .mean_log_std(&learner.actor.tensors(), &x)
+            .unwrap();
+        // [n, agents, A] → [agents, n, A]
+        let a = Tensor::from_vec(actions, (n, LAYOUT.agents, LAYOUT.action_dim), &Device::Cpu)
+            .unwrap()
+            .transpose(0, 1)
+            .unwrap()
+            .contiguous()
+            .unwrap();
+        let ours = tanh_gaussian_logp_of_action(&mean, &log_std, &a).unwrap();
+        let theirs = Tensor::from_vec(logp, (n, LAYOUT.agents), &Device::Cpu)
+            .unwrap()
+            .t()
+            .unwrap();
+        let worst = (ours - theirs)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .max_all()
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
+        assert!(worst < 1e-2, "max |log ratio| = {worst}");
+    }
+
+    #[test]
+    fn save_and_load_resume_identically() {
+        let dir = std::env::temp_dir().join(format!("uavirs-mappo-ckpt-{}", std::process::id()));
+        let cfg = small_config(64);
+        let mut a = MappoLearner::new(&cfg, LAYOUT).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let rows = bandit_rows(&a.export_policy().unwrap(), 64, &mut rng);
+        a.insert(&rows, 0).unwrap();
+        a.update().unwrap().unwrap();
+        let more = bandit_rows(&a.export_policy().unwrap(), 64, &mut rng);
+        a.insert(&more, 1).unwrap();
+        a.save(&dir, true).unwrap();
+
+        let mut other = cfg.clone();
+        other.train.seed = 123;
+        let mut b = MappoLearner::new(&other, LAYOUT).unwrap();
+        b.load(&dir).unwrap();
+        assert_eq!((b.updates(), b.stored()), (1, 64));
+        let (sa, sb) = (a.update().unwrap().unwrap(), b.update().unwrap().unwrap());
+        assert_eq!(sa, sb, "same networks, optimiser state, rollout and rng");
+        for (x, y) in a.actor.vars.iter().zip(&b.actor.vars) {
+            let d = (x.as_tensor() - y.as_tensor()).unwrap().abs().unwrap();
+            assert_eq!(d.max_all().unwrap().to_scalar::<f32>().unwrap(), 0.0);
+        }
+        let counters = crate::checkpoint::read_counters(&dir).unwrap();
+        assert_eq!((counters.algo.as_str(), counters.updates), (ALGO, 1));
+        assert_eq!(counters.inserted, 128);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}

@@ -1,0 +1,679 @@
+//! Multi-process tests of the training service: a real `learner` and real `worker` processes
+//! on loopback. Every wait is on a signal (a log line, a `/metrics` value, process exit) with
+//! a deadline, never a fixed sleep.
+
+use std::collections::HashMap;
+use std::io::{BufRead, BufReader, Read, Write};
+use std::net::{SocketAddr, TcpListener, TcpStream};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+const DEADLINE: Duration = Duration::from_secs(60);
+
+/// `target/<profile>/<name>`, next to the `deps/` directory holding this test.
+fn bin(name: &str) -> PathBuf {
+    let exe = std::env::current_exe().expect("current exe");
+    let path = exe
+        .parent()
+        .and_then(Path::parent)
+        .expect("target/<profile>/deps")
+        .join(name);
+    assert!(
+        path.is_file(),
+        "{} is missing: build the binaries first (`cargo build -p uavirs-cli`, or `cargo test --workspace`)",
+        path.display()
+    );
+    path
+}
+
+fn strip_ansi(s: &str) -> String {
+    let mut out = String::with_capacity(s.len());
+    let mut chars = s.chars();
+    while let Some(c) = chars.next() {
+        if c == '\u{1b}' {
+            for d in chars.by_ref() {
+                if d.is_ascii_alphabetic() {
+                    break;
+                }
+            }
+        } else {
+            out.push(c);
+        }
+    }
+    out
+}
+
+/// A child process whose stderr lines are collected (ANSI colours removed).
+struct Proc {
+    name: String,
+    child: Child,
+    lines: mpsc::Receiver<String>,
+    seen: Vec<String>,
+}
+
+impl Proc {
+    fn spawn(name: &str, program: &Path, args: &[&str]) -> Proc {
+        let mut child = Command::new(program)
+            .args(args)
+            .env("RUST_LOG", "info")
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap_or_else(|e| panic!("starting {}: {e}", program.display()));
+        let stderr = child.stderr.take().expect("piped stderr");
+        let (tx, lines) = mpsc::channel();
+        std::thread::spawn(move || {
+            for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+                if tx.send(strip_ansi(&line)).is_err() {
+                    return;
+                }
+            }
+        });
+        Proc {
+            name: name.to_string(),
+            child,
+            lines,
+            seen: Vec::new(),
+        }
+    }
+
+    /// Waits for a line containing `needle` (already seen lines count too).
+    fn wait_line(&mut self, needle: &str) -> String {
+        if let Some(l) = self.seen.iter().find(|l| l.contains(needle)) {
+            return l.clone();
+        }
+        let deadline = Instant::now() + DEADLINE;
+        while let Some(left) = deadline.checked_duration_since(Instant::now()) {
+            match self.lines.recv_timeout(left) {
+                Ok(l) => {
+                    self.seen.push(l.clone());
+                    if l.contains(needle) {
+                        return l;
+                    }
+                }
+                Err(_) => break,
+            }
+        }
+        panic!(
+            "{}: no line containing {needle:?}; saw:\n{}",
+            self.name,
+            self.seen.join("\n")
+        );
+    }
+
+    fn drain(&mut self) {
+        while let Ok(l) = self.lines.try_recv() {
+            self.seen.push(l);
+        }
+    }
+
+    fn wait_exit(&mut self) -> ExitStatus {
+        let deadline = Instant::now() + DEADLINE;
+        loop {
+            if let Some(status) = self.child.try_wait().expect("try_wait") {
+                // The reader thread ends with the pipe; collect what is left.
+                while let Ok(l) = self.lines.recv_timeout(Duration::from_secs(2)) {
+                    self.seen.push(l);
+                }
+                return status;
+            }
+            assert!(
+                Instant::now() < deadline,
+                "{} did not exit; saw:\n{}",
+                self.name,
+                self.seen.join("\n")
+            );
+            if let Ok(l) = self.lines.recv_timeout(Duration::from_millis(50)) {
+                self.seen.push(l);
+            }
+        }
+    }
+
+    fn term(&self) {
+        let status = Command::new("kill")
+            .args(["-TERM", &self.child.id().to_string()])
+            .status()
+            .expect("kill -TERM");
+        assert!(status.success());
+    }
+
+    fn log(&mut self) -> String {
+        self.drain();
+        self.seen.join("\n")
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// A started learner with its addresses.
+struct Learner {
+    proc: Proc,
+    grpc: String,
+    metrics: String,
+}
+
+fn free_port() -> u16 {
+    TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+fn start_learner(out: &Path, config: &Path, port: u16, extra: &[&str]) -> Learner {
+    let listen = format!("127.0.0.1:{port}");
+    let out_s = out.display().to_string();
+    let cfg_s = config.display().to_string();
+    let mut args = vec![
+        "serve",
+        "--listen",
+        &listen,
+        "--metrics-addr",
+        "127.0.0.1:0",
+        "--out",
+        &out_s,
+        "--config",
+        &cfg_s,
+    ];
+    args.extend_from_slice(extra);
+    let mut proc = Proc::spawn("learner", &bin("learner"), &args);
+    let line = proc.wait_line("learner listening on ");
+    let grpc = line.rsplit(' ').next().unwrap().to_string();
+    let line = proc.wait_line("metrics on http://");
+    let metrics = line
+        .trim_start_matches("metrics on http://")
+        .trim_end_matches("/metrics")
+        .to_string();
+    Learner {
+        proc,
+        grpc,
+        metrics,
+    }
+}
+
+fn start_worker(learner: &str, id: &str, extra: &[&str]) -> Proc {
+    let mut args = vec![
+        "--learner-addr",
+        learner,
+        "--envs",
+        "2",
+        "--id",
+        id,
+        "--backoff-max-s",
+        "0.5",
+    ];
+    args.extend_from_slice(extra);
+    Proc::spawn(id, &bin("worker"), &args)
+}
+
+/// One scrape of `/metrics`.
+fn scrape(addr: &str) -> Option<HashMap<String, f64>> {
+    let mut s = TcpStream::connect(addr).ok()?;
+    s.set_read_timeout(Some(Duration::from_secs(5))).ok()?;
+    s.write_all(b"GET /metrics HTTP/1.1\r\nHost: x\r\n\r\n")
+        .ok()?;
+    let mut text = String::new();
+    s.read_to_string(&mut text).ok()?;
+    let body = text.split("\r\n\r\n").nth(1)?;
+    Some(
+        body.lines()
+            .filter(|l| !l.starts_with('#'))
+            .filter_map(|l| {
+                let (k, v) = l.split_once(' ')?;
+                Some((k.to_string(), v.parse().ok()?))
+            })
+            .collect(),
+    )
+}
+
+/// Polls `/metrics` until `pred` holds; returns that scrape.
+fn wait_metrics(
+    addr: &str,
+    what: &str,
+    pred: impl Fn(&HashMap<String, f64>) -> bool,
+) -> HashMap<String, f64> {
+    let deadline = Instant::now() + DEADLINE;
+    let mut last = None;
+    while Instant::now() < deadline {
+        if let Some(m) = scrape(addr) {
+            if pred(&m) {
+                return m;
+            }
+            last = Some(m);
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    panic!("timed out waiting for {what}; last metrics: {last:?}");
+}
+
+fn m(map: &HashMap<String, f64>, key: &str) -> f64 {
+    *map.get(key)
+        .unwrap_or_else(|| panic!("metric {key} missing"))
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("uavirs-svc-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// A small run config: tiny networks, quick warm-up, frequent publication and checkpoints.
+fn small_config(dir: &Path, episodes: u64, checkpoint_every: u64) -> PathBuf {
+    let path = dir.join("small.toml");
+    let text = format!(
+        "[train]\nepisodes = {episodes}\nhidden = 16\nbatch = 16\nattention_dim = 8\nreplay_capacity = 4000\n\
+         learning_starts = 64\npublish_every = 10\ncheckpoint_every = {checkpoint_every}\n"
+    );
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+fn counters(run: &Path) -> serde_json::Value {
+    let text =
+        std::fs::read_to_string(run.join("checkpoint/counters.json")).expect("counters.json");
+    serde_json::from_str(&text).unwrap()
+}
+
+fn episode_numbers(run: &Path) -> Vec<u64> {
+    std::fs::read_to_string(run.join("metrics.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| {
+            serde_json::from_str::<serde_json::Value>(l).unwrap()["episode"]
+                .as_u64()
+                .unwrap()
+        })
+        .collect()
+}
+
+#[test]
+fn end_to_end_three_workers_train_to_the_budget() {
+    let dir = scratch("e2e");
+    let cfg = small_config(&dir, 60, 20);
+    let run = dir.join("run");
+    let mut learner = start_learner(&run, &cfg, 0, &[]);
+    let mut workers: Vec<Proc> = (0..3)
+        .map(|i| start_worker(&learner.grpc, &format!("w{i}"), &[]))
+        .collect();
+    let status = learner.proc.wait_exit();
+    assert!(status.success(), "learner failed:\n{}", learner.proc.log());
+    for w in &mut workers {
+        let ok = w.wait_exit().success();
+        let log = w.log();
+        assert!(ok, "{} failed:\n{log}", w.name);
+        assert!(
+            log.contains("applied weights"),
+            "{} never received weights:\n{log}",
+            w.name
+        );
+        assert!(
+            log.contains("RunOver"),
+            "{} was not told the run is over:\n{log}",
+            w.name
+        );
+    }
+    let c = counters(&run);
+    assert_eq!(c["episodes"], 60);
+    assert!(
+        c["updates"].as_u64().unwrap() > 0 && c["policy_version"].as_u64().unwrap() > 0,
+        "{c}"
+    );
+    assert!(c["transitions_inserted"].as_u64().unwrap() >= 64, "{c}");
+    assert_eq!(episode_numbers(&run), (0..60).collect::<Vec<_>>());
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["episodes"], 60);
+    assert!(run.join("config.toml").is_file());
+}
+
+#[test]
+fn local_workers_run_the_whole_job_from_one_command() {
+    let dir = scratch("local");
+    let cfg = small_config(&dir, 20, 0);
+    let run = dir.join("run");
+    let mut learner = start_learner(&run, &cfg, 0, &["--local-workers", "2", "--envs", "2"]);
+    assert!(learner.proc.wait_exit().success(), "{}", learner.proc.log());
+    assert_eq!(counters(&run)["episodes"], 20);
+    assert!(learner.proc.log().contains("local-1"));
+}
+
+#[test]
+fn a_killed_worker_does_not_stop_training_and_rejoins() {
+    let dir = scratch("killworker");
+    let cfg = small_config(&dir, 1_000_000, 0);
+    let run = dir.join("run");
+    let mut learner = start_learner(&run, &cfg, 0, &[]);
+    let _w0 = start_worker(&learner.grpc, "w0", &[]);
+    let mut w1 = start_worker(&learner.grpc, "w1", &[]);
+    wait_metrics(&learner.metrics, "2 workers and some episodes", |x| {
+        m(x, "uavirs_workers_connected") == 2.0 && m(x, "uavirs_episodes_total") >= 5.0
+    });
+    let id_of = |line: &str| {
+        line.split_whitespace()
+            .find(|t| t.starts_with("worker="))
+            .map(str::to_string)
+    };
+    let first_id = id_of(&w1.wait_line("registered"));
+    w1.child.kill().unwrap();
+    let after_kill = wait_metrics(&learner.metrics, "the learner to notice", |x| {
+        m(x, "uavirs_workers_connected") == 1.0
+    });
+    let e0 = m(&after_kill, "uavirs_episodes_total");
+    wait_metrics(&learner.metrics, "training to go on", |x| {
+        m(x, "uavirs_episodes_total") >= e0 + 10.0
+    });
+    let mut again = start_worker(&learner.grpc, "w1", &[]);
+    let line = again.wait_line("registered");
+    assert_eq!(
+        id_of(&line),
+        first_id,
+        "a restarted w1 keeps its id: {line}"
+    );
+    let u = m(
+        &scrape(&learner.metrics).unwrap(),
+        "uavirs_transitions_ingested_total",
+    );
+    wait_metrics(&learner.metrics, "w1 back and ingest growing", |x| {
+        m(x, "uavirs_workers_connected") == 2.0 && m(x, "uavirs_transitions_ingested_total") > u
+    });
+    learner.proc.term();
+    assert!(learner.proc.wait_exit().success(), "{}", learner.proc.log());
+}
+
+#[test]
+fn a_killed_learner_resumes_and_workers_reconnect() {
+    let dir = scratch("killlearner");
+    let cfg = small_config(&dir, 1_000_000, 5);
+    let run = dir.join("run");
+    let port = free_port();
+    let mut learner = start_learner(&run, &cfg, port, &[]);
+    let mut workers: Vec<Proc> = (0..2)
+        .map(|i| start_worker(&learner.grpc, &format!("w{i}"), &[]))
+        .collect();
+    wait_metrics(&learner.metrics, "a few checkpoints", |x| {
+        m(x, "uavirs_episodes_total") >= 12.0
+    });
+    learner.proc.child.kill().unwrap();
+    learner.proc.wait_exit();
+    for w in &mut workers {
+        w.wait_line("connection lost");
+        w.wait_line("learner unreachable");
+    }
+    let saved = counters(&run);
+    let (saved_episodes, saved_updates) = (
+        saved["episodes"].as_f64().unwrap(),
+        saved["updates"].as_f64().unwrap(),
+    );
+    let run_s = run.display().to_string();
+    let mut resumed = start_learner(&run, &cfg, port, &["--resume", &run_s]);
+    resumed.proc.wait_line("resumed");
+    let first = wait_metrics(&resumed.metrics, "metrics", |_| true);
+    assert!(
+        m(&first, "uavirs_episodes_total") >= saved_episodes,
+        "episodes restored: {first:?}"
+    );
+    assert!(
+        m(&first, "uavirs_updates_total") >= saved_updates,
+        "updates restored: {first:?}"
+    );
+    wait_metrics(&resumed.metrics, "both workers back and training on", |x| {
+        m(x, "uavirs_workers_connected") == 2.0
+            && m(x, "uavirs_episodes_total") >= saved_episodes + 10.0
+    });
+    resumed.proc.term();
+    assert!(resumed.proc.wait_exit().success(), "{}", resumed.proc.log());
+    let end = counters(&run);
+    assert_eq!(
+        end["transitions_duplicate"], 0,
+        "no duplicate transitions: {end}"
+    );
+    let numbers = episode_numbers(&run);
+    let n = end["episodes"].as_u64().unwrap() as usize;
+    assert_eq!(
+        &numbers[..n],
+        &(0..n as u64).collect::<Vec<_>>()[..],
+        "episode numbering continues"
+    );
+    for w in &mut workers {
+        w.term();
+        assert!(w.wait_exit().success(), "{}", w.log());
+    }
+}
+
+#[test]
+fn mismatched_config_or_protocol_is_refused_clearly() {
+    let dir = scratch("refuse");
+    let cfg = small_config(&dir, 1_000_000, 0);
+    let run = dir.join("run");
+    let mut learner = start_learner(&run, &cfg, 0, &[]);
+    let other = dir.join("other.toml");
+    std::fs::write(&other, "[train]\nepisodes = 7\n").unwrap();
+    let mut w = start_worker(
+        &learner.grpc,
+        "bad-config",
+        &["--config", other.to_str().unwrap()],
+    );
+    assert!(!w.wait_exit().success());
+    assert!(w.log().contains("config hash mismatch"), "{}", w.log());
+    let mut w = start_worker(&learner.grpc, "bad-proto", &["--protocol-version", "99"]);
+    assert!(!w.wait_exit().success());
+    assert!(w.log().contains("protocol version mismatch"), "{}", w.log());
+    let mut good = start_worker(&learner.grpc, "good", &["--config", cfg.to_str().unwrap()]);
+    good.wait_line("registered");
+    learner.proc.term();
+    assert!(learner.proc.wait_exit().success());
+}
+
+mod bad_input {
+    //! Hostile clients against a running learner.
+    use super::*;
+    use tonic::codec::{Codec, DecodeBuf, Decoder, EncodeBuf, Encoder};
+    use tonic::{Code, Status};
+    use uavirs_proto::bytes::{Buf, BufMut};
+    use uavirs_proto::v1::learner_client::LearnerClient;
+    use uavirs_proto::v1::{RegisterRequest, StatusRequest, TransitionBatch};
+
+    /// Sends raw bytes as a gRPC message (to deliver malformed protobuf).
+    #[derive(Default)]
+    struct Raw;
+    impl Codec for Raw {
+        type Encode = Vec<u8>;
+        type Decode = Vec<u8>;
+        type Encoder = Raw;
+        type Decoder = Raw;
+        fn encoder(&mut self) -> Raw {
+            Raw
+        }
+        fn decoder(&mut self) -> Raw {
+            Raw
+        }
+    }
+    impl Encoder for Raw {
+        type Item = Vec<u8>;
+        type Error = Status;
+        fn encode(&mut self, item: Vec<u8>, dst: &mut EncodeBuf<'_>) -> Result<(), Status> {
+            dst.put_slice(&item);
+            Ok(())
+        }
+    }
+    impl Decoder for Raw {
+        type Item = Vec<u8>;
+        type Error = Status;
+        fn decode(&mut self, src: &mut DecodeBuf<'_>) -> Result<Option<Vec<u8>>, Status> {
+            let mut v = vec![0; src.remaining()];
+            src.copy_to_slice(&mut v);
+            Ok(Some(v))
+        }
+    }
+
+    fn batch(
+        worker_id: u32,
+        run_id: u64,
+        sequence: u64,
+        rows: u32,
+        width: usize,
+        bytes_extra: usize,
+    ) -> TransitionBatch {
+        let mut payload = Vec::new();
+        uavirs_service::wire::encode_f32(&vec![0.25; rows as usize * width], &mut payload);
+        payload.extend(std::iter::repeat_n(0u8, bytes_extra));
+        TransitionBatch {
+            worker_id,
+            run_id,
+            sequence,
+            policy_version: 0,
+            rows,
+            payload: payload.into(),
+            episodes: vec![],
+        }
+    }
+
+    async fn send_one(
+        client: &mut LearnerClient<tonic::transport::Channel>,
+        b: TransitionBatch,
+    ) -> Result<u32, Status> {
+        let mut acks = client.ingest(tokio_stream_once(b)).await?.into_inner();
+        match acks.message().await? {
+            Some(a) => Ok(a.inserted),
+            None => Err(Status::unknown("no ack")),
+        }
+    }
+
+    fn tokio_stream_once(
+        b: TransitionBatch,
+    ) -> impl tonic::codegen::tokio_stream::Stream<Item = TransitionBatch> {
+        tonic::codegen::tokio_stream::iter(vec![b])
+    }
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn malformed_oversized_wrong_length_and_garbage_are_refused() {
+        let dir = scratch("badinput");
+        let cfg = small_config(&dir, 1_000_000, 0);
+        let run = dir.join("run");
+        let learner = start_learner(&run, &cfg, 0, &["--max-message-mb", "1"]);
+        let url = format!("http://{}", learner.grpc);
+        let mut client = LearnerClient::connect(url.clone())
+            .await
+            .unwrap()
+            .max_encoding_message_size(8 << 20);
+        let reply = client
+            .register(RegisterRequest {
+                protocol_version: uavirs_proto::PROTOCOL_VERSION,
+                name: "probe".into(),
+                envs: 1,
+                config_hash: None,
+                run_id: 42,
+            })
+            .await
+            .unwrap()
+            .into_inner();
+        let width =
+            (2 * reply.state_dim + reply.agents * reply.action_dim + 2 * reply.agents + 2) as usize;
+        let id = reply.worker_id;
+        assert_eq!(
+            send_one(&mut client, batch(id, 42, 0, 4, width, 0))
+                .await
+                .unwrap(),
+            4
+        );
+
+        // Malformed protobuf on the ingest stream.
+        let channel = tonic::transport::Endpoint::from_shared(url.clone())
+            .unwrap()
+            .connect()
+            .await
+            .unwrap();
+        let mut raw = tonic::client::Grpc::new(channel);
+        raw.ready().await.unwrap();
+        let path =
+            tonic::codegen::http::uri::PathAndQuery::from_static("/uavirs.v1.Learner/Ingest");
+        let garbage = vec![0xff, 0xff, 0xff, 0xff, 0x0f, 0x12, 0x34];
+        let result = raw
+            .streaming(tonic::Request::new(tonic_stream_raw(garbage)), path, Raw)
+            .await;
+        let code = match result {
+            Err(s) => s.code(),
+            Ok(resp) => resp.into_inner().message().await.unwrap_err().code(),
+        };
+        assert_ne!(code, Code::Ok, "malformed protobuf refused");
+
+        // Oversized (above --max-message-mb 1), wrong payload length, unknown worker, NaN.
+        let big = send_one(&mut client, batch(id, 42, 1, 4, width, 2 << 20))
+            .await
+            .unwrap_err();
+        assert!(
+            matches!(
+                big.code(),
+                Code::OutOfRange | Code::ResourceExhausted | Code::Internal
+            ),
+            "{big:?}"
+        );
+        let short = send_one(&mut client, batch(id, 42, 1, 4, width, 3))
+            .await
+            .unwrap_err();
+        assert_eq!(short.code(), Code::InvalidArgument, "{short:?}");
+        let stranger = send_one(&mut client, batch(99, 42, 0, 1, width, 0))
+            .await
+            .unwrap_err();
+        assert_eq!(stranger.code(), Code::InvalidArgument, "{stranger:?}");
+        let mut nan = batch(id, 42, 1, 1, width, 0);
+        let mut p = nan.payload.to_vec();
+        p[..4].copy_from_slice(&f32::NAN.to_le_bytes());
+        nan.payload = p.into();
+        assert_eq!(
+            send_one(&mut client, nan).await.unwrap_err().code(),
+            Code::InvalidArgument
+        );
+
+        // Random bytes on the port.
+        let addr: SocketAddr = learner.grpc.parse().unwrap();
+        let mut sock = TcpStream::connect(addr).unwrap();
+        let noise: Vec<u8> = (0..4096u32)
+            .map(|i| (i.wrapping_mul(2_654_435_761) >> 13) as u8)
+            .collect();
+        let _ = sock.write_all(&noise);
+        drop(sock);
+
+        // Still up, nothing accepted was lost, and a good batch still goes in.
+        let mut client = LearnerClient::connect(url).await.unwrap();
+        let status = client.status(StatusRequest {}).await.unwrap().into_inner();
+        assert_eq!(status.transitions_ingested, 4);
+        assert_eq!(
+            send_one(&mut client, batch(id, 42, 1, 2, width, 0))
+                .await
+                .unwrap(),
+            2
+        );
+        let status = client.status(StatusRequest {}).await.unwrap().into_inner();
+        assert_eq!(status.transitions_ingested, 6);
+        let metrics = scrape(&learner.metrics).unwrap();
+        assert!(
+            m(&metrics, "uavirs_batches_rejected_total") >= 4.0,
+            "{metrics:?}"
+        );
+        // Re-sending an applied sequence is acknowledged as a duplicate, not inserted again.
+        assert_eq!(
+            send_one(&mut client, batch(id, 42, 1, 2, width, 0))
+                .await
+                .unwrap(),
+            0
+        );
+        let status = client.status(StatusRequest {}).await.unwrap().into_inner();
+        assert_eq!(
+            (status.transitions_ingested, status.transitions_duplicate),
+            (6, 2)
+        );
+    }
+
+    fn tonic_stream_raw(b: Vec<u8>) -> impl tonic::codegen::tokio_stream::Stream<Item = Vec<u8>> {
+        tonic::codegen::tokio_stream::iter(vec![b])
+    }
+}

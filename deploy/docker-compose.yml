@@ -4,17 +4,17 @@
 #   - `restart:` is what compose uses, `deploy:` what Swarm uses; compose 1.29 also maps
 #     `deploy.restart_policy` onto the container (condition any = restart always), so the two
 #     say the same thing;
-#   - the run config file is handed to the containers as a top-level `secrets:` entry (it is
-#     not secret): compose bind-mounts it read-only at /run/secrets/uavirs.toml and Swarm ships
-#     it to whichever node runs the learner. A
-#     `configs:` entry would be the natural choice, but Debian's docker-compose 1.29 ignores
-#     `configs:` entirely. Swarm secrets are immutable: to change the config of a running
-#     stack, remove the stack (or rename the secret) and deploy again;
+#   - the run config file reaches the learner as a top-level `secrets:` entry (it is not
+#     secret): compose bind-mounts it read-only at /run/secrets/uavirs.toml, Swarm ships it
+#     to whichever node runs the learner. `configs:` would be the natural key, but Debian's
+#     docker-compose 1.29 ignores it entirely. Swarm secrets are immutable: to change the
+#     config of a running stack, remove the stack (or rename the secret) and deploy again;
 #   - `depends_on` has no `condition:` (3.x and Swarm do not support it): workers retry the
 #     connection with back-off until the learner answers.
 #
 # Single host:   docker-compose -f deploy/docker-compose.yml up -d --scale worker=3
-# Swarm:         docker stack deploy -c deploy/docker-compose.yml uavirs
+# Swarm:         docker node update --label-add uavirs.learner=true <node>
+#                docker stack deploy --resolve-image never -c deploy/docker-compose.yml uavirs
 # Multi-host:    learner host:  docker-compose -f deploy/docker-compose.yml up -d learner
 #                worker hosts:  LEARNER_ADDR=<learner-host>:50051 \
 #                               docker-compose -f deploy/docker-compose.yml up -d --no-deps --scale worker=4 worker

@@ -1,8 +1,129 @@
-//! `uavirs experiment` (placeholder until its issue lands).
+//! `uavirs experiment NAME`: reproduce one of the paper's figures (SPEC §9) through the
+//! training service, writing raw CSVs and a PNG into `--out` and printing a short table.
+
+use crate::experiments::context::{Context, Outputs};
+use crate::experiments::plan::{self, Experiment};
+use crate::experiments::preset::{Preset, PresetName};
+use crate::experiments::service::Backend;
+use crate::experiments::{convergence, hyper, irs, scaling, trajectory};
+use anyhow::{Context as _, Result};
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+use uavirs_rl::config::Algo;
 
 #[derive(Debug, clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// convergence (Fig. 7), scaling (Fig. 6), irs (Fig. 8), trajectory (Fig. 9), hyper (Fig. 5), or all.
+    #[arg(value_enum)]
+    pub name: Experiment,
+    /// quick: scaled down to about 90 min for all five on 2 cores; paper: the paper's settings.
+    #[arg(long, value_enum, default_value = "quick")]
+    pub preset: PresetName,
+    /// Seeds per configuration (default: the preset's, 2 for quick, 3 for paper).
+    #[arg(long)]
+    pub seeds: Option<u64>,
+    /// Results directory (CSVs, PNGs, and the shared run cache under runs/).
+    #[arg(long, default_value = "results")]
+    pub out: PathBuf,
+    /// Print the runs to train and the expected wall time, then stop.
+    #[arg(long)]
+    pub dry_run: bool,
+    /// Rollout workers inside each `learner serve` (default: the preset's).
+    #[arg(long)]
+    pub local_workers: Option<usize>,
+    /// Stop a training run that takes longer than this many minutes.
+    #[arg(long, default_value_t = 600)]
+    pub run_timeout_min: u64,
+    /// Fake the training (plumbing tests only).
+    #[arg(long, hide = true)]
+    pub synthetic: bool,
+}
 
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    super::not_yet("experiment")
+pub fn run(args: Args) -> Result<()> {
+    let preset = Preset::get(args.preset);
+    let seeds = args.seeds.unwrap_or(preset.seeds).max(1);
+    let workers = args.local_workers.unwrap_or(preset.local_workers).max(1);
+    let backend = if args.synthetic {
+        Backend::Synthetic
+    } else {
+        Backend::service(workers, Duration::from_secs(args.run_timeout_min * 60))?
+    };
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    let ctx = Context {
+        seeds,
+        out: args.out.clone(),
+        runs: args.out.join("runs"),
+        backend,
+        preset,
+    };
+    println!("{}", ctx.preset.describe());
+    let configs = plan::distinct(plan::runs(&ctx, args.name));
+    announce(
+        &ctx,
+        &configs,
+        args.preset == PresetName::Paper || args.dry_run,
+    )?;
+    if args.dry_run {
+        return Ok(());
+    }
+    let started = Instant::now();
+    let experiments: Vec<Experiment> = match args.name {
+        Experiment::All => Experiment::FIVE.to_vec(),
+        one => vec![one],
+    };
+    for e in experiments {
+        println!("\n== {e:?} ==");
+        let outputs = run_one(&ctx, e)?;
+        for p in outputs.csv.iter().chain(&outputs.png) {
+            println!("wrote {}", p.display());
+        }
+    }
+    println!(
+        "\ndone in {:.1} min",
+        started.elapsed().as_secs_f64() / 60.0
+    );
+    Ok(())
+}
+
+pub fn run_one(ctx: &Context, e: Experiment) -> Result<Outputs> {
+    match e {
+        Experiment::Convergence => convergence::run(ctx),
+        Experiment::Scaling => scaling::run(ctx),
+        Experiment::Irs => irs::run(ctx),
+        Experiment::Trajectory => trajectory::run(ctx),
+        Experiment::Hyper => hyper::run(ctx),
+        Experiment::All => anyhow::bail!("`all` is not a single experiment"),
+    }
+}
+
+/// Say how many runs will be trained and, when asked, how long that takes here.
+fn announce(ctx: &Context, configs: &[uavirs_rl::config::RunConfig], estimate: bool) -> Result<()> {
+    let learning = configs
+        .iter()
+        .filter(|c| c.train.algo != Algo::Random)
+        .count();
+    println!(
+        "{} distinct training runs ({} learning, {} random), cached under {}",
+        configs.len(),
+        learning,
+        configs.len() - learning,
+        ctx.runs.display()
+    );
+    if estimate {
+        let probe = ctx.config(Algo::Hmca, 0);
+        let t = plan::measure_update_seconds(&probe, 5)?;
+        let hours = plan::estimate_hours(ctx, configs, t);
+        println!(
+            "measured HMCA update (N_M = 8, hidden {}, batch {}): {:.3} s; \
+             {:.0} updates per run → expected training wall time ≈ {:.1} h \
+             (sequential runs, updates only)",
+            probe.train.hidden,
+            probe.train.batch,
+            t,
+            ctx.preset.updates_per_run(),
+            hours
+        );
+    }
+    Ok(())
 }

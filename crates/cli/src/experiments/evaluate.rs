@@ -43,14 +43,14 @@ pub struct Trajectory {
 }
 
 /// Fly `episodes` deterministic episodes (one per environment copy, stepped together) and
-/// return their metrics; when `record` is set, also the positions of copy 0 at every slot.
+/// return their metrics; when `record` is set, also every copy's positions at every slot.
 pub fn evaluate(
     policy: &mut dyn Policy,
     scenario: &ScenarioConfig,
     episodes: usize,
     seed: u64,
     record: bool,
-) -> Result<(Vec<EpisodeMetrics>, Trajectory)> {
+) -> Result<(Vec<EpisodeMetrics>, Vec<Trajectory>)> {
     let mut env = VecEnv::new(
         scenario,
         seed.wrapping_add(EVAL_SEED_OFFSET),
@@ -64,13 +64,13 @@ pub fn evaluate(
     let mut logp = vec![0.0f32; k * agents];
     let mut out = StepOut::new(&env);
     let mut finished = Vec::with_capacity(k);
-    let mut path = Trajectory::default();
+    let mut paths = vec![Trajectory::default(); if record { k } else { 0 }];
     for _ in 0..scenario.episode.slots {
-        if record {
-            // Before the step: after the last one the copy has already been reset.
-            path.uavs.push(env.uav_positions(0).to_vec());
-            path.user.push(env.user_position(0));
-            path.eavesdroppers.push(env.eavesdropper_positions(0));
+        // Before the step: after the last one the copy has already been reset.
+        for (copy, path) in paths.iter_mut().enumerate() {
+            path.uavs.push(env.uav_positions(copy).to_vec());
+            path.user.push(env.user_position(copy));
+            path.eavesdroppers.push(env.eavesdropper_positions(copy));
         }
         env.observe(&mut obs);
         policy.act(&obs, k, ActMode::Deterministic, &mut actions, &mut logp)?;
@@ -80,7 +80,7 @@ pub fn evaluate(
     if finished.len() != k {
         bail!("evaluation ended {} of {k} episodes", finished.len());
     }
-    Ok((finished, path))
+    Ok((finished, paths))
 }
 
 /// Mean and population standard deviation of one episode figure over evaluation episodes.

@@ -5,11 +5,19 @@
 //! run config, spawns `learner serve --local-workers N`, waits for it, and reads the run
 //! directory of the shared contract ([`records`]).
 
+pub mod context;
+pub mod convergence;
 pub mod curves;
 pub mod draw;
 pub mod evaluate;
+pub mod hyper;
+pub mod irs;
+pub mod plan;
 pub mod preset;
 pub mod records;
+pub mod scaling;
 pub mod service;
 pub mod stats;
 pub mod synthetic;
+pub mod table;
+pub mod trajectory;

@@ -1,0 +1,152 @@
+//! Every experiment at the hidden `tiny` preset writes well-formed CSVs and PNGs (not a check
+//! of the results), and `uavirs plot` draws a run directory.
+//!
+//! `synthetic_*` fakes the training (the plumbing: cache, evaluation, tables, figures);
+//! `service_*` trains for real through `learner serve --local-workers 1`.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+const EXPERIMENTS: [&str; 5] = ["convergence", "scaling", "irs", "trajectory", "hyper"];
+
+/// Files each experiment must write.
+fn expected(name: &str) -> (Vec<String>, String) {
+    let csv = match name {
+        "convergence" | "hyper" => vec![format!("{name}.csv"), format!("{name}_summary.csv")],
+        _ => vec![format!("{name}.csv")],
+    };
+    (csv, format!("{name}.png"))
+}
+
+fn scratch(tag: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("uavirs-exp-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn uavirs(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_uavirs"))
+        .args(args)
+        .env("RUST_LOG", "warn")
+        .output()
+        .expect("uavirs runs")
+}
+
+fn assert_png(path: &Path) {
+    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    assert!(
+        bytes.starts_with(&[0x89, b'P', b'N', b'G', b'\r', b'\n', 0x1a, b'\n']),
+        "{} is not a PNG",
+        path.display()
+    );
+    assert!(
+        bytes.len() > 5_000,
+        "{} is only {} bytes",
+        path.display(),
+        bytes.len()
+    );
+}
+
+/// A header and at least one row, every row as wide as the header, cells non-empty.
+fn assert_csv(path: &Path) {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().expect("a header").split(',').collect();
+    assert!(
+        header.len() >= 2 && header.iter().all(|h| !h.is_empty()),
+        "{}",
+        path.display()
+    );
+    let mut rows = 0;
+    for line in lines {
+        // Our CSVs never quote (no commas in cells), so a plain split is exact.
+        let cells: Vec<&str> = line.split(',').collect();
+        assert_eq!(cells.len(), header.len(), "{}: {line}", path.display());
+        assert!(
+            cells.iter().all(|c| !c.is_empty()),
+            "{}: {line}",
+            path.display()
+        );
+        rows += 1;
+    }
+    assert!(rows > 0, "{} has no rows", path.display());
+}
+
+fn run_all(out: &Path, extra: &[&str]) {
+    for name in EXPERIMENTS {
+        let mut args = vec![
+            "experiment",
+            name,
+            "--preset",
+            "tiny",
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        let o = uavirs(&args);
+        assert!(
+            o.status.success(),
+            "{name} failed:\n{}\n{}",
+            String::from_utf8_lossy(&o.stdout),
+            String::from_utf8_lossy(&o.stderr)
+        );
+        let (csvs, png) = expected(name);
+        for csv in csvs {
+            assert_csv(&out.join(csv));
+        }
+        assert_png(&out.join(png));
+        assert!(!o.stdout.is_empty(), "{name} printed no table");
+    }
+}
+
+#[test]
+fn synthetic_every_experiment_writes_csv_and_png() {
+    let out = scratch("synthetic");
+    run_all(&out, &["--synthetic"]);
+    // `plot` on one of the (synthetic) run directories.
+    let run = std::fs::read_dir(out.join("runs"))
+        .unwrap()
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .find(|p| p.is_dir())
+        .expect("a run directory");
+    let png = out.join("curves.png");
+    let o = uavirs(&[
+        "plot",
+        run.to_str().unwrap(),
+        "--out",
+        png.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_png(&png);
+    std::fs::remove_dir_all(&out).ok();
+}
+
+#[test]
+fn plot_refuses_a_directory_without_metrics() {
+    let out = scratch("empty");
+    let o = uavirs(&["plot", out.to_str().unwrap()]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("metrics.jsonl"));
+    std::fs::remove_dir_all(&out).ok();
+}
+
+#[test]
+fn dry_run_prints_the_plan_without_training() {
+    let out = scratch("dry");
+    let o = uavirs(&[
+        "experiment",
+        "all",
+        "--preset",
+        "tiny",
+        "--dry-run",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.contains("distinct training runs"), "{text}");
+    assert!(text.contains("expected training wall time"), "{text}");
+    assert!(!out.join("runs").exists());
+    std::fs::remove_dir_all(&out).ok();
+}

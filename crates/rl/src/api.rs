@@ -114,7 +114,25 @@ pub trait Learner: Send {
     /// Insert packed rows (`rows.len()` a multiple of `layout().width()`), produced by the
     /// policy of version `policy_version`. On-policy learners may drop stale rows; returns
     /// how many rows were kept.
+    ///
+    /// On-policy ordering contract (MAPPO's GAE needs each copy's trajectory):
+    /// * one environment copy's rows must arrive in time order (within a call and across
+    ///   calls); rows of different copies and workers may interleave arbitrarily, e.g. each
+    ///   worker's K copies as time-major blocks of K rows per slot;
+    /// * `next_state` of a slot must be bit-identical to `state` of the same copy's next slot
+    ///   (write the same normalised observation twice): that is how the learner finds a
+    ///   row's successor, without a copy id;
+    /// * `behaviour_logp` must be the log-probability under the actor of `policy_version`,
+    ///   also at version 0 (no uniform warm-up for on-policy algorithms); rows whose
+    ///   `behaviour_logp` are all exactly 0 are dropped.
+    /// A row whose successor never arrives (rollout cut, stale successor) is bootstrapped
+    /// from V(next_state), so losing rows costs accuracy, never correctness.
     fn insert(&mut self, rows: &[f32], policy_version: u64) -> Result<usize, crate::RlError>;
+    /// Rows refused by `insert` so far (stale, no behaviour log-prob, non-finite); 0 for
+    /// learners that keep everything.
+    fn dropped(&self) -> u64 {
+        0
+    }
     /// Transitions currently held (replay size, or the on-policy rollout length).
     fn stored(&self) -> usize;
     /// Whether an update can run now (replay past `learning_starts`, or a full rollout).

@@ -310,11 +310,6 @@ impl MappoLearner {
         })
     }
 
-    /// Rows refused so far (all reasons); see [`Self::drop_counts`].
-    pub fn dropped(&self) -> u64 {
-        self.dropped.total()
-    }
-
     pub fn drop_counts(&self) -> DropCounts {
         self.dropped
     }
@@ -590,6 +585,11 @@ impl Learner for MappoLearner {
         }
         self.inserted += kept as u64;
         Ok(kept)
+    }
+
+    /// Rows refused so far (all reasons); see [`MappoLearner::drop_counts`].
+    fn dropped(&self) -> u64 {
+        self.dropped.total()
     }
 
     fn stored(&self) -> usize {

@@ -10,6 +10,7 @@
 
 pub mod backend;
 pub mod backends;
+pub mod bench;
 pub mod error;
 pub mod health;
 pub mod learner;

@@ -1034,4 +1034,85 @@ mod tests {
         assert_eq!(counters.inserted, 128);
         std::fs::remove_dir_all(&dir).unwrap();
     }
+
+    fn env_config(rollout: usize) -> RunConfig {
+        let text = format!(
+            "[scenario.uav]\ncount = 2\n[scenario.episode]\nslots = 25\n\
+             [train]\nalgo = \"mappo\"\nhidden = 32\nmappo_rollout = {rollout}\n\
+             mappo_minibatch = 30\nmappo_epochs = 2\nseed = 11\n"
+        );
+        RunConfig::from_toml_str(&text).unwrap()
+    }
+
+    /// Against the real environment and the trainer's row packing: every row but each copy's
+    /// episode end and its last row of the rollout finds its successor, i.e. `next_obs` of a
+    /// slot is bit-identical to the next `observe`.
+    #[test]
+    fn real_env_rows_link_into_per_copy_trajectories() {
+        let cfg = env_config(60);
+        let layout = crate::layout_of(&cfg.scenario);
+        let copies = 2;
+        let mut env = uavirs_env::vec_env::VecEnv::new(&cfg.scenario, 5, copies).unwrap();
+        let mut out = uavirs_env::vec_env::StepOut::new(&env);
+        let mut learner = MappoLearner::new(&cfg, layout).unwrap();
+        let mut policy = crate::make_policy(&cfg, layout).unwrap();
+        policy.load(&learner.export_policy().unwrap()).unwrap();
+        let mut obs = vec![0.0; copies * layout.state_dim];
+        let mut actions = vec![0.0; copies * layout.agents * layout.action_dim];
+        let mut logp = vec![0.0; copies * layout.agents];
+        let mut rows = vec![0.0; copies * layout.width()];
+        env.reset();
+        while !learner.ready() {
+            env.observe(&mut obs);
+            let mode = crate::api::ActMode::Explore { progress: 0.0 };
+            policy
+                .act(&obs, copies, mode, &mut actions, &mut logp)
+                .unwrap();
+            env.step(&actions, &mut out).unwrap();
+            crate::trainer::pack_rows(layout, &obs, &actions, &out, &logp, 0.0, &mut rows);
+            assert_eq!(learner.insert(&rows, policy.version()).unwrap(), copies);
+        }
+        // 30 slots per copy: the episode end at slot 25 and the rollout's last row are cut.
+        let linked = learner.rollout.linker.successors().iter().flatten().count();
+        assert_eq!(linked, 60 - 2 * copies);
+        let stats = learner.update().unwrap().unwrap();
+        assert!(stats.critic_loss.is_finite() && stats.actor_loss.is_finite());
+        assert_eq!(learner.dropped(), 0);
+    }
+
+    /// Paper-size update time (8 UAVs, state 28, hidden 256, rollout 2000, minibatch 500, 5
+    /// epochs). A measurement, not a check: run with
+    /// `cargo test --release -p uavirs-rl mappo_paper_size_update_time -- --ignored --nocapture`.
+    #[test]
+    #[ignore]
+    fn mappo_paper_size_update_time() {
+        let mut cfg = RunConfig::default();
+        cfg.train.algo = crate::config::Algo::Mappo;
+        let layout = crate::layout_of(&cfg.scenario);
+        let mut learner = MappoLearner::new(&cfg, layout).unwrap();
+        let rows = crate::bench::random_rows(layout, cfg.train.mappo_rollout, 1);
+        let mut times = Vec::new();
+        for i in 0..6 {
+            learner.insert(&rows, learner.updates()).unwrap();
+            let t = std::time::Instant::now();
+            learner.update().unwrap().unwrap();
+            if i > 0 {
+                times.push(t.elapsed().as_secs_f64());
+            }
+        }
+        times.sort_by(f64::total_cmp);
+        let steps = cfg.train.mappo_epochs * cfg.train.mappo_rollout / cfg.train.mappo_minibatch;
+        let median = times[times.len() / 2];
+        println!(
+            "mappo update ({} agents, state {}, hidden {}, rollout {}, {} minibatch steps): \
+             {:.0} ms median, {:.1} ms per minibatch step",
+            layout.agents,
+            layout.state_dim,
+            cfg.train.hidden,
+            cfg.train.mappo_rollout,
+            steps,
+            median * 1e3,
+            median * 1e3 / steps as f64
+        );
+    }
 }

@@ -59,8 +59,14 @@ fn scratch_dir(name: &str) -> std::path::PathBuf {
 }
 
 async fn client(addr: std::net::SocketAddr) -> Result<LearnerClient<Channel>, ServiceError> {
-    Ok(LearnerClient::connect(format!("http://{addr}"))
-        .await?
+    let channel = tonic::transport::Endpoint::from_shared(format!("http://{addr}"))
+        .map_err(|e| ServiceError::Config(e.to_string()))?
+        .tcp_nodelay(true)
+        .initial_stream_window_size(crate::learner::HTTP2_STREAM_WINDOW)
+        .initial_connection_window_size(crate::learner::HTTP2_CONNECTION_WINDOW)
+        .connect()
+        .await?;
+    Ok(LearnerClient::new(channel)
         .max_decoding_message_size(64 << 20)
         .max_encoding_message_size(64 << 20))
 }

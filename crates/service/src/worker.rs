@@ -362,6 +362,8 @@ impl Network {
             .map_err(|e| ServiceError::Config(format!("--learner-addr: {e}")))?
             .connect_timeout(Duration::from_secs(2))
             .tcp_nodelay(true)
+            .initial_stream_window_size(crate::learner::HTTP2_STREAM_WINDOW)
+            .initial_connection_window_size(crate::learner::HTTP2_CONNECTION_WINDOW)
             .http2_keep_alive_interval(Duration::from_secs(10))
             .keep_alive_timeout(Duration::from_secs(20))
             .connect()

@@ -26,6 +26,10 @@ use uavirs_proto::v1::WeightsUpdate;
 use uavirs_proto::v1::learner_server::LearnerServer;
 use uavirs_rl::config::RunConfig;
 
+/// HTTP/2 flow-control windows (bytes) of the server and the workers' channels.
+pub const HTTP2_STREAM_WINDOW: u32 = 8 << 20;
+pub const HTTP2_CONNECTION_WINDOW: u32 = 16 << 20;
+
 /// Flags of `learner serve` that the service needs.
 #[derive(Debug, Clone)]
 pub struct LearnerOptions {
@@ -288,6 +292,10 @@ async fn serve(
     let server = tokio::spawn(
         tonic::transport::Server::builder()
             .http2_keepalive_interval(Some(Duration::from_secs(10)))
+            // HTTP/2's default 64 KiB windows turn a 2.4 MB weight push into dozens of
+            // WINDOW_UPDATE round trips per worker; size them for whole publications.
+            .initial_stream_window_size(Some(HTTP2_STREAM_WINDOW))
+            .initial_connection_window_size(Some(HTTP2_CONNECTION_WINDOW))
             .add_service(health)
             .add_service(grpc)
             .serve_with_incoming_shutdown(incoming, async {

@@ -1,1 +1,68 @@
-fn main() {}
+//! Criterion benchmarks at the paper's sizes (8 agents, hidden 256, batch 256): one full update
+//! of all agents (critics, actors, targets) for `hmca` and `masac`, and batch-1 actor
+//! inference (what a rollout worker pays per step). Run single-threaded:
+//! `RAYON_NUM_THREADS=1 cargo bench -p uavirs-rl --bench update`.
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use uavirs_rl::api::ActMode;
+use uavirs_rl::config::{Algo, RunConfig};
+
+fn paper_cfg(algo: Algo) -> RunConfig {
+    let mut cfg = RunConfig::default();
+    cfg.train.algo = algo;
+    cfg.train.learning_starts = cfg.train.batch;
+    cfg.train.replay_capacity = 4 * cfg.train.batch;
+    cfg
+}
+
+fn update(c: &mut Criterion) {
+    let mut group = c.benchmark_group("update");
+    group.sample_size(10);
+    for algo in [Algo::Hmca, Algo::Masac] {
+        let cfg = paper_cfg(algo);
+        let layout = uavirs_rl::layout_of(&cfg.scenario);
+        let mut learner = uavirs_rl::make_learner(&cfg, layout).unwrap();
+        let rows = uavirs_rl::bench::random_rows(layout, 4 * cfg.train.batch, 1);
+        learner.insert(&rows, 0).unwrap();
+        group.bench_function(algo.name(), |b| {
+            b.iter(|| learner.update().unwrap().unwrap())
+        });
+    }
+    group.finish();
+}
+
+fn inference(c: &mut Criterion) {
+    let cfg = paper_cfg(Algo::Hmca);
+    let layout = uavirs_rl::layout_of(&cfg.scenario);
+    let learner = uavirs_rl::make_learner(&cfg, layout).unwrap();
+    let mut policy = uavirs_rl::make_policy(&cfg, layout).unwrap();
+    let mut w = learner.export_policy().unwrap();
+    w.version = 1; // trained: sample from the actor, not the uniform warm-up
+    policy.load(&w).unwrap();
+    let obs = vec![0.1f32; layout.state_dim];
+    let mut act = vec![0.0; layout.agents * layout.action_dim];
+    let mut logp = vec![0.0; layout.agents];
+    c.bench_function("actor_batch1_explore", |b| {
+        b.iter(|| {
+            policy
+                .act(
+                    &obs,
+                    1,
+                    ActMode::Explore { progress: 0.5 },
+                    &mut act,
+                    &mut logp,
+                )
+                .unwrap()
+        })
+    });
+    c.bench_function("actor_batch1_deterministic", |b| {
+        b.iter(|| {
+            policy
+                .act(&obs, 1, ActMode::Deterministic, &mut act, &mut logp)
+                .unwrap()
+        })
+    });
+}
+
+criterion_group!(benches, update, inference);
+criterion_main!(benches);

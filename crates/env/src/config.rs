@@ -341,7 +341,7 @@ pub struct SllBudget {
     pub ascent_iterations: usize,
     /// Azimuthal cuts walked to find the main-lobe half-width (SPEC default 16; ≥ 8 accepted).
     pub cuts: usize,
-    /// Golden-section iterations refining each cut's first minimum.
+    /// Refinement rounds of each cut's first minimum (each narrows the bracket 4.5x).
     pub refine_iterations: usize,
 }
 
@@ -353,7 +353,7 @@ impl SllBudget {
             ascents: 6,
             ascent_iterations: 6,
             cuts: 8,
-            refine_iterations: 8,
+            refine_iterations: 2,
         }
     }
     /// The budget used by `physics` and evaluation.
@@ -363,7 +363,7 @@ impl SllBudget {
             ascents: 8192,
             ascent_iterations: 12,
             cuts: 16,
-            refine_iterations: 40,
+            refine_iterations: 8,
         }
     }
 }

@@ -8,6 +8,9 @@
 //! * [`mdp`], [`vec_env`]: one environment copy and K copies stepped together ([`VecEnv`]).
 //! * [`physics_io`]: one JSON snapshot in, every model quantity out (SPEC §10).
 
+// Numeric kernels walk several parallel arrays by index; iterator zips would obscure them.
+#![allow(clippy::needless_range_loop)]
+
 pub mod channel;
 pub mod config;
 mod error;

@@ -29,6 +29,10 @@ pub struct Vaa {
     w: Vec<f64>,
     /// q_m · u0, the steering phase with its sign flipped.
     phi0: Vec<f64>,
+    /// Components of q in separate arrays, for the batched (vectorised) kernel.
+    qx: Vec<f64>,
+    qy: Vec<f64>,
+    qz: Vec<f64>,
     /// k · D_max over radiating UAVs.
     k_dmax: f64,
 }
@@ -96,10 +100,16 @@ impl Vaa {
         self.q.clear();
         self.w.clear();
         self.phi0.clear();
+        self.qx.clear();
+        self.qy.clear();
+        self.qz.clear();
         for (p, &i) in positions.iter().zip(weights) {
             if i > 0.0 {
                 let q = scale(sub(*p, centre), k);
                 self.q.push(q);
+                self.qx.push(q[0]);
+                self.qy.push(q[1]);
+                self.qz.push(q[2]);
                 self.w.push(i);
                 self.phi0.push(dot(q, u0));
             }
@@ -144,12 +154,48 @@ impl Vaa {
     #[inline]
     pub fn af_abs2(&self, u: V3) -> f64 {
         let (mut re, mut im) = (0.0, 0.0);
-        for m in 0..self.q.len() {
-            let (c, s) = cis(dot(self.q[m], u) - self.phi0[m]);
-            re += self.w[m] * c;
-            im += self.w[m] * s;
-        }
+        self.for_each_phasor(u, |_, c, s| {
+            re += c;
+            im += s;
+        });
         re * re + im * im
+    }
+
+    /// Calls `f(m, Re, Im)` with I_m e^{j(q_m·u − q_m·u_0)} for every radiating UAV. The
+    /// exponentials are computed [`BATCH`] UAVs at a time by the vectorised [`cis_lanes`].
+    #[inline]
+    fn for_each_phasor(&self, u: V3, mut f: impl FnMut(usize, f64, f64)) {
+        let n = self.qx.len();
+        let mut ph = [0.0; BATCH];
+        let mut c = [0.0; BATCH];
+        let mut s = [0.0; BATCH];
+        for start in (0..n).step_by(BATCH) {
+            let len = BATCH.min(n - start);
+            for j in 0..len {
+                let m = start + j;
+                ph[j] = self.qx[m] * u[0] + self.qy[m] * u[1] + self.qz[m] * u[2] - self.phi0[m];
+            }
+            cis_lanes(&ph, &mut c, &mut s);
+            for j in 0..len {
+                let w = self.w[start + j];
+                f(start + j, w * c[j], w * s[j]);
+            }
+        }
+    }
+
+    /// |AF|² at [`BATCH`] directions given by components, vectorised across the directions.
+    #[inline]
+    pub fn af_abs2_batch(&self, dirs: &Batch, out: &mut [f64; BATCH]) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU supports AVX2 (checked above). AVX2 only widens the lanes:
+                // no FMA, so every lane rounds exactly as the portable path does.
+                unsafe { batch_avx2(self, dirs, out) };
+                return;
+            }
+        }
+        batch_kernel(self, dirs, out);
     }
 
     /// D_int = ∫ |AF|² dΩ in closed form: 4π Σ_mn I_m I_n cos(ψ_m − ψ_n) sinc(k‖p_m − p_n‖).
@@ -185,12 +231,6 @@ impl Vaa {
         total
     }
 
-    /// The great-circle cut from u_0 towards tangent direction `e` (unit, ⟂ u_0) at angle t.
-    #[inline]
-    fn cut_point(&self, e: V3, t: f64) -> V3 {
-        add(scale(self.u0, t.cos()), scale(e, t.sin()))
-    }
-
     /// Cut-walk step: at most λ / (8 D_max) = π / (4 k D_max) (SPEC §2), and at most 0.05 rad.
     fn cut_step(&self) -> f64 {
         if self.k_dmax > 0.0 {
@@ -200,47 +240,95 @@ impl Vaa {
         }
     }
 
-    /// First minimum of |AF| along the cut towards `e`: walk outward until |AF| stops
-    /// decreasing, then golden-section refine. Returns (angle, |AF|²).
-    pub fn cut_first_minimum(&self, e: V3, refine_iterations: usize) -> (f64, f64) {
-        let h = self.cut_step();
-        let f = |t: f64| self.af_abs2(self.cut_point(e, t));
-        let (mut t, mut ft) = (0.0, f(0.0));
-        loop {
-            let t1 = t + h;
-            if t1 > std::f64::consts::PI {
-                return (t, ft);
-            }
-            let f1 = f(t1);
-            if f1 >= ft {
-                break;
-            }
-            t = t1;
-            ft = f1;
+    /// |AF|² at the cut angles `t` (one batch).
+    fn cut_batch(&self, e: V3, t: &[f64; BATCH], out: &mut [f64; BATCH]) {
+        let mut b = Batch::default();
+        for (j, &tj) in t.iter().enumerate() {
+            let (c, s) = cis(tj);
+            b.set(j, add(scale(self.u0, c), scale(e, s)));
         }
-        golden_refine(&f, (t - h).max(0.0), t + h, refine_iterations, false)
+        self.af_abs2_batch(&b, out);
+    }
+
+    /// Walk outward from `t0` (value `f0`) in steps of `h`, a batch of steps at a time, until
+    /// |AF|² stops decreasing (`rising` = false) or rising (`rising` = true). Returns the last
+    /// point of the monotone run, or `None` past π.
+    fn walk(&self, e: V3, t0: f64, f0: f64, h: f64, rising: bool) -> Option<(f64, f64)> {
+        let (mut t, mut ft) = (t0, f0);
+        let mut ts = [0.0; BATCH];
+        let mut fs = [0.0; BATCH];
+        loop {
+            for (j, x) in ts.iter_mut().enumerate() {
+                *x = t + (j + 1) as f64 * h;
+            }
+            self.cut_batch(e, &ts, &mut fs);
+            for j in 0..BATCH {
+                if ts[j] > std::f64::consts::PI {
+                    return None;
+                }
+                let turned = if rising { fs[j] <= ft } else { fs[j] >= ft };
+                if turned {
+                    return Some((t, ft));
+                }
+                t = ts[j];
+                ft = fs[j];
+            }
+        }
+    }
+
+    /// Shrink a bracket [a, b] around an extremum: each round evaluates a batch of interior
+    /// points and keeps the two intervals around the best, a factor (BATCH + 1) / 2 narrower.
+    fn refine(
+        &self,
+        e: V3,
+        mut a: f64,
+        mut b: f64,
+        best: (f64, f64),
+        rounds: usize,
+        maximise: bool,
+    ) -> (f64, f64) {
+        let mut best = best;
+        let mut ts = [0.0; BATCH];
+        let mut fs = [0.0; BATCH];
+        for _ in 0..rounds {
+            let h = (b - a) / (BATCH + 1) as f64;
+            for (j, x) in ts.iter_mut().enumerate() {
+                *x = a + (j + 1) as f64 * h;
+            }
+            self.cut_batch(e, &ts, &mut fs);
+            let mut jb = 0;
+            for j in 1..BATCH {
+                if (maximise && fs[j] > fs[jb]) || (!maximise && fs[j] < fs[jb]) {
+                    jb = j;
+                }
+            }
+            if (maximise && fs[jb] > best.1) || (!maximise && fs[jb] < best.1) {
+                best = (ts[jb], fs[jb]);
+            }
+            a = ts[jb] - h;
+            b = ts[jb] + h;
+        }
+        best
+    }
+
+    /// First minimum of |AF| along the cut towards `e`: walk outward until |AF| stops
+    /// decreasing, then refine. Returns (angle, |AF|²).
+    pub fn cut_first_minimum(&self, e: V3, refine_rounds: usize) -> (f64, f64) {
+        let h = self.cut_step();
+        let f0 = self.peak * self.peak;
+        match self.walk(e, 0.0, f0, h, false) {
+            Some((t, ft)) => self.refine(e, (t - h).max(0.0), t + h, (t, ft), refine_rounds, false),
+            None => (std::f64::consts::PI, self.af_abs2(scale(self.u0, -1.0))),
+        }
     }
 
     /// The first side lobe along the cut towards `e`: past the first minimum, walk while |AF|
     /// rises, then refine the maximum. Returns (angle, |AF| / AF(u_0)).
-    pub fn cut_first_sidelobe(&self, e: V3, refine_iterations: usize) -> Option<(f64, f64)> {
+    pub fn cut_first_sidelobe(&self, e: V3, refine_rounds: usize) -> Option<(f64, f64)> {
         let h = self.cut_step();
-        let f = |t: f64| self.af_abs2(self.cut_point(e, t));
-        let (t_min, f_min) = self.cut_first_minimum(e, refine_iterations);
-        let (mut t, mut ft) = (t_min, f_min);
-        loop {
-            let t1 = t + h;
-            if t1 > std::f64::consts::PI {
-                return None;
-            }
-            let f1 = f(t1);
-            if f1 <= ft {
-                break;
-            }
-            t = t1;
-            ft = f1;
-        }
-        let (tm, fm) = golden_refine(&f, (t - h).max(t_min), t + h, refine_iterations, true);
+        let (t_min, f_min) = self.cut_first_minimum(e, refine_rounds);
+        let (t, ft) = self.walk(e, t_min, f_min, h, true)?;
+        let (tm, fm) = self.refine(e, (t - h).max(t_min), t + h, (t, ft), refine_rounds, true);
         Some((tm, fm.sqrt() / self.peak))
     }
 
@@ -287,7 +375,10 @@ impl Vaa {
         let best = if exact {
             self.peak * self.peak
         } else {
-            search.run(budget, ws, &seeds)
+            // The plane mirror and the line's ring image matter most; the rest when affordable.
+            let n = if budget.ascents >= 64 { 6 } else { 2 };
+            let ordered = [seeds[4], seeds[1], seeds[0], seeds[2], seeds[3], seeds[5]];
+            search.run(budget, ws, &ordered[..n])
         };
         let ratio = (best.sqrt() / self.peak).min(1.0);
         SllResult {
@@ -317,6 +408,79 @@ impl Vaa {
         let exact = (planar && outside(seeds[4])) || (collinear && outside(seeds[1]));
         (exact, seeds)
     }
+}
+
+/// Directions evaluated together by the batched kernel.
+pub const BATCH: usize = 8;
+
+/// [`BATCH`] unit directions as separate component arrays.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Batch {
+    pub x: [f64; BATCH],
+    pub y: [f64; BATCH],
+    pub z: [f64; BATCH],
+}
+
+impl Batch {
+    #[inline]
+    pub fn set(&mut self, j: usize, u: V3) {
+        self.x[j] = u[0];
+        self.y[j] = u[1];
+        self.z[j] = u[2];
+    }
+    #[inline]
+    pub fn get(&self, j: usize) -> V3 {
+        [self.x[j], self.y[j], self.z[j]]
+    }
+}
+
+#[inline(always)]
+fn batch_kernel(v: &Vaa, d: &Batch, out: &mut [f64; BATCH]) {
+    let mut re = [0.0; BATCH];
+    let mut im = [0.0; BATCH];
+    for m in 0..v.qx.len() {
+        let (a, b, c, w, p) = (v.qx[m], v.qy[m], v.qz[m], v.w[m], v.phi0[m]);
+        for j in 0..BATCH {
+            let (co, si) = cis(a * d.x[j] + b * d.y[j] + c * d.z[j] - p);
+            re[j] += w * co;
+            im[j] += w * si;
+        }
+    }
+    for j in 0..BATCH {
+        out[j] = re[j] * re[j] + im[j] * im[j];
+    }
+}
+
+/// `(cos, sin)` of [`BATCH`] phases at once (AVX2 when the CPU has it; same rounding).
+#[inline]
+pub fn cis_lanes(ph: &[f64; BATCH], c: &mut [f64; BATCH], s: &mut [f64; BATCH]) {
+    #[inline(always)]
+    fn lanes(ph: &[f64; BATCH], c: &mut [f64; BATCH], s: &mut [f64; BATCH]) {
+        for j in 0..BATCH {
+            let (cj, sj) = cis(ph[j]);
+            c[j] = cj;
+            s[j] = sj;
+        }
+    }
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx2")]
+        unsafe fn lanes_avx2(ph: &[f64; BATCH], c: &mut [f64; BATCH], s: &mut [f64; BATCH]) {
+            lanes(ph, c, s)
+        }
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: AVX2 is available (checked); no FMA, so rounding matches `lanes`.
+            unsafe { lanes_avx2(ph, c, s) };
+            return;
+        }
+    }
+    lanes(ph, c, s)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn batch_avx2(v: &Vaa, d: &Batch, out: &mut [f64; BATCH]) {
+    batch_kernel(v, d, out)
 }
 
 /// Where the main lobe ends and how wide the side lobes are, for one evaluation.
@@ -352,14 +516,21 @@ impl<'a> SideLobeSearch<'a> {
         let keep = budget.ascents.max(1);
         ws.top.reset(keep);
         let mut best: f64 = 0.0;
-        for i in 0..n {
-            let u = fibonacci_point(i, n);
-            if !self.outside(u) {
-                continue;
+        let mut dirs = Batch::default();
+        let mut vals = [0.0; BATCH];
+        for start in (0..n).step_by(BATCH) {
+            for j in 0..BATCH {
+                // The last batch repeats its first point instead of running past n.
+                let i = if start + j < n { start + j } else { start };
+                dirs.set(j, fibonacci_point(i, n));
             }
-            let f = self.vaa.af_abs2(u);
-            best = best.max(f);
-            ws.top.offer(f, i as u32);
+            self.vaa.af_abs2_batch(&dirs, &mut vals);
+            for j in 0..BATCH.min(n - start) {
+                if self.outside(dirs.get(j)) {
+                    best = best.max(vals[j]);
+                    ws.top.offer(vals[j], (start + j) as u32);
+                }
+            }
         }
         for &s in seeds {
             if self.outside(s) {
@@ -415,18 +586,17 @@ impl<'a> SideLobeSearch<'a> {
         let mut a0 = Complex64::new(0.0, 0.0);
         let (mut da, mut db) = (a0, a0);
         let (mut daa, mut dbb, mut dab) = (a0, a0, a0);
-        for m in 0..v.q.len() {
-            let q = v.q[m];
-            let (c, s) = cis(dot(q, u) - v.phi0[m]);
-            let e = Complex64::new(v.w[m] * c, v.w[m] * s);
+        v.for_each_phasor(u, |m, re, im| {
+            let q = [v.qx[m], v.qy[m], v.qz[m]];
             let (qa, qb, qc) = (dot(q, t1), dot(q, t2), dot(q, u));
+            let e = Complex64::new(re, im);
             a0 += e;
             da += e * Complex64::new(0.0, qa);
             db += e * Complex64::new(0.0, qb);
             daa += e * Complex64::new(-qa * qa, -qc);
             dbb += e * Complex64::new(-qb * qb, -qc);
             dab += e * (-qa * qb);
-        }
+        });
         let ac = a0.conj();
         let g = [2.0 * (ac * da).re, 2.0 * (ac * db).re];
         let haa = 2.0 * (ac * daa).re + 2.0 * da.norm_sqr();
@@ -526,42 +696,6 @@ impl TopK {
     fn finish(&mut self) -> &[(f64, u32)] {
         self.shrink();
         &self.buf
-    }
-}
-
-/// Golden-section search for a minimum (or maximum) of f on [a, b]; returns (t, f(t)).
-fn golden_refine(
-    f: &impl Fn(f64) -> f64,
-    mut a: f64,
-    mut b: f64,
-    iterations: usize,
-    maximise: bool,
-) -> (f64, f64) {
-    const INV_PHI: f64 = 0.618_033_988_749_894_9;
-    let sign = if maximise { -1.0 } else { 1.0 };
-    let g = |t: f64| sign * f(t);
-    let mut c = b - INV_PHI * (b - a);
-    let mut d = a + INV_PHI * (b - a);
-    let (mut fc, mut fd) = (g(c), g(d));
-    for _ in 0..iterations {
-        if fc < fd {
-            b = d;
-            d = c;
-            fd = fc;
-            c = b - INV_PHI * (b - a);
-            fc = g(c);
-        } else {
-            a = c;
-            c = d;
-            fc = fd;
-            d = a + INV_PHI * (b - a);
-            fd = g(d);
-        }
-    }
-    if fc < fd {
-        (c, sign * fc)
-    } else {
-        (d, sign * fd)
     }
 }
 
@@ -720,7 +854,7 @@ mod tests {
             let mut v = Vaa::default();
             v.update_with_direction(&p, &vec![1.0; n], [0.0, 0.0, 1.0], k())
                 .unwrap();
-            let (_, level) = v.cut_first_sidelobe([1.0, 0.0, 0.0], 60).unwrap();
+            let (_, level) = v.cut_first_sidelobe([1.0, 0.0, 0.0], 20).unwrap();
             let db = amplitude_db(level);
             assert!((db - expected).abs() < 0.005, "N = {n}: {db} dB");
         }

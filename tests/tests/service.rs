@@ -265,11 +265,13 @@ fn scratch(name: &str) -> PathBuf {
     dir
 }
 
-/// A small run config: tiny networks, quick warm-up, frequent publication and checkpoints.
+/// A small HMCA run: 2 UAVs, 10-slot episodes, tiny networks, quick warm-up, frequent
+/// publication and checkpoints.
 fn small_config(dir: &Path, episodes: u64, checkpoint_every: u64) -> PathBuf {
     let path = dir.join("small.toml");
     let text = format!(
-        "[train]\nepisodes = {episodes}\nhidden = 16\nbatch = 16\nattention_dim = 8\nreplay_capacity = 4000\n\
+        "[scenario.uav]\ncount = 2\n[scenario.episode]\nslots = 10\n\
+         [train]\nalgo = \"hmca\"\nepisodes = {episodes}\nhidden = 16\nbatch = 16\nattention_dim = 8\nreplay_capacity = 4000\n\
          learning_starts = 64\npublish_every = 10\ncheckpoint_every = {checkpoint_every}\n"
     );
     std::fs::write(&path, text).unwrap();
@@ -455,7 +457,10 @@ fn mismatched_config_or_protocol_is_refused_clearly() {
     let run = dir.join("run");
     let mut learner = start_learner(&run, &cfg, 0, &[]);
     let other = dir.join("other.toml");
-    std::fs::write(&other, "[train]\nepisodes = 7\n").unwrap();
+    let text = std::fs::read_to_string(&cfg)
+        .unwrap()
+        .replace("hidden = 16", "hidden = 32");
+    std::fs::write(&other, text).unwrap();
     let mut w = start_worker(
         &learner.grpc,
         "bad-config",

@@ -15,6 +15,7 @@ pub mod error;
 pub mod health;
 pub mod learner;
 pub mod metrics;
+pub mod real;
 pub mod stand_in;
 pub mod state;
 pub mod wire;

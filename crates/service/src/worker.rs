@@ -116,7 +116,12 @@ pub async fn run(
     let layout = backend.layout(&cfg)?;
     check_layout(&reply, layout)?;
     let env = backend.env(&cfg, reply.seed, reply.first_copy, opts.envs)?;
-    let policy = backend.policy(&cfg)?;
+    let mut policy = backend.policy(&cfg)?;
+    // A distinct exploration stream per worker process (run seed, copy range, incarnation).
+    policy.set_seed(crate::learner::grpc::env_seed(
+        reply.seed,
+        reply.first_copy + 1,
+    ));
     tracing::info!(worker = reply.worker_id, first_copy = reply.first_copy, seed = reply.seed, envs = opts.envs, algo = %reply.algo, "registered");
 
     let (outbox_tx, outbox_rx) = mpsc::channel(opts.outbox.max(1));
@@ -134,7 +139,6 @@ pub async fn run(
         weights_rx,
         shared.clone(),
         outbox_tx,
-        cfg.train.seed ^ run_id,
     );
     let stepping = std::thread::Builder::new()
         .name("uavirs-stepper".into())
@@ -194,7 +198,6 @@ struct Stepper {
     weights: watch::Receiver<Option<Arc<WeightsUpdate>>>,
     shared: Arc<Progress>,
     outbox: mpsc::Sender<Outgoing>,
-    rng: rand::rngs::StdRng,
     obs: Vec<f32>,
     actions: Vec<f32>,
     logp: Vec<f32>,
@@ -211,7 +214,6 @@ impl Stepper {
         weights: watch::Receiver<Option<Arc<WeightsUpdate>>>,
         shared: Arc<Progress>,
         outbox: mpsc::Sender<Outgoing>,
-        seed: u64,
     ) -> Self {
         let k = env.copies();
         Self {
@@ -226,7 +228,6 @@ impl Stepper {
             weights,
             shared,
             outbox,
-            rng: rand::SeedableRng::seed_from_u64(seed),
         }
     }
 
@@ -286,22 +287,15 @@ impl Stepper {
         let done = self.shared.episodes.load(Ordering::Relaxed) as f32;
         let progress = (done / self.shared.budget as f32).clamp(0.0, 1.0);
         self.env.observe(&mut self.obs);
-        if self.policy.version() == 0 {
-            // Version 0 is the untrained policy: uniform random actions (the warm-up).
-            self.actions
-                .iter_mut()
-                .for_each(|a| *a = self.rng.random_range(-1.0..=1.0));
-            self.logp
-                .fill(-(l.action_dim as f32) * std::f32::consts::LN_2);
-        } else {
-            self.policy.act(
-                &self.obs,
-                k,
-                ActMode::Explore { progress },
-                &mut self.actions,
-                &mut self.logp,
-            )?;
-        }
+        // The policy acts uniformly at version 0 for off-policy algorithms (the warm-up) and
+        // from its initial actor for MAPPO, whose importance ratio needs true log-probs.
+        self.policy.act(
+            &self.obs,
+            k,
+            ActMode::Explore { progress },
+            &mut self.actions,
+            &mut self.logp,
+        )?;
         self.env.step(&self.actions, &mut self.step)?;
         let (sd, na) = (l.state_dim, l.agents * l.action_dim);
         for c in 0..k {

@@ -1,0 +1,76 @@
+//! The real stack: `uavirs_env::VecEnv` and the learners and policies of `uavirs_rl`.
+
+use crate::ServiceError;
+use crate::backend::{Backend, EpisodeSummary, RolloutEnv, RolloutStep};
+use uavirs_env::{EpisodeMetrics, StepOut, VecEnv};
+use uavirs_rl::api::{Learner, Policy, TransitionLayout};
+use uavirs_rl::config::RunConfig;
+
+/// The physics simulator and the algorithms of SPEC §8.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Real;
+
+impl Backend for Real {
+    fn layout(&self, cfg: &RunConfig) -> Result<TransitionLayout, ServiceError> {
+        Ok(uavirs_rl::layout_of(&cfg.scenario))
+    }
+    fn learner(&self, cfg: &RunConfig) -> Result<Box<dyn Learner>, ServiceError> {
+        Ok(uavirs_rl::make_learner(cfg, self.layout(cfg)?)?)
+    }
+    fn policy(&self, cfg: &RunConfig) -> Result<Box<dyn Policy>, ServiceError> {
+        Ok(uavirs_rl::make_policy(cfg, self.layout(cfg)?)?)
+    }
+    fn env(
+        &self,
+        cfg: &RunConfig,
+        seed: u64,
+        first_copy: u64,
+        copies: usize,
+    ) -> Result<Box<dyn RolloutEnv>, ServiceError> {
+        let env = VecEnv::with_first_copy(&cfg.scenario, seed, first_copy, copies)
+            .map_err(|e| ServiceError::Env(e.to_string()))?;
+        let out = StepOut::new(&env);
+        Ok(Box::new(RealEnv { env, out }))
+    }
+}
+
+/// `VecEnv` behind the service's [`RolloutEnv`].
+struct RealEnv {
+    env: VecEnv,
+    out: StepOut,
+}
+
+fn summary(m: &EpisodeMetrics) -> EpisodeSummary {
+    EpisodeSummary {
+        episode: m.episode,
+        slots: u64::from(m.slots),
+        mean_reward: m.mean_reward,
+        total_reward: m.total_reward,
+        secrecy_rate: m.secrecy_rate,
+        max_sll: m.max_sll,
+        max_sll_db: m.max_sll_db,
+        energy_j: m.energy_j,
+        violations: u64::from(m.violations),
+    }
+}
+
+impl RolloutEnv for RealEnv {
+    fn copies(&self) -> usize {
+        self.env.copies()
+    }
+    fn observe(&mut self, obs: &mut [f32]) {
+        self.env.observe(obs);
+    }
+    fn step(&mut self, actions: &[f32], out: &mut RolloutStep) -> Result<(), ServiceError> {
+        self.env
+            .step(actions, &mut self.out)
+            .map_err(|e| ServiceError::Env(e.to_string()))?;
+        out.rewards.copy_from_slice(&self.out.rewards);
+        out.next_obs.copy_from_slice(&self.out.next_obs);
+        out.episode_end.copy_from_slice(&self.out.episode_end);
+        out.finished.clear();
+        out.finished
+            .extend(self.out.finished.iter().flatten().map(summary));
+        Ok(())
+    }
+}

@@ -438,3 +438,63 @@ impl UniformActions {
             .for_each(|a| *a = self.rng.random_range(-1.0..=1.0));
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn env_with(positions: &[V3]) -> Env {
+        let mut cfg = ScenarioConfig::default();
+        cfg.uav.count = positions.len();
+        let mut env = Env::new(&cfg, 3, 0);
+        env.uavs.copy_from_slice(positions);
+        env
+    }
+
+    /// Action (I, v, φ, l) in normalised coordinates that hovers with full weight.
+    const HOVER: [f32; 4] = [1.0, -1.0, -1.0, 0.0];
+
+    #[test]
+    fn penalties_replace_the_reward_of_offenders() {
+        // UAV 0 flies east out of the box, UAVs 1 and 2 hover 0.3 m apart, UAV 3 is fine.
+        let mut env = env_with(&[
+            [99.0, 50.0, 85.0],
+            [20.0, 20.0, 80.0],
+            [20.3, 20.0, 80.0],
+            [60.0, 70.0, 90.0],
+        ]);
+        let mut actions = HOVER.repeat(4);
+        actions[1] = 1.0; // full speed, heading φ = 0 (east)
+        let mut rewards = vec![0.0; 4];
+        let mut obs = vec![0.0; env.cfg.state_dim()];
+        let (m, _) = env.step(&actions, &mut rewards, &mut obs);
+        assert_eq!((m.boundary_violations, m.collisions), (1, 1));
+        assert_eq!(env.uavs[0][0], 100.0);
+        assert_eq!(rewards[0], -5.0);
+        assert_eq!(rewards[1], -5.0);
+        assert_eq!(rewards[2], -5.0);
+        assert!(rewards[3] > -5.0 && rewards[3] != 0.0);
+        let mean = rewards.iter().map(|&r| f64::from(r)).sum::<f64>() / 4.0;
+        assert!((m.mean_reward - mean).abs() < 1e-5);
+    }
+
+    #[test]
+    fn hovering_costs_hover_energy() {
+        let mut env = env_with(&[[20.0, 20.0, 80.0], [60.0, 70.0, 90.0]]);
+        let mut rewards = vec![0.0; 2];
+        let mut obs = vec![0.0; env.cfg.state_dim()];
+        let (m, _) = env.step(&HOVER.repeat(2), &mut rewards, &mut obs);
+        assert!((m.energy_j - 2.0 * env.hover_power).abs() < 1e-9);
+        assert_eq!((m.boundary_violations, m.collisions), (0, 0));
+    }
+
+    #[test]
+    fn silent_swarm_gets_no_rate() {
+        let mut env = env_with(&[[20.0, 20.0, 80.0], [60.0, 70.0, 90.0]]);
+        let mut rewards = vec![0.0; 2];
+        let mut obs = vec![0.0; env.cfg.state_dim()];
+        let silent = [-1.0, -1.0, -1.0, 0.0].repeat(2);
+        let (m, _) = env.step(&silent, &mut rewards, &mut obs);
+        assert_eq!((m.rate_user, m.max_sll), (0.0, 1.0));
+    }
+}

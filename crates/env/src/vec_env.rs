@@ -192,3 +192,88 @@ impl Chunk<'_> {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mdp::UniformActions;
+
+    fn cfg() -> ScenarioConfig {
+        let mut c = ScenarioConfig::default();
+        c.episode.slots = 20;
+        c
+    }
+
+    fn run(env: &mut VecEnv, steps: usize, seed: u64) -> Vec<u32> {
+        let mut out = StepOut::new(env);
+        let mut policy = UniformActions::new(seed);
+        let mut a = vec![0.0; env.copies() * env.agents() * ACTION_DIM];
+        let mut bits = Vec::new();
+        for _ in 0..steps {
+            policy.fill(&mut a);
+            env.step(&a, &mut out).unwrap();
+            bits.extend(out.rewards.iter().chain(&out.next_obs).map(|x| x.to_bits()));
+            bits.extend(out.slot.iter().map(|m| m.secrecy_rate.to_bits() as u32));
+        }
+        bits
+    }
+
+    #[test]
+    fn same_seed_same_numbers_whatever_the_threads() {
+        let mut a = VecEnv::new(&cfg(), 42, 5).unwrap();
+        let mut b = VecEnv::new(&cfg(), 42, 5).unwrap();
+        b.set_threads(3);
+        assert_eq!(run(&mut a, 45, 1), run(&mut b, 45, 1));
+        let mut c = VecEnv::new(&cfg(), 43, 5).unwrap();
+        let mut d = VecEnv::new(&cfg(), 42, 5).unwrap();
+        assert_ne!(run(&mut c, 5, 1), run(&mut d, 5, 1));
+    }
+
+    #[test]
+    fn a_copy_depends_on_seed_and_index_only() {
+        let all = VecEnv::new(&cfg(), 9, 4).unwrap();
+        let third = VecEnv::with_first_copy(&cfg(), 9, 2, 1).unwrap();
+        assert_eq!(all.uav_positions(2), third.uav_positions(0));
+        assert_ne!(all.uav_positions(1), all.uav_positions(2));
+    }
+
+    #[test]
+    fn episodes_end_at_t_and_reset() {
+        let c = cfg();
+        let mut env = VecEnv::new(&c, 1, 2).unwrap();
+        let mut out = StepOut::new(&env);
+        let a = vec![0.0; 2 * env.agents() * ACTION_DIM];
+        let mut obs = vec![0.0; 2 * env.state_dim()];
+        for slot in 1..=c.episode.slots * 2 {
+            env.step(&a, &mut out).unwrap();
+            let end = slot % c.episode.slots == 0;
+            assert_eq!(out.episode_end, vec![end; 2]);
+            if end {
+                let ep = out.finished[0].unwrap();
+                assert_eq!(ep.slots as usize, c.episode.slots);
+                assert_eq!(ep.episode as usize, slot / c.episode.slots - 1);
+                assert!((ep.mean_reward * ep.slots as f64 - ep.total_reward).abs() < 1e-9);
+                env.observe(&mut obs);
+                assert_ne!(&obs[..env.state_dim()], &out.next_obs[..env.state_dim()]);
+            } else {
+                assert!(out.finished[0].is_none());
+            }
+            assert!(out.next_obs.iter().all(|x| (-1.0..=1.0).contains(x)));
+        }
+    }
+
+    #[test]
+    fn bad_actions_are_refused() {
+        let mut env = VecEnv::new(&cfg(), 1, 1).unwrap();
+        let mut out = StepOut::new(&env);
+        let e = env.step(&[0.0; 3], &mut out).unwrap_err();
+        assert!(matches!(e, EnvError::ActionLength { .. }));
+        let mut a = vec![0.0; env.agents() * ACTION_DIM];
+        a[5] = f32::NAN;
+        assert_eq!(
+            env.step(&a, &mut out).unwrap_err(),
+            EnvError::NonFiniteAction { index: 5 }
+        );
+        assert!(VecEnv::new(&cfg(), 1, 0).is_err());
+    }
+}

@@ -45,14 +45,13 @@ pub fn csi_discrete(ch: &Channels, node: usize, bits: u32, out: &mut [f64]) {
     }
     let levels = 1usize << bits;
     let step = TWO_PI / levels as f64;
-    let mut idx_buf_sum = ch.direct(node);
+    let mut total = ch.direct(node);
     let cascade = ch.cascade(node);
     for (w, h) in out.iter_mut().zip(cascade) {
         let i = ((*w / step).round() as usize) % levels;
         *w = i as f64 * step;
-        idx_buf_sum += h * phasor(*w);
+        total += h * phasor(*w);
     }
-    let mut total = idx_buf_sum;
     // Each accepted change strictly increases |total|, so this terminates; the cap is a guard.
     for _ in 0..1000 {
         let mut changed = false;

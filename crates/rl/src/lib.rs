@@ -58,3 +58,26 @@ pub fn layout_of(scenario: &uavirs_env::ScenarioConfig) -> TransitionLayout {
         action_dim: uavirs_env::ACTION_DIM,
     }
 }
+
+/// Keep freed tensor buffers in the process heap instead of returning them to the OS.
+///
+/// candle allocates fresh multi-megabyte buffers for every activation and gradient of an
+/// update. With glibc's defaults those above the mmap threshold are mmapped and unmapped each
+/// time, so every update pays page faults and zeroing for memory it just freed (profiled:
+/// ~15 % of an update). Raising the mmap and trim thresholds lets malloc reuse them. Safe to
+/// call more than once; a no-op off glibc.
+pub fn tune_allocator() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    {
+        unsafe extern "C" {
+            fn mallopt(param: std::ffi::c_int, value: std::ffi::c_int) -> std::ffi::c_int;
+        }
+        const M_TRIM_THRESHOLD: std::ffi::c_int = -1;
+        const M_MMAP_THRESHOLD: std::ffi::c_int = -3;
+        // SAFETY: mallopt only changes allocator tuning parameters.
+        unsafe {
+            mallopt(M_MMAP_THRESHOLD, 32 * 1024 * 1024);
+            mallopt(M_TRIM_THRESHOLD, 1 << 30);
+        }
+    }
+}

@@ -51,6 +51,7 @@ pub fn pin_threads(threads: usize) {
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     pin_threads(args.threads);
+    uavirs_rl::tune_allocator();
     let algo: Algo = args.algo.parse()?;
     anyhow::ensure!(
         !matches!(algo, Algo::Random | Algo::Mappo),

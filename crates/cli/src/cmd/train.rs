@@ -73,6 +73,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if std::env::var_os("RAYON_NUM_THREADS").is_none() {
         super::bench_update::pin_threads(1);
     }
+    uavirs_rl::tune_allocator();
     let cfg = if args.resume {
         let out = args.out.as_ref().context("--resume needs --out DIR")?;
         let path = out.join("checkpoint").join("config.toml");

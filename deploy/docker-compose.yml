@@ -62,7 +62,14 @@ services:
       retries: 3
       start_period: 20s
     restart: always
+    # SIGTERM makes the learner write a final checkpoint before it exits.
     stop_grace_period: 30s
+    logging: &logging
+      # Long runs: cap what the json-file driver keeps per container.
+      driver: json-file
+      options:
+        max-size: "10m"
+        max-file: "3"
     deploy:
       replicas: 1
       # Workers find the single learner by DNS (its task's address) rather than a virtual IP,
@@ -88,6 +95,7 @@ services:
     depends_on:
       - learner
     restart: always
+    logging: *logging
     deploy:
       replicas: ${UAVIRS_WORKERS:-3}
       placement:

@@ -150,3 +150,22 @@ fn dry_run_prints_the_plan_without_training() {
     assert!(!out.join("runs").exists());
     std::fs::remove_dir_all(&out).ok();
 }
+
+#[test]
+fn service_every_experiment_writes_csv_and_png() {
+    // Real training through `learner serve --local-workers 1` (tiny sizes), then real
+    // checkpoint loading for the evaluations.
+    let out = scratch("service");
+    run_all(&out, &[]);
+    let runs: Vec<PathBuf> = std::fs::read_dir(out.join("runs"))
+        .unwrap()
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.is_dir())
+        .collect();
+    assert!(!runs.is_empty());
+    for run in &runs {
+        assert!(run.join("summary.json").is_file(), "{}", run.display());
+        assert!(run.join("metrics.jsonl").is_file(), "{}", run.display());
+    }
+    std::fs::remove_dir_all(&out).ok();
+}

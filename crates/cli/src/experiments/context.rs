@@ -44,7 +44,12 @@ impl Context {
 
     /// Train `cfg` once per seed (the seed of `cfg` is replaced).
     pub fn train_seeds(&self, cfg: &RunConfig) -> Result<Vec<TrainedRun>> {
-        (0..self.seeds)
+        self.train_seeds_up_to(cfg, self.seeds)
+    }
+
+    /// Train `cfg` for seeds 0..min(n, --seeds).
+    pub fn train_seeds_up_to(&self, cfg: &RunConfig, n: u64) -> Result<Vec<TrainedRun>> {
+        (0..self.seeds.min(n))
             .map(|seed| {
                 let mut c = cfg.clone();
                 c.train.seed = seed;

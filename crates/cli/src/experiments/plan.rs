@@ -22,19 +22,21 @@ pub enum Experiment {
 }
 
 impl Experiment {
+    /// In the order `all` runs them: the ones that reuse the default runs first, the
+    /// `scaling` sweep (most new runs) last.
     pub const FIVE: [Experiment; 5] = [
         Experiment::Convergence,
-        Experiment::Scaling,
-        Experiment::Irs,
         Experiment::Trajectory,
+        Experiment::Irs,
         Experiment::Hyper,
+        Experiment::Scaling,
     ];
 }
 
 /// Every run config `experiment` trains, one per seed (before deduplication).
 pub fn runs(ctx: &Context, experiment: Experiment) -> Vec<RunConfig> {
-    let seeds = |cfg: RunConfig| -> Vec<RunConfig> {
-        (0..ctx.seeds)
+    let seeds_up_to = |n: u64, cfg: RunConfig| -> Vec<RunConfig> {
+        (0..n)
             .map(|s| {
                 let mut c = cfg.clone();
                 c.train.seed = s;
@@ -42,6 +44,8 @@ pub fn runs(ctx: &Context, experiment: Experiment) -> Vec<RunConfig> {
             })
             .collect()
     };
+    let seeds = |cfg: RunConfig| seeds_up_to(ctx.seeds, cfg);
+    let scaling_seeds = ctx.seeds.min(ctx.preset.scaling_seeds);
     match experiment {
         Experiment::Convergence => Algo::ALL
             .iter()
@@ -55,7 +59,7 @@ pub fn runs(ctx: &Context, experiment: Experiment) -> Vec<RunConfig> {
                 Algo::ALL.iter().flat_map(move |&a| {
                     let mut c = ctx.config(a, 0);
                     c.scenario.uav.count = n;
-                    seeds(c)
+                    seeds_up_to(scaling_seeds, c)
                 })
             })
             .collect(),

@@ -39,6 +39,8 @@ pub struct Preset {
     pub irs_train_per_size: bool,
     /// The N_M values of the `scaling` sweep.
     pub scaling_uavs: &'static [usize],
+    /// Seeds of the `scaling` sweep at most (it trains 4× as many configurations).
+    pub scaling_seeds: u64,
 }
 
 /// The paper's sweeps (SPEC §9, issue #6).
@@ -61,22 +63,26 @@ impl Preset {
             local_workers: 1,
             irs_train_per_size: true,
             scaling_uavs: &PAPER_UAVS,
+            scaling_seeds: u64::MAX,
         };
         match name {
             PresetName::Paper => paper,
-            // 150 episodes instead of 2000 (7.5 %), hidden 64 and batch 64 instead of 256,
-            // replay ratio 0.25 instead of 1: about 25× fewer updates per run, each ~16× cheaper.
+            // 100 episodes instead of 2000 (5 %), hidden 64 and batch 64 instead of 256,
+            // replay ratio 0.1 instead of 1: 900 updates per run instead of 199 000 (0.45 %).
+            // Sized from a measured ~0.1 s per update at these sizes on the shared 2-core
+            // machine (candle's per-op overhead dominates: the small nets are only ~4× faster).
             PresetName::Quick => Preset {
-                episodes: 150,
+                episodes: 100,
                 hidden: 64,
                 batch: 64,
-                replay_ratio: 0.25,
+                replay_ratio: 0.1,
                 learning_starts: 1000,
                 mappo_rollout: 1000,
                 mappo_minibatch: 250,
                 seeds: 2,
                 eval_episodes: 4,
                 irs_train_per_size: false,
+                scaling_seeds: 1,
                 ..paper
             },
             PresetName::Tiny => Preset {

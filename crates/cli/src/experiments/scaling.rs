@@ -42,7 +42,7 @@ pub fn run(ctx: &Context) -> Result<Outputs> {
         for algo in Algo::ALL {
             let mut cfg = ctx.config(algo, 0);
             cfg.scenario.uav.count = n;
-            for run in ctx.train_seeds(&cfg)? {
+            for run in ctx.train_seeds_up_to(&cfg, ctx.preset.scaling_seeds)? {
                 let mut policy = ctx.policy(&run)?;
                 let (eps, _) = ctx.evaluate(&run, policy.as_mut(), &run.config.scenario, false)?;
                 let m = |f: fn(&EpisodeMetrics) -> f64| summarise(&eps, f).0;
@@ -127,7 +127,8 @@ pub fn run(ctx: &Context) -> Result<Outputs> {
     let figure = Figure {
         title: format!(
             "Objectives vs swarm size (evaluation, band: ± 1 std over {} seed(s), {:?} preset)",
-            ctx.seeds, ctx.preset.name
+            ctx.seeds.min(ctx.preset.scaling_seeds),
+            ctx.preset.name
         ),
         rows: 1,
         cols: 3,

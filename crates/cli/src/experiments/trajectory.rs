@@ -10,6 +10,7 @@ use super::evaluate::Trajectory;
 use super::stats::mean_std;
 use super::table::{Table, num, pm};
 use anyhow::{Result, bail};
+use uavirs_env::ScenarioConfig;
 use uavirs_rl::config::Algo;
 
 pub fn run(ctx: &Context) -> Result<Outputs> {
@@ -53,7 +54,7 @@ pub fn run(ctx: &Context) -> Result<Outputs> {
     let csv = ctx.out.join("trajectory.csv");
     let png = ctx.out.join("trajectory.png");
     positions_table(path)?.write_csv(&csv)?;
-    figure(ctx, path, irs).save(&png)?;
+    figure(ctx, path, irs, &ctx.preset.run_config().scenario).save(&png)?;
     println!("{}", drift.to_text());
     Ok(Outputs {
         csv: vec![csv],
@@ -94,9 +95,29 @@ fn positions_table(path: &Trajectory) -> Result<Table> {
 }
 
 /// Top view (x, y) and side view (x, z) of one episode.
-fn figure(ctx: &Context, path: &Trajectory, irs: [f64; 3]) -> Figure {
+fn figure(ctx: &Context, path: &Trajectory, irs: [f64; 3], scenario: &ScenarioConfig) -> Figure {
+    let u = &scenario.uav;
     let view = |title: &str, vertical: usize, y_desc: &str| {
         let pick = |p: &[f64; 3]| (p[0], p[vertical]);
+        // The flyable box, seen from above or from the side.
+        let (lo, hi) = if vertical == 1 {
+            (u.area_min, u.area_max)
+        } else {
+            (u.h_min, u.h_max)
+        };
+        let bounds = Series {
+            name: "flyable box".into(),
+            points: vec![
+                (u.area_min, lo),
+                (u.area_max, lo),
+                (u.area_max, hi),
+                (u.area_min, hi),
+                (u.area_min, lo),
+            ],
+            color: 7,
+            faint: true,
+            ..Default::default()
+        };
         let uavs = path.uavs.first().map_or(0, Vec::len);
         let mut series: Vec<Series> = (0..uavs)
             .map(|m| Series {
@@ -110,6 +131,7 @@ fn figure(ctx: &Context, path: &Trajectory, irs: [f64; 3]) -> Figure {
                 ..Default::default()
             })
             .collect();
+        series.push(bounds);
         series.push(Series {
             name: "UAV starts".into(),
             points: path

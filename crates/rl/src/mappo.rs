@@ -1115,4 +1115,52 @@ mod tests {
             median * 1e3 / steps as f64
         );
     }
+
+    /// The trainer end to end on the small scenario of `tests/learns.rs` (2 UAVs, 25-slot
+    /// episodes, 4 copies): prints MAPPO's deterministic-policy reward against uniform random.
+    /// A measurement, not a check — at the time of writing MAPPO does *not* beat random here
+    /// (about −3.7 vs −3.1 after 1200 episodes / 150 updates). Run with
+    /// `cargo test --release -p uavirs-rl mappo_vs_random_on_a_small_scenario -- --ignored
+    /// --nocapture`.
+    #[test]
+    #[ignore]
+    fn mappo_vs_random_on_a_small_scenario() {
+        use crate::trainer::{MeanMetrics, Trainer, TrainerOptions, evaluate};
+        let text = "[scenario.uav]\ncount = 2\n[scenario.episode]\nslots = 25\n\
+             [train]\nalgo = \"mappo\"\nepisodes = 1200\nhidden = 32\nlr = 0.0003\n\
+             mappo_rollout = 200\nmappo_minibatch = 50\nmappo_epochs = 5\nseed = 3\n";
+        let cfg = RunConfig::from_toml_str(text).unwrap();
+        let opts = TrainerOptions {
+            copies: 4,
+            ..Default::default()
+        };
+        let mut trainer = Trainer::new(cfg.clone(), opts).unwrap();
+        let mut train_rewards = Vec::new();
+        trainer
+            .run(&mut |r, _| train_rewards.push(r.mean_reward))
+            .unwrap();
+        let tenth = (train_rewards.len() / 10).max(1);
+        let avg = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+        let layout = crate::layout_of(&cfg.scenario);
+        let mut policy = crate::make_policy(&cfg, layout).unwrap();
+        policy
+            .load(&trainer.learner().export_policy().unwrap())
+            .unwrap();
+        let reward = |p: &mut dyn crate::api::Policy| {
+            MeanMetrics::of(&evaluate(&cfg, p, 8, 999, 4).unwrap()).mean_reward
+        };
+        let learned = reward(policy.as_mut());
+        let mut random_cfg = cfg.clone();
+        random_cfg.train.algo = crate::config::Algo::Random;
+        let mut random = crate::make_policy(&random_cfg, layout).unwrap();
+        let baseline = reward(random.as_mut());
+        println!(
+            "mappo: {} updates; training reward first/last 10 %: {:.3} / {:.3}; \
+             deterministic eval {learned:.3} vs random {baseline:.3}",
+            trainer.learner().updates(),
+            avg(&train_rewards[..tenth]),
+            avg(&train_rewards[train_rewards.len() - tenth..]),
+        );
+        assert!(learned.is_finite() && baseline.is_finite());
+    }
 }

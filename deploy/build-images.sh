@@ -98,8 +98,9 @@ stage_rootfs() {
 }
 
 build_image() {
-    local target=$1 revision out
+    local target=$1 revision out previous
     revision=$(git -C "$repo" rev-parse --short HEAD 2>/dev/null || echo unknown)
+    previous=$(docker image inspect -f '{{.Id}}' "uavirs-$target:$tag" 2>/dev/null || true)
     log "building uavirs-$target:$tag"
     # Quiet on success (the legacy builder's deprecation notice is noise here), the whole
     # output on failure.
@@ -109,6 +110,10 @@ build_image() {
         printf '%s\n' "$out" >&2
         log "docker build of uavirs-$target failed"
         exit 1
+    fi
+    # The image this build replaced is left untagged: remove it unless something still uses it.
+    if [[ -n "$previous" && "$previous" != "$(docker image inspect -f '{{.Id}}' "uavirs-$target:$tag")" ]]; then
+        docker image rm "$previous" >/dev/null 2>&1 || true
     fi
 }
 

@@ -14,6 +14,7 @@ use uavirs_rl::config::RunConfig;
 
 /// Service counters persisted beside the networks.
 #[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
+#[serde(default)]
 pub struct Counters {
     pub episodes: u64,
     pub updates: u64,
@@ -53,9 +54,7 @@ pub fn write(
     }
     std::fs::create_dir_all(&tmp).map_err(io(&tmp))?;
     learner.save(&tmp, with_replay)?;
-    let text = serde_json::to_string_pretty(counters)
-        .map_err(|e| ServiceError::Checkpoint(e.to_string()))?;
-    std::fs::write(tmp.join("counters.json"), text).map_err(io(&tmp))?;
+    write_counters(&tmp.join("counters.json"), counters)?;
     std::fs::write(tmp.join("config.toml"), cfg.to_toml_string()).map_err(io(&tmp))?;
     if dst.exists() {
         if old.exists() {
@@ -79,6 +78,25 @@ pub fn exists(path: &Path) -> bool {
     ]
     .iter()
     .any(|d| d.join("counters.json").is_file())
+}
+
+/// Merges the service counters into the `counters.json` the learner may have written (the
+/// learner's own fields, e.g. `algo` and `inserted`, stay; shared names such as `episodes`
+/// mean the same thing), so both `Learner::load` and [`find`] read the one file.
+fn write_counters(path: &Path, counters: &Counters) -> Result<(), ServiceError> {
+    let bad = |e: serde_json::Error| ServiceError::Checkpoint(format!("{}: {e}", path.display()));
+    let mut merged = match std::fs::read_to_string(path) {
+        Ok(text) => match serde_json::from_str::<serde_json::Value>(&text).map_err(bad)? {
+            serde_json::Value::Object(m) => m,
+            _ => serde_json::Map::new(),
+        },
+        Err(_) => serde_json::Map::new(),
+    };
+    if let serde_json::Value::Object(ours) = serde_json::to_value(counters).map_err(bad)? {
+        merged.extend(ours);
+    }
+    let text = serde_json::to_string_pretty(&merged).map_err(bad)?;
+    std::fs::write(path, text).map_err(io(path))
 }
 
 /// Finds the checkpoint of `path`: a run directory (its `checkpoint/`, else

@@ -22,13 +22,25 @@ fn swarm(n: usize, side: f64, seed: u64) -> Vec<[f64; 3]> {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let h = if side >= 100.0 { 20.0 } else { side };
     (0..n)
-        .map(|_| [rng.random_range(0.0..side), rng.random_range(0.0..side), 75.0 + rng.random_range(0.0..h)])
+        .map(|_| {
+            [
+                rng.random_range(0.0..side),
+                rng.random_range(0.0..side),
+                75.0 + rng.random_range(0.0..h),
+            ]
+        })
         .collect()
 }
 
 /// The reference: 8.4 M directions, 65 536 Newton ascents.
 fn dense() -> SllBudget {
-    SllBudget { samples: 1 << 23, ascents: 1 << 16, ascent_iterations: 20, cuts: 16, refine_iterations: 10 }
+    SllBudget {
+        samples: 1 << 23,
+        ascents: 1 << 16,
+        ascent_iterations: 20,
+        cuts: 16,
+        refine_iterations: 10,
+    }
 }
 
 /// Mean and worst error (dB) of each budget against the dense search, and time per call.
@@ -36,20 +48,41 @@ fn accuracy_report() {
     let k = wavenumber();
     let mut ws = SllWorkspace::default();
     println!("max-SLL estimator vs dense search (10 random swarms per row)");
-    println!("{:<22} {:>9} {:>12} {:>12} {:>12}", "swarm", "budget", "mean err dB", "worst err dB", "ms per eval");
+    println!(
+        "{:<22} {:>9} {:>12} {:>12} {:>12}",
+        "swarm", "budget", "mean err dB", "worst err dB", "ms per eval"
+    );
     for (n, side) in [(8usize, 100.0), (16, 100.0), (8, 2.0)] {
-        let swarms: Vec<Vaa> = (0..10).map(|s| Vaa::new(&swarm(n, side, s), &vec![1.0; n], IRS, k).unwrap()).collect();
-        let reference: Vec<f64> = swarms.iter().map(|v| v.max_sll(&dense(), &mut ws).max_sll_db).collect();
+        let swarms: Vec<Vaa> = (0..10)
+            .map(|s| Vaa::new(&swarm(n, side, s), &vec![1.0; n], IRS, k).unwrap())
+            .collect();
+        let reference: Vec<f64> = swarms
+            .iter()
+            .map(|v| v.max_sll(&dense(), &mut ws).max_sll_db)
+            .collect();
         let median = {
             let mut r = reference.clone();
             r.sort_by(f64::total_cmp);
             r[5]
         };
-        println!("{:<22} {:>9} {:>12} {:>12} {:>12}", format!("{n} UAVs, {side} m box"), "dense", format!("({median:.3})"), "", "");
-        for (name, budget) in [("fast", SllBudget::fast()), ("thorough", SllBudget::thorough())] {
+        println!(
+            "{:<22} {:>9} {:>12} {:>12} {:>12}",
+            format!("{n} UAVs, {side} m box"),
+            "dense",
+            format!("({median:.3})"),
+            "",
+            ""
+        );
+        for (name, budget) in [
+            ("fast", SllBudget::fast()),
+            ("thorough", SllBudget::thorough()),
+        ] {
             let start = Instant::now();
-            let errs: Vec<f64> =
-                swarms.iter().zip(&reference).map(|(v, r)| v.max_sll(&budget, &mut ws).max_sll_db - r).collect();
+            let errs: Vec<f64> = swarms
+                .iter()
+                .zip(&reference)
+                .map(|(v, r)| v.max_sll(&budget, &mut ws).max_sll_db - r)
+                .collect();
             let ms = start.elapsed().as_secs_f64() * 1e3 / swarms.len() as f64;
             let mean = errs.iter().sum::<f64>() / errs.len() as f64;
             let worst = errs.iter().copied().fold(0.0, f64::min);
@@ -69,12 +102,15 @@ fn env_steps(c: &mut Criterion) {
             let mut policy = UniformActions::new(2);
             let mut actions = vec![0.0; copies * n * ACTION_DIM];
             group.throughput(Throughput::Elements(copies as u64));
-            group.bench_function(BenchmarkId::new(format!("uavs{n}"), format!("copies{copies}")), |b| {
-                b.iter(|| {
-                    policy.fill(&mut actions);
-                    env.step(&actions, &mut out).unwrap();
-                })
-            });
+            group.bench_function(
+                BenchmarkId::new(format!("uavs{n}"), format!("copies{copies}")),
+                |b| {
+                    b.iter(|| {
+                        policy.fill(&mut actions);
+                        env.step(&actions, &mut out).unwrap();
+                    })
+                },
+            );
         }
     }
     group.finish();
@@ -87,7 +123,10 @@ fn sll(c: &mut Criterion) {
     for n in [8usize, 16] {
         let v = Vaa::new(&swarm(n, 100.0, 99), &vec![1.0; n], IRS, k).unwrap();
         let mut ws = SllWorkspace::default();
-        for (name, budget) in [("fast", SllBudget::fast()), ("thorough", SllBudget::thorough())] {
+        for (name, budget) in [
+            ("fast", SllBudget::fast()),
+            ("thorough", SllBudget::thorough()),
+        ] {
             group.bench_function(BenchmarkId::new(name, format!("uavs{n}")), |b| {
                 b.iter(|| v.max_sll(&budget, &mut ws).max_sll)
             });
@@ -102,7 +141,9 @@ fn directivity(c: &mut Criterion) {
     let mut group = c.benchmark_group("directivity_integral");
     group.bench_function("closed_form", |b| b.iter(|| v.directivity_integral()));
     group.sample_size(10);
-    group.bench_function("quadrature_96x192", |b| b.iter(|| v.directivity_quadrature(96, 192)));
+    group.bench_function("quadrature_96x192", |b| {
+        b.iter(|| v.directivity_quadrature(96, 192))
+    });
     group.finish();
 }
 

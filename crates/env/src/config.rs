@@ -359,8 +359,8 @@ impl SllBudget {
     /// The budget used by `physics` and evaluation.
     pub fn thorough() -> Self {
         Self {
-            samples: 1 << 20,
-            ascents: 8192,
+            samples: 1 << 22,
+            ascents: 16_384,
             ascent_iterations: 12,
             cuts: 16,
             refine_iterations: 8,

@@ -356,6 +356,15 @@ fn snapshot_moves(
 mod tests {
     use super::*;
 
+    /// The default scenario with a small thorough budget: these tests check plumbing, the
+    /// budget's accuracy is measured by the benchmark.
+    fn quick() -> ScenarioConfig {
+        let mut cfg = ScenarioConfig::default();
+        cfg.sll.thorough.samples = 1 << 14;
+        cfg.sll.thorough.ascents = 256;
+        cfg
+    }
+
     fn snapshot(extra: &str) -> String {
         format!(
             r#"{{"uavs": [[10, 20, 80], [30, 60, 85], [70, 40, 90], [50, 50, 78]], "user": [150, 50, 0],
@@ -367,7 +376,7 @@ mod tests {
     fn default_snapshot_has_every_field() {
         let out = evaluate_json(
             &snapshot(r#", "moves": [{"from": [0,0,80], "to": [10.21,0,80]}]"#),
-            &ScenarioConfig::default(),
+            &quick(),
         )
         .unwrap();
         assert_eq!(out.af_peak, 4.0);
@@ -398,7 +407,7 @@ mod tests {
 
     #[test]
     fn csi_beats_geometric_and_bits_approach_continuous() {
-        let cfg = ScenarioConfig::default();
+        let cfg = quick();
         let g = evaluate_json(&snapshot(r#", "irs_policy": "geometric""#), &cfg)
             .unwrap()
             .gain_user;
@@ -427,7 +436,7 @@ mod tests {
 
     #[test]
     fn secrecy_policy_never_worse_than_geometric() {
-        let cfg = ScenarioConfig::default();
+        let cfg = quick();
         let g = evaluate_json(&snapshot(r#", "irs_policy": "geometric""#), &cfg)
             .unwrap()
             .secrecy_rate;
@@ -439,7 +448,7 @@ mod tests {
 
     #[test]
     fn bad_snapshots_are_refused() {
-        let cfg = ScenarioConfig::default();
+        let cfg = quick();
         for text in [
             "not json",
             r#"{"uavs": [], "user": [1, 2, 0]}"#,

@@ -125,6 +125,7 @@ pub trait Learner: Send {
     /// * `behaviour_logp` must be the log-probability under the actor of `policy_version`,
     ///   also at version 0 (no uniform warm-up for on-policy algorithms); rows whose
     ///   `behaviour_logp` are all exactly 0 are dropped.
+    ///
     /// A row whose successor never arrives (rollout cut, stale successor) is bootstrapped
     /// from V(next_state), so losing rows costs accuracy, never correctness.
     fn insert(&mut self, rows: &[f32], policy_version: u64) -> Result<usize, crate::RlError>;

@@ -29,7 +29,7 @@ impl Learner for RandomLearner {
     }
     fn insert(&mut self, rows: &[f32], _policy_version: u64) -> Result<usize, RlError> {
         let w = self.layout.width();
-        if rows.len() % w != 0 {
+        if !rows.len().is_multiple_of(w) {
             return Err(RlError::Shape(format!(
                 "{} values is not a multiple of {w}",
                 rows.len()

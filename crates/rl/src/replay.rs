@@ -91,7 +91,7 @@ impl Replay {
     /// Append packed rows (`rows.len()` a multiple of the row width); returns how many.
     pub fn insert(&mut self, rows: &[f32]) -> Result<usize, RlError> {
         let w = self.layout.width();
-        if rows.len() % w != 0 {
+        if !rows.len().is_multiple_of(w) {
             return Err(RlError::Shape(format!(
                 "{} values is not a multiple of the row width {w}",
                 rows.len()

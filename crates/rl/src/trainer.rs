@@ -296,7 +296,7 @@ impl Trainer {
             on_episode(&record, &progress);
             let every = self.cfg.train.checkpoint_every;
             if every > 0
-                && self.episodes_done % every == 0
+                && self.episodes_done.is_multiple_of(every)
                 && self.episodes_done < self.cfg.train.episodes
             {
                 self.checkpoint()?;

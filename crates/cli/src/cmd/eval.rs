@@ -5,6 +5,7 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use serde::Serialize;
+use uavirs_env::config::BudgetName;
 use uavirs_rl::config::Algo;
 use uavirs_rl::trainer::{MeanMetrics, evaluate};
 
@@ -30,9 +31,29 @@ pub struct Args {
     /// Print one JSON object instead of text.
     #[arg(long)]
     pub json: bool,
+    /// Max-SLL estimator budget for the per-slot metrics: `thorough` (SPEC §2's evaluation
+    /// budget, within 0.5 dB of a dense search; ~0.1–0.5 s per slot at 8 UAVs) or `fast`
+    /// (the training reward's budget; under-reports R_SL by 1–3 dB, ~0.03 ms per slot).
+    #[arg(long, value_enum, default_value_t = SllBudgetArg::Thorough)]
+    pub sll_budget: SllBudgetArg,
     /// Also write the result to this file (JSON).
     #[arg(long)]
     pub write: Option<PathBuf>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum SllBudgetArg {
+    Fast,
+    Thorough,
+}
+
+impl From<SllBudgetArg> for BudgetName {
+    fn from(b: SllBudgetArg) -> Self {
+        match b {
+            SllBudgetArg::Fast => BudgetName::Fast,
+            SllBudgetArg::Thorough => BudgetName::Thorough,
+        }
+    }
 }
 
 #[derive(Debug, Serialize)]
@@ -75,6 +96,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         (None, None) => anyhow::bail!("give --checkpoint DIR, or --algo random"),
     };
+    // The policy was trained on the fast budget's reward; evaluation reports R_SL (and the
+    // reward, which contains it) with the budget asked for, thorough by default (SPEC §2).
+    let mut cfg = cfg;
+    cfg.scenario.sll.reward_budget = args.sll_budget.into();
     let episodes = evaluate(&cfg, policy.as_mut(), args.episodes, args.seed, args.envs)?;
     let out = EvalOut {
         algo: cfg.train.algo.name().to_string(),

@@ -278,7 +278,7 @@ impl Learner for StandInLearner {
     }
     fn insert(&mut self, rows: &[f32], policy_version: u64) -> Result<usize, RlError> {
         let w = self.layout.width();
-        if rows.len() % w != 0 {
+        if !rows.len().is_multiple_of(w) {
             return Err(RlError::Shape(format!(
                 "{} values is not rows of {w}",
                 rows.len()

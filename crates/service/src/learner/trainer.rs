@@ -152,7 +152,7 @@ impl Trainer {
         self.stats
             .replay_size
             .store(self.learner.stored() as u64, Ordering::Relaxed);
-        if updates % self.cfg.train.publish_every == 0 || self.learner.on_policy() {
+        if updates.is_multiple_of(self.cfg.train.publish_every) || self.learner.on_policy() {
             // On-policy data must come from the newest actor: publish after every update.
             self.publish()?;
         }
@@ -258,7 +258,7 @@ impl Trainer {
         s.last_energy_j.set(m.energy_j);
         s.last_mean_reward.set(m.mean_reward);
         let every = self.cfg.train.checkpoint_every;
-        if every > 0 && self.counters.episodes % every == 0 && self.counters.episodes < self.budget
+        if every > 0 && self.counters.episodes.is_multiple_of(every) && self.counters.episodes < self.budget
         {
             self.checkpoint()?;
         }

@@ -258,7 +258,9 @@ impl Trainer {
         s.last_energy_j.set(m.energy_j);
         s.last_mean_reward.set(m.mean_reward);
         let every = self.cfg.train.checkpoint_every;
-        if every > 0 && self.counters.episodes.is_multiple_of(every) && self.counters.episodes < self.budget
+        if every > 0
+            && self.counters.episodes.is_multiple_of(every)
+            && self.counters.episodes < self.budget
         {
             self.checkpoint()?;
         }

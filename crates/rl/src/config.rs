@@ -99,6 +99,10 @@ pub struct TrainConfig {
     pub publish_every: u64,
     /// Checkpoint every this many episodes (0: only at the end).
     pub checkpoint_every: u64,
+    /// HMCA: run the update with the hand-fused forward/backward over flat buffers
+    /// (`crate::fused`) instead of candle's autograd. Same maths, same random numbers; the
+    /// candle path stays as the reference the fused one is tested against.
+    pub fused_update: bool,
     pub seed: u64,
 }
 
@@ -130,6 +134,7 @@ impl Default for TrainConfig {
             mappo_max_staleness: 1,
             publish_every: 100,
             checkpoint_every: 50,
+            fused_update: true,
             seed: 0,
         }
     }

@@ -20,6 +20,10 @@ pub struct Args {
     /// Threads for candle's matmuls (sets RAYON_NUM_THREADS; default 1, the fastest here).
     #[arg(long, default_value_t = 1)]
     pub threads: usize,
+    /// HMCA update engine: `fused` (hand-written forward/backward over flat buffers) or
+    /// `candle` (autograd; the reference implementation).
+    #[arg(long, default_value = "fused", value_parser = ["fused", "candle"])]
+    pub engine: String,
     /// Timed updates (after 3 warm-up updates).
     #[arg(long, default_value_t = 20)]
     pub iters: usize,
@@ -30,6 +34,7 @@ pub struct Args {
 #[derive(Debug, Serialize)]
 struct BenchOut {
     algo: String,
+    engine: String,
     uavs: usize,
     batch: usize,
     hidden: usize,
@@ -64,6 +69,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     cfg.train.hidden = args.hidden;
     cfg.train.learning_starts = args.batch;
     cfg.train.replay_capacity = 4 * args.batch;
+    cfg.train.fused_update = args.engine == "fused";
     cfg.validate()?;
     let layout = uavirs_rl::layout_of(&cfg.scenario);
     let mut learner = uavirs_rl::make_learner(&cfg, layout)?;
@@ -83,6 +89,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let gflop = uavirs_rl::bench::update_flops(&cfg, layout) / 1e9;
     let out = BenchOut {
         algo: algo.name().into(),
+        engine: args.engine.clone(),
         uavs: args.uavs,
         batch: args.batch,
         hidden: args.hidden,

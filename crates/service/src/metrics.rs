@@ -13,7 +13,7 @@ use tokio::net::TcpListener;
 /// Renders every metric in the Prometheus text format.
 pub fn render(s: &Stats) -> String {
     let g = |c: &std::sync::atomic::AtomicU64| c.load(Ordering::Relaxed) as f64;
-    let rows: [(&str, &str, &str, f64); 18] = [
+    let rows: [(&str, &str, &str, f64); 20] = [
         (
             "uavirs_policy_version",
             "gauge",
@@ -31,6 +31,18 @@ pub fn render(s: &Stats) -> String {
             "counter",
             "Transitions inserted",
             g(&s.transitions_ingested),
+        ),
+        (
+            "uavirs_transitions_received_total",
+            "counter",
+            "Transitions read off the ingest streams (env steps delivered by workers)",
+            g(&s.transitions_received),
+        ),
+        (
+            "uavirs_trainer_idle_seconds_total",
+            "counter",
+            "Time the training thread waited for a batch (high: the workers are the limit)",
+            g(&s.trainer_idle_ns) / 1e9,
         ),
         (
             "uavirs_transitions_duplicate_total",

@@ -27,6 +27,8 @@ pub struct Stats {
     pub policy_version: AtomicU64,
     pub replay_size: AtomicU64,
     pub transitions_ingested: AtomicU64,
+    /// Rows read off the ingest streams and validated (before queueing and de-duplication).
+    pub transitions_received: AtomicU64,
     pub transitions_duplicate: AtomicU64,
     pub transitions_stale: AtomicU64,
     pub batches_rejected: AtomicU64,
@@ -36,6 +38,8 @@ pub struct Stats {
     pub episode_budget: AtomicU64,
     pub workers_connected: AtomicU32,
     pub ingest_queue_full: AtomicU64,
+    /// Nanoseconds the training thread spent waiting for a batch.
+    pub trainer_idle_ns: AtomicU64,
     pub last_secrecy_rate: GaugeF64,
     pub last_max_sll_db: GaugeF64,
     pub last_energy_j: GaugeF64,

@@ -10,8 +10,8 @@ use std::pin::Pin;
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
 use tokio::sync::{mpsc, watch};
-use tokio_stream::Stream;
-use tokio_stream::wrappers::{ReceiverStream, UnboundedReceiverStream};
+use tokio_stream::wrappers::ReceiverStream;
+use tokio_stream::{Stream, StreamExt};
 use tonic::{Request, Response, Status, Streaming};
 use uavirs_proto::PROTOCOL_VERSION;
 use uavirs_proto::v1::learner_server::Learner as LearnerRpc;
@@ -33,6 +33,9 @@ pub struct LearnerService {
     pub ingest: mpsc::Sender<IngestItem>,
     pub weights: watch::Receiver<Arc<WeightsUpdate>>,
     pub max_batch_rows: usize,
+    /// Acknowledgements a stream may have outstanding (queued for the training thread or not
+    /// yet read by the client) before the learner stops reading that stream.
+    pub ack_window: usize,
 }
 
 /// Counts an open ingest stream for as long as it lives.
@@ -51,7 +54,7 @@ impl Drop for Connected {
     }
 }
 
-type AckStream = UnboundedReceiverStream<Result<Ack, Status>>;
+type AckStream = ReceiverStream<Result<Ack, Status>>;
 type WeightsStream = Pin<Box<dyn Stream<Item = Result<WeightsUpdate, Status>> + Send>>;
 
 impl LearnerService {
@@ -113,57 +116,70 @@ impl LearnerService {
     }
 }
 
+/// One stream's acknowledgements on their way out.
+pub type AckSender = mpsc::Sender<Result<Ack, Status>>;
+
 /// Reads one worker's batches into the ingest queue until the stream ends or fails.
-async fn pump(
-    svc: Arc<LearnerService>,
-    mut inbound: Streaming<TransitionBatch>,
-    acks: mpsc::UnboundedSender<Result<Ack, Status>>,
-) {
+///
+/// Every batch first takes a slot of this stream's bounded ack channel (an
+/// [`mpsc::OwnedPermit`] that travels with it to the training thread), so the training thread
+/// acknowledges without ever blocking, and a client that stops reading its acks stalls only
+/// its own stream: once its `ack_window` slots are taken, this task stops reading, and HTTP/2
+/// flow control holds the client back. Other streams and the training thread go on.
+pub(crate) async fn pump<S>(svc: Arc<LearnerService>, mut inbound: S, acks: AckSender)
+where
+    S: Stream<Item = Result<TransitionBatch, Status>> + Unpin,
+{
     let _connected = Connected::new(svc.stats.clone());
     loop {
+        let permit = match acks.clone().reserve_owned().await {
+            Ok(p) => p,
+            // The client hung up.
+            Err(_) => return,
+        };
         let batch = tokio::select! {
-            m = inbound.message() => m,
-            _ = acks.closed() => return,
+            m = inbound.next() => m,
+            () = acks.closed() => return,
         };
         let batch = match batch {
-            Ok(Some(b)) => b,
-            Ok(None) => return,
-            Err(status) => {
+            Some(Ok(b)) => b,
+            None => return,
+            Some(Err(status)) => {
                 // Malformed protobuf, oversized message, broken connection: this stream only.
                 tracing::warn!(%status, "ingest stream failed");
                 svc.stats.batches_rejected.fetch_add(1, Ordering::Relaxed);
-                let _ = acks.send(Err(status));
+                permit.send(Err(status));
                 return;
             }
         };
         if let Err(status) = svc.check_batch(&batch) {
             tracing::warn!(worker = batch.worker_id, %status, "batch refused");
             svc.stats.batches_rejected.fetch_add(1, Ordering::Relaxed);
-            let _ = acks.send(Err(status));
+            permit.send(Err(status));
             return;
         }
+        svc.stats
+            .transitions_received
+            .fetch_add(u64::from(batch.rows), Ordering::Relaxed);
         if svc.stats.done.load(Ordering::Relaxed) {
-            let _ = acks.send(Ok(svc.shutdown_ack(batch.sequence)));
+            permit.send(Ok(svc.shutdown_ack(batch.sequence)));
             continue;
         }
         let sequence = batch.sequence;
-        let item = IngestItem {
-            batch,
-            ack: acks.clone(),
-        };
+        let item = IngestItem { batch, ack: permit };
         let item = match svc.ingest.try_send(item) {
             Ok(()) => continue,
             Err(mpsc::error::TrySendError::Full(item)) => item,
-            Err(mpsc::error::TrySendError::Closed(_)) => {
-                let _ = acks.send(Ok(svc.shutdown_ack(sequence)));
+            Err(mpsc::error::TrySendError::Closed(item)) => {
+                item.ack.send(Ok(svc.shutdown_ack(sequence)));
                 continue;
             }
         };
         // The training thread is behind (rate limiter or slow updates): wait, and stop reading
         // this stream meanwhile, which is the backpressure the workers feel.
         svc.stats.ingest_queue_full.fetch_add(1, Ordering::Relaxed);
-        if svc.ingest.send(item).await.is_err() {
-            let _ = acks.send(Ok(svc.shutdown_ack(sequence)));
+        if let Err(mpsc::error::SendError(item)) = svc.ingest.send(item).await {
+            item.ack.send(Ok(svc.shutdown_ack(sequence)));
         }
     }
 }
@@ -220,10 +236,10 @@ impl LearnerRpc for Rpc {
         &self,
         req: Request<Streaming<TransitionBatch>>,
     ) -> Result<Response<AckStream>, Status> {
-        let (tx, rx) = mpsc::unbounded_channel();
-        // Acks are bounded by the worker's in-flight window, so the channel stays small.
+        // Bounded by the in-flight window: a client that does not read its acks stalls itself.
+        let (tx, rx) = mpsc::channel(self.ack_window.max(1));
         tokio::spawn(pump(self.0.clone(), req.into_inner(), tx));
-        Ok(Response::new(UnboundedReceiverStream::new(rx)))
+        Ok(Response::new(ReceiverStream::new(rx)))
     }
 
     type WeightsStream = WeightsStream;
@@ -283,4 +299,116 @@ pub fn env_seed(run_seed: u64, incarnation: u64) -> u64 {
     z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
     z ^ (z >> 31)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::stand_in::StandIn;
+    use crate::state::Registry;
+    use std::sync::Mutex;
+    use std::sync::atomic::AtomicU64;
+
+    const WINDOW: usize = 4;
+
+    fn service(ingest: mpsc::Sender<IngestItem>) -> (Arc<LearnerService>, [(u32, u64); 2]) {
+        let cfg = RunConfig::default();
+        let layout = StandIn::default().layout();
+        let mut registry = Registry::default();
+        let a = registry.register("never-reads-acks", 1, 11).id;
+        let b = registry.register("reads-acks", 1, 22).id;
+        let svc = LearnerService {
+            cfg_toml: cfg.to_toml_string(),
+            cfg_hash: cfg.hash(),
+            cfg,
+            layout,
+            stats: Arc::new(Stats::default()),
+            registry: Arc::new(Mutex::new(registry)),
+            ingest,
+            weights: watch::channel(Arc::new(WeightsUpdate::default())).1,
+            max_batch_rows: 1 << 16,
+            ack_window: WINDOW,
+        };
+        (Arc::new(svc), [(a, 11), (b, 22)])
+    }
+
+    fn batch(
+        layout: TransitionLayout,
+        (worker_id, run_id): (u32, u64),
+        sequence: u64,
+    ) -> TransitionBatch {
+        let mut payload = Vec::new();
+        wire::encode_f32(&vec![0.5; layout.width()], &mut payload);
+        TransitionBatch {
+            worker_id,
+            run_id,
+            sequence,
+            policy_version: 0,
+            rows: 1,
+            payload: payload.into(),
+            episodes: vec![],
+        }
+    }
+
+    /// A client that sends without end and never reads its acks takes at most its ack window
+    /// off its stream; the training thread keeps acknowledging (without blocking) and another
+    /// client's stream goes on; once the first client reads, its stream moves again.
+    #[tokio::test]
+    async fn a_client_not_reading_acks_stalls_only_its_own_stream() {
+        let (ingest_tx, mut ingest_rx) = mpsc::channel::<IngestItem>(64);
+        let (svc, [a, b]) = service(ingest_tx);
+        let layout = svc.layout;
+        // The training thread's part: acknowledge whatever arrives, never waiting on a client.
+        let trainer = tokio::spawn(async move {
+            let mut applied = 0u64;
+            while let Some(item) = ingest_rx.recv().await {
+                applied += 1;
+                item.ack.send(Ok(Ack {
+                    sequence: item.batch.sequence,
+                    inserted: item.batch.rows,
+                    ..Ack::default()
+                }));
+            }
+            applied
+        });
+
+        let pulled = Arc::new(AtomicU64::new(0));
+        let counter = pulled.clone();
+        let endless = tokio_stream::iter((0u64..).map(move |s| {
+            counter.fetch_add(1, Ordering::Relaxed);
+            Ok(batch(layout, a, s))
+        }));
+        let (a_tx, mut a_rx) = mpsc::channel(WINDOW);
+        let stalled = tokio::spawn(pump(svc.clone(), endless, a_tx));
+
+        let finite = tokio_stream::iter((0..100).map(move |s| Ok(batch(layout, b, s))));
+        let (b_tx, mut b_rx) = mpsc::channel(WINDOW);
+        tokio::spawn(pump(svc.clone(), finite, b_tx));
+        let mut b_acked = 0;
+        while let Some(ack) = b_rx.recv().await {
+            assert_eq!(ack.expect("ack").sequence, b_acked);
+            b_acked += 1;
+        }
+        assert_eq!(b_acked, 100, "the other client's stream went on to the end");
+
+        // Bounded whatever the scheduling: a slot is taken before a batch is read.
+        let taken = pulled.load(Ordering::Relaxed);
+        assert!(
+            taken <= WINDOW as u64,
+            "the stalled stream read {taken} batches with a window of {WINDOW}"
+        );
+        assert!(a_rx.len() <= WINDOW);
+        // Reading its acks lets the stalled client move on, in order.
+        for want in 0..3 * WINDOW as u64 {
+            let ack = a_rx.recv().await.expect("stream open").expect("ack");
+            assert_eq!(ack.sequence, want);
+        }
+        assert!(pulled.load(Ordering::Relaxed) <= 4 * WINDOW as u64);
+
+        // Hanging up ends the stalled stream's task.
+        drop(a_rx);
+        stalled.await.expect("pump task");
+        drop(svc);
+        assert!(trainer.await.expect("trainer") >= 100 + 3 * WINDOW as u64);
+    }
 }

@@ -45,6 +45,9 @@ pub struct LearnerOptions {
     pub ingest_queue: usize,
     pub max_message_bytes: usize,
     pub max_batch_rows: usize,
+    /// Acknowledgements one ingest stream may have outstanding before the learner stops
+    /// reading it (at least a worker's `--max-in-flight`, or that worker is slowed down).
+    pub ack_window: usize,
     /// Put the replay buffer into checkpoints too.
     pub save_replay: bool,
     /// After the run ends, how long to keep serving so workers receive the stop signal.
@@ -63,6 +66,7 @@ impl Default for LearnerOptions {
             ingest_queue: 64,
             max_message_bytes: 64 << 20,
             max_batch_rows: 1 << 16,
+            ack_window: 64,
             save_replay: false,
             drain: Duration::from_secs(5),
         }
@@ -230,6 +234,7 @@ pub async fn start(
         ingest: ingest_tx,
         weights: weights_rx,
         max_batch_rows: opts.max_batch_rows,
+        ack_window: opts.ack_window,
     });
     let rt = tokio::runtime::Handle::current();
     let (exit_tx, exit_rx) = oneshot::channel();

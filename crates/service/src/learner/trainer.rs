@@ -25,7 +25,8 @@ use uavirs_rl::config::RunConfig;
 /// One batch waiting for the training thread, with where to send its acknowledgement.
 pub struct IngestItem {
     pub batch: TransitionBatch,
-    pub ack: mpsc::UnboundedSender<Result<Ack, Status>>,
+    /// A reserved slot of the stream's bounded ack channel: acknowledging never blocks.
+    pub ack: mpsc::OwnedPermit<Result<Ack, Status>>,
 }
 
 /// Requests from the async side.
@@ -127,6 +128,7 @@ impl Trainer {
             if due && self.update_once()? {
                 continue;
             }
+            let waiting = Instant::now();
             let next = rt.block_on(async {
                 tokio::select! {
                     biased;
@@ -134,6 +136,9 @@ impl Trainer {
                     b = ingest.recv() => Next::Batch(b),
                 }
             });
+            self.stats
+                .trainer_idle_ns
+                .fetch_add(waiting.elapsed().as_nanos() as u64, Ordering::Relaxed);
             match next {
                 Next::Batch(Some(item)) => self.apply(item)?,
                 Next::Control(Some(c)) => return self.stop(c),
@@ -212,7 +217,7 @@ impl Trainer {
         ack.policy_version = self.counters.policy_version;
         ack.shutdown = self.counters.episodes >= self.budget;
         // The worker may have gone; its batch is applied regardless.
-        let _ = item.ack.send(Ok(ack));
+        item.ack.send(Ok(ack));
         Ok(())
     }
 

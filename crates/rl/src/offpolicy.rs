@@ -13,6 +13,7 @@
 //! through a detached critic (no critic weight gradients are computed); Polyak targets.
 
 use std::path::Path;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use candle_core::{Device, Tensor};
 use rand::SeedableRng;
@@ -195,6 +196,13 @@ pub struct ActorCritic {
     temperature: Temperature,
     rng: ChaCha8Rng,
     pub updates: u64,
+    /// HMCA with `fused_update`: the hand-fused engine, whose flat buffers are the live
+    /// parameters; the `ParamSet`s above are the canonical (checkpoint/export) copy, brought
+    /// up to date lazily (see [`ActorCritic::sync`]).
+    fused: Option<Box<crate::fused::FusedHmca>>,
+    /// The fused actor (resp. critic and both targets) is newer than the `ParamSet`.
+    actor_stale: AtomicBool,
+    rest_stale: AtomicBool,
 }
 
 /// A mini-batch as tensors: agent-major actions `[A, B, act]`, rewards `[A, B]`.
@@ -229,6 +237,14 @@ impl ActorCritic {
         // Same seed as the policy's init, so version 0 of both agree.
         let actor = ParamSet::init(&actor_arch.shapes(), t.seed)?;
         let critic = ParamSet::init(&critic_arch.shapes(), t.seed.wrapping_add(1))?;
+        let fused = match critic_arch {
+            CriticArch::Attention(att) if t.fused_update && t.algo == Algo::Hmca => {
+                let mut f = crate::fused::FusedHmca::new(actor_arch, att, t.batch)?;
+                f.pull(&actor, &actor, &critic, &critic)?;
+                Some(Box::new(f))
+            }
+            _ => None,
+        };
         Ok(Self {
             algo: t.algo,
             cfg: t.clone(),
@@ -244,7 +260,104 @@ impl ActorCritic {
             temperature: Temperature::new(t, layout.agents, layout.action_dim),
             rng: ChaCha8Rng::seed_from_u64(t.seed ^ 0x1ea2_0002),
             updates: 0,
+            fused,
+            actor_stale: AtomicBool::new(false),
+            rest_stale: AtomicBool::new(false),
         })
+    }
+
+    /// True when updates run on the fused engine.
+    pub fn is_fused(&self) -> bool {
+        self.fused.is_some()
+    }
+
+    /// The fused engine, if any (phase timings, flat buffers).
+    pub fn fused(&self) -> Option<&crate::fused::FusedHmca> {
+        self.fused.as_deref()
+    }
+
+    /// Bring the public `ParamSet`s up to date with the fused engine (a no-op on the candle
+    /// path or when nothing changed). `update_on`, `save` and `export_policy` call it; call
+    /// it before reading `actor`, `critic` or the targets after [`Learner::update`].
+    pub fn sync(&self) -> Result<(), RlError> {
+        self.sync_actor()?;
+        if let Some(f) = &self.fused
+            && self.rest_stale.swap(false, Ordering::AcqRel)
+        {
+            crate::fused::flat_to_params(&f.actor_target, &f.actor_off, &self.actor_target)?;
+            crate::fused::flat_to_params(&f.critic, &f.critic_off, &self.critic)?;
+            crate::fused::flat_to_params(&f.critic_target, &f.critic_off, &self.critic_target)?;
+        }
+        Ok(())
+    }
+
+    fn sync_actor(&self) -> Result<(), RlError> {
+        if let Some(f) = &self.fused
+            && self.actor_stale.swap(false, Ordering::AcqRel)
+        {
+            crate::fused::flat_to_params(&f.actor, &f.actor_off, &self.actor)?;
+        }
+        Ok(())
+    }
+
+    /// Flat buffers ← `ParamSet`s (after a load, or after the candle path changed them).
+    fn pull(&mut self) -> Result<(), RlError> {
+        self.sync()?;
+        if let Some(f) = &mut self.fused {
+            f.pull(
+                &self.actor,
+                &self.actor_target,
+                &self.critic,
+                &self.critic_target,
+            )?;
+        }
+        Ok(())
+    }
+
+    /// One fused update on the engine's batch (already loaded). Leaves the `ParamSet`s stale.
+    fn update_fused(&mut self) -> Result<UpdateStats, RlError> {
+        let alphas = self.temperature.alphas();
+        let (gamma, tau) = (self.cfg.gamma as f32, self.cfg.tau as f32);
+        let f = self
+            .fused
+            .as_mut()
+            .ok_or_else(|| RlError::Config("no fused engine".into()))?;
+        let st = f.update(
+            &mut self.rng,
+            &alphas,
+            gamma,
+            tau,
+            &mut self.actor_opt,
+            &mut self.critic_opt,
+        );
+        self.actor_stale.store(true, Ordering::Release);
+        self.rest_stale.store(true, Ordering::Release);
+        self.temperature.update(&st.mean_logp);
+        self.updates += 1;
+        let alphas = self.temperature.alphas();
+        Ok(UpdateStats {
+            critic_loss: st.critic_loss,
+            actor_loss: st.actor_loss,
+            alpha: alphas.iter().sum::<f32>() / alphas.len() as f32,
+            mean_q: st.mean_q,
+        })
+    }
+
+    /// The fused update on a replay batch (the learner's path; `ParamSet`s left stale).
+    pub fn update_on_batch(&mut self, b: &Batch) -> Result<UpdateStats, RlError> {
+        match &mut self.fused {
+            Some(f) => {
+                if f.batch_size != b.size {
+                    f.resize(b.size);
+                }
+                f.load_batch(b)?;
+                self.update_fused()
+            }
+            None => {
+                let bt = BatchTensors::from_batch(b, self.layout)?;
+                self.update_on(&bt)
+            }
+        }
     }
 
     fn sac(&self) -> bool {
@@ -264,6 +377,7 @@ impl ActorCritic {
 
     /// The soft (or, MADDPG, plain) TD target `[A, B]`; computed on detached targets.
     pub fn td_target(&mut self, bt: &BatchTensors) -> Result<Tensor, RlError> {
+        self.sync()?;
         let b = bt.s.dim(0)?;
         let pa = self.actor_target.detached();
         let pc = self.critic_target.detached();
@@ -284,6 +398,7 @@ impl ActorCritic {
 
     /// Critic loss Σ_twins Σ_m mean_b (Q − y)², gradient step. Returns (loss, mean Q).
     pub fn critic_step(&mut self, bt: &BatchTensors, y: &Tensor) -> Result<(f32, f32), RlError> {
+        self.sync()?;
         let b = bt.s.dim(0)? as f64;
         let q = self
             .critic_arch
@@ -302,6 +417,7 @@ impl ActorCritic {
         &mut self,
         bt: &BatchTensors,
     ) -> Result<(Tensor, Vec<f32>), RlError> {
+        self.sync()?;
         let b = bt.s.dim(0)? as f64;
         let pa = self.actor.tensors();
         let pc = self.critic.detached();
@@ -327,6 +443,32 @@ impl ActorCritic {
 
     /// One full update of all agents on one batch: critics, actors, temperature, targets.
     pub fn update_on(&mut self, bt: &BatchTensors) -> Result<UpdateStats, RlError> {
+        if self.fused.is_some() {
+            // Public entry point: the ParamSets may have been changed by the candle path, so
+            // take them, update, and leave them current.
+            self.pull()?;
+            let b = bt.s.dim(0)?;
+            if let Some(f) = &mut self.fused {
+                if f.batch_size != b {
+                    f.resize(b);
+                }
+                f.batch
+                    .s
+                    .copy_from_slice(&bt.s.flatten_all()?.to_vec1::<f32>()?);
+                f.batch
+                    .s2
+                    .copy_from_slice(&bt.s2.flatten_all()?.to_vec1::<f32>()?);
+                f.batch
+                    .a
+                    .copy_from_slice(&bt.a.flatten_all()?.to_vec1::<f32>()?);
+                f.batch
+                    .r
+                    .copy_from_slice(&bt.r.flatten_all()?.to_vec1::<f32>()?);
+            }
+            let st = self.update_fused()?;
+            self.sync()?;
+            return Ok(st);
+        }
         let y = self.td_target(bt)?;
         let (critic_loss, mean_q) = self.critic_step(bt, &y)?;
         let (per_agent, mean_logp) = self.actor_loss_per_agent(bt)?;
@@ -348,6 +490,7 @@ impl ActorCritic {
     }
 
     pub fn export_policy(&self) -> Result<PolicyWeights, RlError> {
+        self.sync_actor()?;
         let meta = [
             ("algo".to_string(), self.algo.name().to_string()),
             ("version".to_string(), self.updates.to_string()),
@@ -363,6 +506,7 @@ impl ActorCritic {
 
     /// Networks as safetensors files, optimiser and temperature state in `optim.safetensors`.
     pub fn save(&self, dir: &Path) -> Result<(), RlError> {
+        self.sync()?;
         let files = [
             ("actor", &self.actor),
             ("actor_target", &self.actor_target),
@@ -388,6 +532,9 @@ impl ActorCritic {
     }
 
     pub fn load(&mut self, dir: &Path) -> Result<(), RlError> {
+        // Everything is overwritten from the files: the fused buffers are pulled afterwards.
+        self.actor_stale.store(false, Ordering::Release);
+        self.rest_stale.store(false, Ordering::Release);
         let ck = |e: RlError| RlError::Checkpoint {
             path: dir.display().to_string(),
             reason: e.to_string(),
@@ -415,7 +562,7 @@ impl ActorCritic {
         self.temperature
             .load_flat(get("temperature")?)
             .map_err(ck)?;
-        Ok(())
+        self.pull()
     }
 }
 
@@ -476,6 +623,9 @@ impl Learner for OffPolicyLearner {
             return Ok(None);
         }
         self.replay.sample(&mut self.rng, &mut self.batch)?;
+        if self.net.is_fused() {
+            return self.net.update_on_batch(&self.batch).map(Some);
+        }
         let bt = BatchTensors::from_batch(&self.batch, self.net.layout)?;
         self.net.update_on(&bt).map(Some)
     }

@@ -1,0 +1,324 @@
+//! The tanh-Gaussian actors (all agents) by hand: forward with stored activations, backward
+//! to the flat weight gradients.
+
+use super::gemm::{Parallelism, mm, n, t};
+use crate::nets::{LOG_STD_MAX, LOG_STD_MIN};
+
+/// Sizes of the stacked actors; tensor order as [`crate::nets::ActorArch::shapes`].
+#[derive(Debug, Clone, Copy)]
+pub struct ActorDims {
+    pub agents: usize,
+    pub state: usize,
+    pub hidden: usize,
+    pub action: usize,
+}
+
+/// Offsets of the six tensors (l1.w, l1.b, l2.w, l2.b, out.w, out.b) in a flat buffer.
+#[derive(Debug, Clone, Copy)]
+pub struct ActorLayout {
+    pub w1: usize,
+    pub b1: usize,
+    pub w2: usize,
+    pub b2: usize,
+    pub w3: usize,
+    pub b3: usize,
+}
+
+impl ActorLayout {
+    pub fn from_offsets(o: &[usize]) -> Self {
+        Self {
+            w1: o[0],
+            b1: o[1],
+            w2: o[2],
+            b2: o[3],
+            w3: o[4],
+            b3: o[5],
+        }
+    }
+}
+
+/// Activations of one actor pass over a batch (all agents), agent-major.
+pub struct ActorAct {
+    pub batch: usize,
+    /// `[A, B, H]` after ReLU.
+    pub h1: Vec<f32>,
+    pub h2: Vec<f32>,
+    /// Head output `[A, B, 2D]` (mean, raw log σ).
+    pub out: Vec<f32>,
+    /// Clamped log σ `[A, B, D]`.
+    pub ls: Vec<f32>,
+    /// Squashed action tanh(u) `[A, B, D]`.
+    pub act: Vec<f32>,
+    /// log π `[A, B]`.
+    pub logp: Vec<f32>,
+    /// Gradient scratch: head `[A, B, 2D]`, hidden `[A, B, H]` ×2.
+    pub dout: Vec<f32>,
+    pub dh2: Vec<f32>,
+    pub dh1: Vec<f32>,
+}
+
+impl ActorAct {
+    pub fn new(d: ActorDims, batch: usize) -> Self {
+        let (a, h, k) = (d.agents, d.hidden, d.action);
+        Self {
+            batch,
+            h1: vec![0.0; a * batch * h],
+            h2: vec![0.0; a * batch * h],
+            out: vec![0.0; a * batch * 2 * k],
+            ls: vec![0.0; a * batch * k],
+            act: vec![0.0; a * batch * k],
+            logp: vec![0.0; a * batch],
+            dout: vec![0.0; a * batch * 2 * k],
+            dh2: vec![0.0; a * batch * h],
+            dh1: vec![0.0; a * batch * h],
+        }
+    }
+}
+
+/// Fill each row of `dst` (`rows × len`) with `bias`.
+pub fn fill_rows(dst: &mut [f32], bias: &[f32]) {
+    for row in dst.chunks_exact_mut(bias.len()) {
+        row.copy_from_slice(bias);
+    }
+}
+
+pub fn relu(x: &mut [f32]) {
+    for v in x {
+        *v = v.max(0.0);
+    }
+}
+
+/// Column sums of `rows × cols` `src` into `dst` (overwritten).
+pub fn col_sums(dst: &mut [f32], src: &[f32]) {
+    dst.fill(0.0);
+    for row in src.chunks_exact(dst.len()) {
+        for (d, s) in dst.iter_mut().zip(row) {
+            *d += s;
+        }
+    }
+}
+
+/// softplus(x) = max(x, 0) + ln(1 + e^{−|x|}), as `nets::softplus`.
+#[inline]
+fn softplus(x: f32) -> f32 {
+    x.max(0.0) + ((-x.abs()).exp() + 1.0).ln()
+}
+
+/// d softplus / dx = σ(x), stable on both sides.
+#[inline]
+fn sigmoid(x: f32) -> f32 {
+    if x >= 0.0 {
+        1.0 / (1.0 + (-x).exp())
+    } else {
+        let e = x.exp();
+        e / (1.0 + e)
+    }
+}
+
+/// Gradient factor of `clamp(x, lo, hi)` in candle (maximum then minimum): 1 inside, ½ on a
+/// bound (tie), 0 outside.
+#[inline]
+fn clamp_grad(x: f32) -> f32 {
+    if x > LOG_STD_MIN && x < LOG_STD_MAX {
+        1.0
+    } else if x == LOG_STD_MIN || x == LOG_STD_MAX {
+        0.5
+    } else {
+        0.0
+    }
+}
+
+/// Forward of all actors on `obs` `[B, S]` with noise `eps` `[A, B, D]`: actions, log π.
+pub fn forward(
+    d: ActorDims,
+    l: &ActorLayout,
+    p: &[f32],
+    obs: &[f32],
+    eps: &[f32],
+    w: &mut ActorAct,
+    par: Parallelism,
+) {
+    let (s, h, k, b) = (d.state, d.hidden, d.action, w.batch);
+    let o2 = 2 * k;
+    let half_log_2pi = (0.5 * (2.0 * std::f64::consts::PI).ln()) as f32;
+    let ln2x2 = (2.0 * std::f64::consts::LN_2) as f32;
+    for m in 0..d.agents {
+        let h1 = &mut w.h1[m * b * h..(m + 1) * b * h];
+        fill_rows(h1, &p[l.b1 + m * h..l.b1 + (m + 1) * h]);
+        mm(
+            b,
+            h,
+            s,
+            h1,
+            h,
+            true,
+            n(obs, s),
+            n(&p[l.w1 + m * s * h..], h),
+            par,
+        );
+        relu(h1);
+        let h2 = &mut w.h2[m * b * h..(m + 1) * b * h];
+        fill_rows(h2, &p[l.b2 + m * h..l.b2 + (m + 1) * h]);
+        mm(
+            b,
+            h,
+            h,
+            h2,
+            h,
+            true,
+            n(h1, h),
+            n(&p[l.w2 + m * h * h..], h),
+            par,
+        );
+        relu(h2);
+        let out = &mut w.out[m * b * o2..(m + 1) * b * o2];
+        fill_rows(out, &p[l.b3 + m * o2..l.b3 + (m + 1) * o2]);
+        mm(
+            b,
+            o2,
+            h,
+            out,
+            o2,
+            true,
+            n(h2, h),
+            n(&p[l.w3 + m * h * o2..], o2),
+            par,
+        );
+        for r in 0..b {
+            let row = &out[r * o2..(r + 1) * o2];
+            let base = (m * b + r) * k;
+            let mut lp = 0.0f32;
+            for j in 0..k {
+                let mean = row[j];
+                let ls = row[k + j].clamp(LOG_STD_MIN, LOG_STD_MAX);
+                let e = eps[base + j];
+                let u = mean + ls.exp() * e;
+                w.ls[base + j] = ls;
+                w.act[base + j] = u.tanh();
+                let normal = (e * e) * -0.5 + -half_log_2pi - ls;
+                let corr = (softplus(u * -2.0) + u) * -2.0 + ln2x2;
+                lp += normal - corr;
+            }
+            w.logp[m * b + r] = lp;
+        }
+    }
+}
+
+/// Backward from `dact` `[A, B, D]` (loss gradient w.r.t. the squashed actions) and
+/// `dlogp[m]` (gradient w.r.t. each log π of agent m, the same for every sample) to the
+/// weight gradients `g` (same layout as the parameters, overwritten).
+#[allow(clippy::too_many_arguments)]
+pub fn backward(
+    d: ActorDims,
+    l: &ActorLayout,
+    p: &[f32],
+    obs: &[f32],
+    eps: &[f32],
+    dact: &[f32],
+    dlogp: &[f32],
+    w: &mut ActorAct,
+    g: &mut [f32],
+    par: Parallelism,
+) {
+    let (s, h, k, b) = (d.state, d.hidden, d.action, w.batch);
+    let o2 = 2 * k;
+    for m in 0..d.agents {
+        let dl = dlogp[m];
+        let dout = &mut w.dout[m * b * o2..(m + 1) * b * o2];
+        let out = &w.out[m * b * o2..(m + 1) * b * o2];
+        for r in 0..b {
+            let base = (m * b + r) * k;
+            for j in 0..k {
+                let a = w.act[base + j];
+                let u_grad_logp = 2.0 - 4.0 * sigmoid(-2.0 * u_of(out, r, j, k, eps[base + j]));
+                let du = -(dact[base + j] * (a * a - 1.0)) + dl * u_grad_logp;
+                let ls = w.ls[base + j];
+                let dls = du * eps[base + j] * ls.exp() - dl;
+                dout[r * o2 + j] = du;
+                dout[r * o2 + k + j] = dls * clamp_grad(out[r * o2 + k + j]);
+            }
+        }
+        let h2 = &w.h2[m * b * h..(m + 1) * b * h];
+        let h1 = &w.h1[m * b * h..(m + 1) * b * h];
+        // out layer
+        mm(
+            h,
+            o2,
+            b,
+            &mut g[l.w3 + m * h * o2..],
+            o2,
+            false,
+            t(h2, h),
+            n(dout, o2),
+            par,
+        );
+        col_sums(&mut g[l.b3 + m * o2..l.b3 + (m + 1) * o2], dout);
+        let dh2 = &mut w.dh2[m * b * h..(m + 1) * b * h];
+        mm(
+            b,
+            h,
+            o2,
+            dh2,
+            h,
+            false,
+            n(dout, o2),
+            t(&p[l.w3 + m * h * o2..], o2),
+            par,
+        );
+        for (dv, &hv) in dh2.iter_mut().zip(h2) {
+            if hv <= 0.0 {
+                *dv = 0.0;
+            }
+        }
+        mm(
+            h,
+            h,
+            b,
+            &mut g[l.w2 + m * h * h..],
+            h,
+            false,
+            t(h1, h),
+            n(dh2, h),
+            par,
+        );
+        col_sums(&mut g[l.b2 + m * h..l.b2 + (m + 1) * h], dh2);
+        let dh1 = &mut w.dh1[m * b * h..(m + 1) * b * h];
+        mm(
+            b,
+            h,
+            h,
+            dh1,
+            h,
+            false,
+            n(dh2, h),
+            t(&p[l.w2 + m * h * h..], h),
+            par,
+        );
+        for (dv, &hv) in dh1.iter_mut().zip(h1) {
+            if hv <= 0.0 {
+                *dv = 0.0;
+            }
+        }
+        mm(
+            s,
+            h,
+            b,
+            &mut g[l.w1 + m * s * h..],
+            h,
+            false,
+            t(obs, s),
+            n(dh1, h),
+            par,
+        );
+        col_sums(&mut g[l.b1 + m * h..l.b1 + (m + 1) * h], dh1);
+    }
+}
+
+/// The pre-tanh sample u = μ + e^{log σ} ε of row `r`, action component `j`.
+#[inline]
+fn u_of(out: &[f32], r: usize, j: usize, k: usize, e: f32) -> f32 {
+    let o2 = 2 * k;
+    let mean = out[r * o2 + j];
+    let ls = out[r * o2 + k + j].clamp(LOG_STD_MIN, LOG_STD_MAX);
+    mean + ls.exp() * e
+}

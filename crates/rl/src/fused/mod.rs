@@ -1,0 +1,529 @@
+//! The HMCA learner update by hand: forward and backward of the tanh-Gaussian actors and the
+//! twin self-attention critics over flat `f32` buffers, GEMMs from the `gemm` crate, every
+//! activation and gradient in a preallocated workspace (no allocation per update).
+//!
+//! The maths is exactly [`crate::offpolicy::ActorCritic::update_on`] for `Algo::Hmca` (the
+//! candle autograd path is the reference; tests below compare the two): soft TD target from
+//! the target actors and twin target critics, critic MSE step, policy step through the
+//! updated critic (own fresh action, others' replayed actions, no critic weight gradients),
+//! Adam, then the caller's temperature update and Polyak averaging.
+//!
+//! Parameter buffers hold the tensors of `ActorArch::shapes()` / `AttentionCriticArch::shapes()`
+//! back to back in that order, so syncing with the candle `ParamSet`s is one copy per tensor.
+
+// Index-heavy numeric kernels: explicit index loops and long argument lists read best here.
+#![allow(clippy::needless_range_loop, clippy::too_many_arguments)]
+
+pub mod actor;
+pub mod adam;
+pub mod critic;
+pub mod gemm;
+
+#[cfg(test)]
+mod tests;
+
+use std::time::Instant;
+
+use rand::Rng;
+
+use crate::RlError;
+use crate::nets::{ActorArch, AttentionCriticArch, ParamSet, Shapes};
+use crate::optim::{Adam, update_in_place, with_f32};
+use actor::{ActorAct, ActorDims, ActorLayout};
+use critic::{CriticAct, CriticDims, CriticLayout};
+use gemm::Parallelism;
+
+/// Start offsets of each tensor of `shapes` in a flat buffer, plus the total at the end.
+pub fn offsets(shapes: &Shapes) -> Vec<usize> {
+    let mut out = Vec::with_capacity(shapes.len() + 1);
+    let mut off = 0;
+    for (_, s) in shapes {
+        out.push(off);
+        off += s.iter().product::<usize>();
+    }
+    out.push(off);
+    out
+}
+
+/// Copy a `ParamSet` into a flat buffer laid out by `offsets`.
+pub fn params_to_flat(p: &ParamSet, offsets: &[usize], flat: &mut [f32]) -> Result<(), RlError> {
+    for (i, v) in p.vars.iter().enumerate() {
+        let dst = &mut flat[offsets[i]..offsets[i + 1]];
+        with_f32(v.as_tensor(), |src| {
+            if src.len() == dst.len() {
+                dst.copy_from_slice(src);
+                Ok(())
+            } else {
+                Err(RlError::Shape(format!(
+                    "{}: {} values, expected {}",
+                    p.names[i],
+                    src.len(),
+                    dst.len()
+                )))
+            }
+        })??;
+    }
+    Ok(())
+}
+
+/// Copy a flat buffer into the `Var`s of a `ParamSet`, in place.
+pub fn flat_to_params(flat: &[f32], offsets: &[usize], p: &ParamSet) -> Result<(), RlError> {
+    for (i, v) in p.vars.iter().enumerate() {
+        let src = &flat[offsets[i]..offsets[i + 1]];
+        if v.elem_count() != src.len() {
+            return Err(RlError::Shape(format!("{}: size mismatch", p.names[i])));
+        }
+        update_in_place(v.as_tensor(), |dst| dst.copy_from_slice(src))?;
+    }
+    Ok(())
+}
+
+/// Wall time of each phase of the updates so far, milliseconds (summed over updates).
+#[derive(Debug, Clone, Copy, Default, serde::Serialize)]
+pub struct PhaseTimes {
+    pub updates: u64,
+    /// Target actors + target critics + TD target.
+    pub target: f64,
+    pub critic_fwd: f64,
+    pub critic_bwd: f64,
+    pub critic_adam: f64,
+    pub actor_fwd: f64,
+    /// Critic forward with the fresh actions (updated weights).
+    pub actor_critic_fwd: f64,
+    /// Backward through the critic to the actions.
+    pub actor_critic_bwd: f64,
+    pub actor_bwd: f64,
+    pub actor_adam: f64,
+    pub polyak: f64,
+}
+
+/// What one fused update reports (the caller adds the temperature).
+#[derive(Debug, Clone)]
+pub struct FusedStats {
+    pub critic_loss: f32,
+    pub actor_loss: f32,
+    pub mean_q: f32,
+    /// Mean log π per agent (for the temperature update).
+    pub mean_logp: Vec<f32>,
+}
+
+/// The mini-batch in the engine's (agent-major) layout.
+pub struct FusedBatch {
+    pub size: usize,
+    /// `[B, S]`
+    pub s: Vec<f32>,
+    /// `[B, S]`
+    pub s2: Vec<f32>,
+    /// `[A, B, D]`
+    pub a: Vec<f32>,
+    /// `[A, B]`
+    pub r: Vec<f32>,
+}
+
+/// Flat parameters, targets, gradients and the workspace of the fused HMCA update.
+pub struct FusedHmca {
+    pub ad: ActorDims,
+    pub cd: CriticDims,
+    pub batch_size: usize,
+    pub actor_off: Vec<usize>,
+    pub critic_off: Vec<usize>,
+    al: ActorLayout,
+    cl: CriticLayout,
+    pub actor: Vec<f32>,
+    pub actor_target: Vec<f32>,
+    pub critic: Vec<f32>,
+    pub critic_target: Vec<f32>,
+    g_actor: Vec<f32>,
+    g_critic: Vec<f32>,
+    pub batch: FusedBatch,
+    aw: ActorAct,
+    cw: CriticAct,
+    eps: Vec<f32>,
+    y: Vec<f32>,
+    dqv: Vec<f32>,
+    dact: Vec<f32>,
+    dlogp: Vec<f32>,
+    pub par: Parallelism,
+    pub times: PhaseTimes,
+}
+
+impl FusedHmca {
+    pub fn new(
+        actor: ActorArch,
+        critic: AttentionCriticArch,
+        batch: usize,
+    ) -> Result<Self, RlError> {
+        if !actor.gaussian
+            || actor.agents != critic.agents
+            || actor.state_dim != critic.state_dim
+            || actor.action_dim != critic.action_dim
+            || batch == 0
+        {
+            return Err(RlError::Shape(
+                "fused HMCA: actor and critic shapes disagree".into(),
+            ));
+        }
+        let ad = ActorDims {
+            agents: actor.agents,
+            state: actor.state_dim,
+            hidden: actor.hidden,
+            action: actor.action_dim,
+        };
+        let cd = CriticDims {
+            agents: critic.agents,
+            state: critic.state_dim,
+            action: critic.action_dim,
+            hidden: critic.hidden,
+            att: critic.attention_dim,
+            twins: critic.twins,
+        };
+        let actor_off = offsets(&actor.shapes());
+        let critic_off = offsets(&critic.shapes());
+        let (na, nb, nd) = (ad.agents, batch, ad.action);
+        let an = *actor_off.last().unwrap_or(&0);
+        let cn = *critic_off.last().unwrap_or(&0);
+        let threads = rayon::current_num_threads();
+        Ok(Self {
+            ad,
+            cd,
+            batch_size: batch,
+            al: ActorLayout::from_offsets(&actor_off),
+            cl: CriticLayout::from_offsets(&critic_off),
+            actor_off,
+            critic_off,
+            actor: vec![0.0; an],
+            actor_target: vec![0.0; an],
+            critic: vec![0.0; cn],
+            critic_target: vec![0.0; cn],
+            g_actor: vec![0.0; an],
+            g_critic: vec![0.0; cn],
+            batch: FusedBatch {
+                size: batch,
+                s: vec![0.0; nb * ad.state],
+                s2: vec![0.0; nb * ad.state],
+                a: vec![0.0; na * nb * nd],
+                r: vec![0.0; na * nb],
+            },
+            aw: ActorAct::new(ad, batch),
+            cw: CriticAct::new(cd, batch),
+            eps: vec![0.0; na * nb * nd],
+            y: vec![0.0; na * nb],
+            dqv: vec![0.0; cd.copies() * nb],
+            dact: vec![0.0; na * nb * nd],
+            dlogp: vec![0.0; na],
+            par: if threads > 1 {
+                Parallelism::Rayon(threads)
+            } else {
+                Parallelism::None
+            },
+            times: PhaseTimes::default(),
+        })
+    }
+
+    /// Reallocate the workspace for another batch size (parameters kept).
+    pub fn resize(&mut self, batch: usize) {
+        let (na, nd) = (self.ad.agents, self.ad.action);
+        self.batch_size = batch;
+        self.batch = FusedBatch {
+            size: batch,
+            s: vec![0.0; batch * self.ad.state],
+            s2: vec![0.0; batch * self.ad.state],
+            a: vec![0.0; na * batch * nd],
+            r: vec![0.0; na * batch],
+        };
+        self.aw = ActorAct::new(self.ad, batch);
+        self.cw = CriticAct::new(self.cd, batch);
+        self.eps = vec![0.0; na * batch * nd];
+        self.y = vec![0.0; na * batch];
+        self.dqv = vec![0.0; self.cd.copies() * batch];
+        self.dact = vec![0.0; na * batch * nd];
+    }
+
+    /// Fill the batch from the replay's batch-major [`crate::replay::Batch`].
+    pub fn load_batch(&mut self, b: &crate::replay::Batch) -> Result<(), RlError> {
+        let (na, nd, nb) = (self.ad.agents, self.ad.action, self.batch_size);
+        if b.size != nb
+            || b.states.len() != self.batch.s.len()
+            || b.next_states.len() != self.batch.s2.len()
+            || b.actions.len() != self.batch.a.len()
+            || b.rewards.len() != self.batch.r.len()
+        {
+            return Err(RlError::Shape("fused HMCA: batch of the wrong size".into()));
+        }
+        self.batch.s.copy_from_slice(&b.states);
+        self.batch.s2.copy_from_slice(&b.next_states);
+        for r in 0..nb {
+            for m in 0..na {
+                let src = &b.actions[(r * na + m) * nd..(r * na + m + 1) * nd];
+                self.batch.a[(m * nb + r) * nd..(m * nb + r + 1) * nd].copy_from_slice(src);
+                self.batch.r[m * nb + r] = b.rewards[r * na + m];
+            }
+        }
+        Ok(())
+    }
+
+    /// Flat ← `ParamSet`s (after a load, or at start).
+    pub fn pull(
+        &mut self,
+        actor: &ParamSet,
+        actor_target: &ParamSet,
+        critic: &ParamSet,
+        critic_target: &ParamSet,
+    ) -> Result<(), RlError> {
+        params_to_flat(actor, &self.actor_off, &mut self.actor)?;
+        params_to_flat(actor_target, &self.actor_off, &mut self.actor_target)?;
+        params_to_flat(critic, &self.critic_off, &mut self.critic)?;
+        params_to_flat(critic_target, &self.critic_off, &mut self.critic_target)
+    }
+
+    /// `ParamSet`s ← flat.
+    pub fn push(
+        &self,
+        actor: &ParamSet,
+        actor_target: &ParamSet,
+        critic: &ParamSet,
+        critic_target: &ParamSet,
+    ) -> Result<(), RlError> {
+        flat_to_params(&self.actor, &self.actor_off, actor)?;
+        flat_to_params(&self.actor_target, &self.actor_off, actor_target)?;
+        flat_to_params(&self.critic, &self.critic_off, critic)?;
+        flat_to_params(&self.critic_target, &self.critic_off, critic_target)
+    }
+
+    /// Standard normal noise `[A, B, D]` in the order of `nets::normal_tensor`.
+    fn draw_noise(&mut self, rng: &mut impl Rng) {
+        for e in &mut self.eps {
+            *e = rng.sample::<f32, _>(rand_distr::StandardNormal);
+        }
+    }
+
+    /// One update on `self.batch`; `alphas` the temperatures per agent (before this update).
+    #[allow(clippy::too_many_arguments)]
+    pub fn update(
+        &mut self,
+        rng: &mut impl Rng,
+        alphas: &[f32],
+        gamma: f32,
+        tau: f32,
+        actor_opt: &mut Adam,
+        critic_opt: &mut Adam,
+    ) -> FusedStats {
+        let mut times = self.times;
+        times.updates += 1;
+        let mut lap = Lap(Instant::now());
+        self.draw_noise(rng);
+        self.td_target(alphas, gamma);
+        lap.lap(&mut times.target);
+        let (critic_loss, mean_q) = self.critic_grad(&mut times, &mut lap);
+        // With one agent the attention is not in the graph: wq, wk, wv get no gradient.
+        let attention_used = self.ad.agents > 1;
+        adam::adam_step(
+            critic_opt,
+            &mut self.critic,
+            &self.g_critic,
+            &self.critic_off,
+            |i| attention_used || !(2..=4).contains(&i),
+        );
+        lap.lap(&mut times.critic_adam);
+        self.draw_noise(rng);
+        let (actor_loss, mean_logp) = self.actor_grad(alphas, &mut times, &mut lap);
+        adam::adam_step(
+            actor_opt,
+            &mut self.actor,
+            &self.g_actor,
+            &self.actor_off,
+            |_| true,
+        );
+        lap.lap(&mut times.actor_adam);
+        adam::polyak(&mut self.critic_target, &self.critic, tau);
+        adam::polyak(&mut self.actor_target, &self.actor, tau);
+        lap.lap(&mut times.polyak);
+        self.times = times;
+        FusedStats {
+            critic_loss,
+            actor_loss,
+            mean_q,
+            mean_logp,
+        }
+    }
+
+    /// y = r + γ (min_j Q̄_j(s', ā') − α log π̄(ā'|s')) into `self.y`, noise in `self.eps`.
+    fn td_target(&mut self, alphas: &[f32], gamma: f32) {
+        let (ad, cd, nb, par) = (self.ad, self.cd, self.batch_size, self.par);
+        let na = ad.agents;
+        actor::forward(
+            ad,
+            &self.al,
+            &self.actor_target,
+            &self.batch.s2,
+            &self.eps,
+            &mut self.aw,
+            par,
+        );
+        critic::forward(
+            cd,
+            &self.cl,
+            &self.critic_target,
+            &self.batch.s2,
+            &self.aw.act,
+            &self.aw.act,
+            &mut self.cw,
+            par,
+        );
+        for m in 0..na {
+            for r in 0..nb {
+                let mut q = self.cw.qv[m * nb + r];
+                for j in 1..cd.twins {
+                    q = q.min(self.cw.qv[(j * na + m) * nb + r]);
+                }
+                let next_v = q - self.aw.logp[m * nb + r] * alphas[m];
+                self.y[m * nb + r] = self.batch.r[m * nb + r] + next_v * gamma;
+            }
+        }
+    }
+
+    /// Critic loss Σ_twins Σ_m mean_b (Q − y)² and its gradient into `g_critic`.
+    /// Returns (loss, mean Q).
+    fn critic_grad(&mut self, times: &mut PhaseTimes, lap: &mut Lap) -> (f32, f32) {
+        let (cd, nb, par) = (self.cd, self.batch_size, self.par);
+        let (na, nc) = (cd.agents, cd.copies());
+        critic::forward(
+            cd,
+            &self.cl,
+            &self.critic,
+            &self.batch.s,
+            &self.batch.a,
+            &self.batch.a,
+            &mut self.cw,
+            par,
+        );
+        let inv_b = (1.0 / nb as f64) as f32;
+        let mut loss = 0.0f32;
+        let mut qsum = 0.0f32;
+        for c in 0..nc {
+            let m = c % na;
+            for r in 0..nb {
+                let q = self.cw.qv[c * nb + r];
+                let diff = q - self.y[m * nb + r];
+                loss += diff * diff;
+                qsum += q;
+                self.dqv[c * nb + r] = 2.0 * diff * inv_b;
+            }
+        }
+        lap.lap(&mut times.critic_fwd);
+        critic::backward(
+            cd,
+            &self.cl,
+            &self.critic,
+            &self.batch.a,
+            &self.dqv,
+            &mut self.cw,
+            &mut self.g_critic,
+            par,
+        );
+        lap.lap(&mut times.critic_bwd);
+        (loss * inv_b, qsum / (nc * nb) as f32)
+    }
+
+    /// Σ_m mean_b(α_m log π_m − min_j Q_j(s, ã_m, a_−m)) through the current critic, and
+    /// its gradient w.r.t. the actor weights into `g_actor`; noise in `self.eps`.
+    /// Returns (loss, mean log π per agent).
+    fn actor_grad(
+        &mut self,
+        alphas: &[f32],
+        times: &mut PhaseTimes,
+        lap: &mut Lap,
+    ) -> (f32, Vec<f32>) {
+        let (ad, cd, nb, par) = (self.ad, self.cd, self.batch_size, self.par);
+        let (na, twins) = (ad.agents, cd.twins);
+        let inv_b = (1.0 / nb as f64) as f32;
+        actor::forward(
+            ad,
+            &self.al,
+            &self.actor,
+            &self.batch.s,
+            &self.eps,
+            &mut self.aw,
+            par,
+        );
+        lap.lap(&mut times.actor_fwd);
+        critic::forward(
+            cd,
+            &self.cl,
+            &self.critic,
+            &self.batch.s,
+            &self.aw.act,
+            &self.batch.a,
+            &mut self.cw,
+            par,
+        );
+        let mut actor_loss = 0.0f32;
+        let mut mean_logp = vec![0.0f32; na];
+        let dmin = -inv_b;
+        for m in 0..na {
+            let mut per_agent = 0.0f32;
+            let mut lp_sum = 0.0f32;
+            for r in 0..nb {
+                // min over twins with candle's tie rule (equal minima share the gradient).
+                let mut q = self.cw.qv[m * nb + r];
+                for j in 1..twins {
+                    q = q.min(self.cw.qv[(j * na + m) * nb + r]);
+                }
+                let ties = (0..twins)
+                    .filter(|&j| self.cw.qv[(j * na + m) * nb + r] == q)
+                    .count();
+                for j in 0..twins {
+                    let c = j * na + m;
+                    self.dqv[c * nb + r] = if self.cw.qv[c * nb + r] == q {
+                        dmin / ties as f32
+                    } else {
+                        0.0
+                    };
+                }
+                let lp = self.aw.logp[m * nb + r];
+                per_agent += lp * alphas[m] - q;
+                lp_sum += lp;
+            }
+            actor_loss += per_agent * inv_b;
+            mean_logp[m] = lp_sum / nb as f32;
+            self.dlogp[m] = alphas[m] * inv_b;
+        }
+        lap.lap(&mut times.actor_critic_fwd);
+        critic::backward_to_own(
+            cd,
+            &self.cl,
+            &self.critic,
+            &self.batch.a,
+            &self.dqv,
+            &mut self.cw,
+            &mut self.dact,
+            par,
+        );
+        lap.lap(&mut times.actor_critic_bwd);
+        actor::backward(
+            ad,
+            &self.al,
+            &self.actor,
+            &self.batch.s,
+            &self.eps,
+            &self.dact,
+            &self.dlogp,
+            &mut self.aw,
+            &mut self.g_actor,
+            par,
+        );
+        lap.lap(&mut times.actor_bwd);
+        (actor_loss, mean_logp)
+    }
+}
+
+/// Adds the time since the last lap to a phase slot.
+struct Lap(Instant);
+
+impl Lap {
+    fn lap(&mut self, slot: &mut f64) {
+        let now = Instant::now();
+        *slot += (now - self.0).as_secs_f64() * 1e3;
+        self.0 = now;
+    }
+}

@@ -1,0 +1,306 @@
+//! The fused update against candle's autograd: gradients, parameters after 1 and 3 updates,
+//! Adam moments, statistics, on a small config, one agent, and a non-trivial size.
+
+use candle_core::Tensor;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use super::*;
+use crate::api::TransitionLayout;
+use crate::config::{Algo, RunConfig};
+use crate::offpolicy::{ActorCritic, BatchTensors, CriticArch};
+use crate::replay::Batch;
+
+#[derive(Clone, Copy)]
+struct Size {
+    agents: usize,
+    state: usize,
+    hidden: usize,
+    att: usize,
+    batch: usize,
+}
+
+const SMALL: Size = Size {
+    agents: 3,
+    state: 7,
+    hidden: 16,
+    att: 8,
+    batch: 5,
+};
+const SINGLE: Size = Size {
+    agents: 1,
+    state: 7,
+    hidden: 16,
+    att: 8,
+    batch: 5,
+};
+const MEDIUM: Size = Size {
+    agents: 6,
+    state: 20,
+    hidden: 64,
+    att: 32,
+    batch: 48,
+};
+
+fn layout(sz: Size) -> TransitionLayout {
+    TransitionLayout {
+        state_dim: sz.state,
+        agents: sz.agents,
+        action_dim: 4,
+    }
+}
+
+fn cfg(sz: Size, fused: bool, auto_alpha: bool) -> RunConfig {
+    let mut cfg = RunConfig::default();
+    cfg.train.algo = Algo::Hmca;
+    cfg.train.hidden = sz.hidden;
+    cfg.train.attention_dim = sz.att;
+    cfg.train.batch = sz.batch;
+    cfg.train.seed = 11;
+    cfg.train.auto_alpha = auto_alpha;
+    // A large step so three updates move the weights visibly.
+    cfg.train.lr = 3e-3;
+    cfg.train.fused_update = fused;
+    cfg
+}
+
+fn random_batch(sz: Size, seed: u64) -> Batch {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut b = Batch::new(layout(sz), sz.batch);
+    for v in [
+        &mut b.states,
+        &mut b.actions,
+        &mut b.rewards,
+        &mut b.next_states,
+    ] {
+        v.iter_mut().for_each(|x| *x = rng.random_range(-1.0..1.0));
+    }
+    b
+}
+
+fn values(p: &ParamSet) -> Vec<Vec<f32>> {
+    p.vars
+        .iter()
+        .map(|v| v.as_tensor().flatten_all().unwrap().to_vec1().unwrap())
+        .collect()
+}
+
+fn close(what: &str, got: &[f32], want: &[f32], tol: f32) {
+    assert_eq!(got.len(), want.len(), "{what}: length");
+    for (i, (g, w)) in got.iter().zip(want).enumerate() {
+        assert!(
+            (g - w).abs() <= tol * (1.0 + w.abs()),
+            "{what}[{i}]: fused {g} vs candle {w}"
+        );
+    }
+}
+
+/// Gradients: relative to the tensor's largest entry, so a wrong small component shows.
+fn close_grad(what: &str, got: &[f32], want: &[f32]) {
+    assert_eq!(got.len(), want.len(), "{what}: length");
+    let scale = want.iter().fold(0.0f32, |m, x| m.max(x.abs()));
+    for (i, (g, w)) in got.iter().zip(want).enumerate() {
+        assert!(
+            (g - w).abs() <= 1e-4 * scale + 1e-3 * w.abs() + 1e-9,
+            "{what}[{i}]: fused {g} vs candle {w} (scale {scale})"
+        );
+    }
+}
+
+fn tensor_vec(t: &Tensor) -> Vec<f32> {
+    t.flatten_all().unwrap().to_vec1().unwrap()
+}
+
+fn engine_for(net: &ActorCritic, batch: usize) -> FusedHmca {
+    let CriticArch::Attention(att) = net.critic_arch else {
+        panic!("not hmca")
+    };
+    let mut f = FusedHmca::new(net.actor_arch, att, batch).unwrap();
+    f.pull(
+        &net.actor,
+        &net.actor_target,
+        &net.critic,
+        &net.critic_target,
+    )
+    .unwrap();
+    f
+}
+
+/// Critic and actor gradients of the fused backward equal candle's `loss.backward()`.
+fn check_gradients(sz: Size) {
+    let c = cfg(sz, false, false);
+    let mut net = ActorCritic::new(&c, layout(sz)).unwrap();
+    // Move away from the init (targets ≠ online) with a couple of candle updates.
+    for s in 0..2 {
+        let bt = BatchTensors::from_batch(&random_batch(sz, 100 + s), layout(sz)).unwrap();
+        net.update_on(&bt).unwrap();
+    }
+    let batch = random_batch(sz, 7);
+    let bt = BatchTensors::from_batch(&batch, layout(sz)).unwrap();
+    let mut f = engine_for(&net, sz.batch);
+    f.load_batch(&batch).unwrap();
+    // Replay the candle learner's noise stream: same seed, two updates of two draws each.
+    let mut rng = ChaCha8Rng::seed_from_u64(c.train.seed ^ 0x1ea2_0002);
+    for _ in 0..4 {
+        f.draw_noise(&mut rng);
+    }
+    let alphas = vec![(c.train.alpha.max(1e-12) as f32).ln().exp(); sz.agents];
+    let (mut times, mut lap) = (PhaseTimes::default(), Lap(Instant::now()));
+
+    // TD target.
+    let y = net.td_target(&bt).unwrap();
+    f.draw_noise(&mut rng);
+    f.td_target(&alphas, c.train.gamma as f32);
+    close("td target", &f.y, &tensor_vec(&y), 1e-5);
+
+    // Critic gradient.
+    let q = net
+        .critic_arch
+        .q(&net.critic.tensors(), &bt.s, &bt.a, &bt.a, true)
+        .unwrap();
+    let loss = (q
+        .broadcast_sub(&y.unsqueeze(0).unwrap())
+        .unwrap()
+        .sqr()
+        .unwrap()
+        .sum_all()
+        .unwrap()
+        / sz.batch as f64)
+        .unwrap();
+    let grads = loss.backward().unwrap();
+    let (floss, _) = f.critic_grad(&mut times, &mut lap);
+    close(
+        "critic loss",
+        &[floss],
+        &[loss.to_scalar::<f32>().unwrap()],
+        1e-5,
+    );
+    for (i, (name, var)) in net.critic.names.iter().zip(&net.critic.vars).enumerate() {
+        let got = &f.g_critic[f.critic_off[i]..f.critic_off[i + 1]];
+        match grads.get(var.as_tensor()) {
+            Some(g) => close_grad(name, got, &tensor_vec(g)),
+            None => assert!(sz.agents == 1 && (2..=4).contains(&i), "{name}: no grad"),
+        }
+    }
+
+    // Actor gradient through the (same) critic.
+    let (per_agent, mean_logp) = net.actor_loss_per_agent(&bt).unwrap();
+    let loss = per_agent.sum_all().unwrap();
+    let grads = loss.backward().unwrap();
+    f.draw_noise(&mut rng);
+    let (floss, flogp) = f.actor_grad(&alphas, &mut times, &mut lap);
+    close(
+        "actor loss",
+        &[floss],
+        &[loss.to_scalar::<f32>().unwrap()],
+        1e-5,
+    );
+    close("mean logp", &flogp, &mean_logp, 1e-5);
+    for (i, (name, var)) in net.actor.names.iter().zip(&net.actor.vars).enumerate() {
+        let got = &f.g_actor[f.actor_off[i]..f.actor_off[i + 1]];
+        let g = grads.get(var.as_tensor()).expect("actor grad");
+        close_grad(name, got, &tensor_vec(g));
+    }
+}
+
+#[test]
+fn gradients_match_candle_small() {
+    check_gradients(SMALL);
+}
+
+#[test]
+fn gradients_match_candle_single_agent() {
+    check_gradients(SINGLE);
+}
+
+#[test]
+fn gradients_match_candle_medium() {
+    check_gradients(MEDIUM);
+}
+
+/// Parameters (all four sets), Adam moments and statistics after 1 and 3 updates.
+fn check_updates(sz: Size, auto_alpha: bool) {
+    let mut fused = ActorCritic::new(&cfg(sz, true, auto_alpha), layout(sz)).unwrap();
+    let mut cand = ActorCritic::new(&cfg(sz, false, auto_alpha), layout(sz)).unwrap();
+    assert!(fused.is_fused() && !cand.is_fused());
+    for step in 0..3u64 {
+        let bt = BatchTensors::from_batch(&random_batch(sz, 40 + step), layout(sz)).unwrap();
+        let a = fused.update_on(&bt).unwrap();
+        let b = cand.update_on(&bt).unwrap();
+        let tol = 1e-4;
+        close(
+            "stats",
+            &[a.critic_loss, a.actor_loss, a.alpha, a.mean_q],
+            &[b.critic_loss, b.actor_loss, b.alpha, b.mean_q],
+            tol,
+        );
+        if step == 0 || step == 2 {
+            for (what, x, y) in [
+                ("actor", &fused.actor, &cand.actor),
+                ("actor_target", &fused.actor_target, &cand.actor_target),
+                ("critic", &fused.critic, &cand.critic),
+                ("critic_target", &fused.critic_target, &cand.critic_target),
+            ] {
+                for ((name, vx), vy) in x.names.iter().zip(values(x)).zip(values(y)) {
+                    close(&format!("step {step} {what} {name}"), &vx, &vy, tol);
+                }
+            }
+            close(
+                "actor adam",
+                &fused.actor_opt.to_flat()[2..],
+                &cand.actor_opt.to_flat()[2..],
+                tol,
+            );
+            close(
+                "critic adam",
+                &fused.critic_opt.to_flat()[2..],
+                &cand.critic_opt.to_flat()[2..],
+                tol,
+            );
+            assert_eq!(fused.actor_opt.step, cand.actor_opt.step);
+            assert_eq!(fused.critic_opt.step, cand.critic_opt.step);
+        }
+    }
+    assert_eq!(fused.updates, 3);
+}
+
+#[test]
+fn updates_match_candle_small() {
+    check_updates(SMALL, false);
+    check_updates(SMALL, true);
+}
+
+#[test]
+fn updates_match_candle_single_agent() {
+    check_updates(SINGLE, true);
+}
+
+#[test]
+fn updates_match_candle_medium() {
+    check_updates(MEDIUM, false);
+}
+
+#[test]
+fn fused_update_is_deterministic() {
+    let sz = SMALL;
+    let run = || {
+        let mut net = ActorCritic::new(&cfg(sz, true, true), layout(sz)).unwrap();
+        let mut stats = Vec::new();
+        for step in 0..3 {
+            let bt = BatchTensors::from_batch(&random_batch(sz, step), layout(sz)).unwrap();
+            stats.push(format!("{:?}", net.update_on(&bt).unwrap()));
+        }
+        (
+            stats,
+            values(&net.actor),
+            values(&net.critic),
+            values(&net.actor_target),
+            values(&net.critic_target),
+            net.actor_opt.to_flat(),
+            net.critic_opt.to_flat(),
+        )
+    };
+    let a = run();
+    let b = run();
+    assert!(a == b, "two fused runs from the same seed differ");
+}

@@ -64,6 +64,7 @@ async fn client(addr: std::net::SocketAddr) -> Result<LearnerClient<Channel>, Se
         .tcp_nodelay(true)
         .initial_stream_window_size(crate::learner::HTTP2_STREAM_WINDOW)
         .initial_connection_window_size(crate::learner::HTTP2_CONNECTION_WINDOW)
+        .max_frame_size(crate::learner::HTTP2_MAX_FRAME)
         .connect()
         .await?;
     Ok(LearnerClient::new(channel)

@@ -358,6 +358,8 @@ impl Network {
             .tcp_nodelay(true)
             .initial_stream_window_size(crate::learner::HTTP2_STREAM_WINDOW)
             .initial_connection_window_size(crate::learner::HTTP2_CONNECTION_WINDOW)
+            .max_frame_size(crate::learner::HTTP2_MAX_FRAME)
+            .max_frame_size(crate::learner::HTTP2_MAX_FRAME)
             .http2_keep_alive_interval(Duration::from_secs(10))
             .keep_alive_timeout(Duration::from_secs(20))
             .connect()

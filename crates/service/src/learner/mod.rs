@@ -29,6 +29,9 @@ use uavirs_rl::config::RunConfig;
 /// HTTP/2 flow-control windows (bytes) of the server and the workers' channels.
 pub const HTTP2_STREAM_WINDOW: u32 = 8 << 20;
 pub const HTTP2_CONNECTION_WINDOW: u32 = 16 << 20;
+/// Largest HTTP/2 DATA frame either side accepts (the default 16 KiB cuts a 2.4 MB weight
+/// publication into ~150 frames per worker).
+pub const HTTP2_MAX_FRAME: u32 = 1 << 20;
 
 /// Flags of `learner serve` that the service needs.
 #[derive(Debug, Clone)]
@@ -301,6 +304,7 @@ async fn serve(
             // WINDOW_UPDATE round trips per worker; size them for whole publications.
             .initial_stream_window_size(Some(HTTP2_STREAM_WINDOW))
             .initial_connection_window_size(Some(HTTP2_CONNECTION_WINDOW))
+            .max_frame_size(Some(HTTP2_MAX_FRAME))
             .add_service(health)
             .add_service(grpc)
             .serve_with_incoming_shutdown(incoming, async {

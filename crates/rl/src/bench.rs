@@ -52,9 +52,76 @@ pub fn random_rows(layout: TransitionLayout, n: usize, seed: u64) -> Vec<f32> {
         .collect()
 }
 
+/// Mean wall time per phase of the fused HMCA update (ms per update) over `iters` updates
+/// after 3 warm-up ones, on random batches at the sizes of `cfg` (fused_update forced on).
+pub fn fused_phase_times(
+    cfg: &RunConfig,
+    layout: TransitionLayout,
+    iters: usize,
+) -> Result<crate::fused::PhaseTimes, crate::RlError> {
+    let mut cfg = cfg.clone();
+    cfg.train.fused_update = true;
+    let mut net = crate::offpolicy::ActorCritic::new(&cfg, layout)?;
+    let mut batch = crate::replay::Batch::new(layout, cfg.train.batch);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    for v in [
+        &mut batch.states,
+        &mut batch.actions,
+        &mut batch.rewards,
+        &mut batch.next_states,
+    ] {
+        v.iter_mut().for_each(|x| *x = rng.random_range(-1.0..1.0));
+    }
+    for _ in 0..3 {
+        net.update_on_batch(&batch)?;
+    }
+    let before = net.fused().map(|f| f.times).unwrap_or_default();
+    for _ in 0..iters.max(1) {
+        net.update_on_batch(&batch)?;
+    }
+    let after = net.fused().map(|f| f.times).unwrap_or_default();
+    let n = (after.updates - before.updates).max(1) as f64;
+    let d = |a: f64, b: f64| (a - b) / n;
+    Ok(crate::fused::PhaseTimes {
+        updates: after.updates - before.updates,
+        target: d(after.target, before.target),
+        critic_fwd: d(after.critic_fwd, before.critic_fwd),
+        critic_bwd: d(after.critic_bwd, before.critic_bwd),
+        critic_adam: d(after.critic_adam, before.critic_adam),
+        actor_fwd: d(after.actor_fwd, before.actor_fwd),
+        actor_critic_fwd: d(after.actor_critic_fwd, before.actor_critic_fwd),
+        actor_critic_bwd: d(after.actor_critic_bwd, before.actor_critic_bwd),
+        actor_bwd: d(after.actor_bwd, before.actor_bwd),
+        actor_adam: d(after.actor_adam, before.actor_adam),
+        polyak: d(after.polyak, before.polyak),
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// `cargo test --release -p uavirs-rl --lib fused_phase_breakdown -- --ignored --nocapture`
+    /// prints where the time of one paper-size fused update goes (not a timing assertion).
+    #[test]
+    #[ignore]
+    fn fused_phase_breakdown() {
+        let cfg = RunConfig::default();
+        let layout = crate::layout_of(&cfg.scenario);
+        let t = fused_phase_times(&cfg, layout, 20).unwrap();
+        let total = t.target
+            + t.critic_fwd
+            + t.critic_bwd
+            + t.critic_adam
+            + t.actor_fwd
+            + t.actor_critic_fwd
+            + t.actor_critic_bwd
+            + t.actor_bwd
+            + t.actor_adam
+            + t.polyak;
+        println!("{}", serde_json::to_string_pretty(&t).unwrap());
+        println!("total {total:.1} ms/update");
+    }
 
     #[test]
     fn paper_size_hmca_update_is_about_6_5_gflop() {

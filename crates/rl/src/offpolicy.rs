@@ -238,7 +238,11 @@ impl ActorCritic {
         let actor = ParamSet::init(&actor_arch.shapes(), t.seed)?;
         let critic = ParamSet::init(&critic_arch.shapes(), t.seed.wrapping_add(1))?;
         let fused = match critic_arch {
-            CriticArch::Attention(att) if t.fused_update && t.algo == Algo::Hmca => {
+            CriticArch::Attention(att)
+                if t.fused_update
+                    && t.algo == Algo::Hmca
+                    && layout.agents <= crate::fused::MAX_AGENTS =>
+            {
                 let mut f = crate::fused::FusedHmca::new(actor_arch, att, t.batch)?;
                 f.pull(&actor, &actor, &critic, &critic)?;
                 Some(Box::new(f))

@@ -2,6 +2,7 @@
 //! to the flat weight gradients.
 
 use super::gemm::{Parallelism, mm, n, t};
+use super::simd::{bias_add, bias_relu, col_sums, relu_mask};
 use crate::nets::{LOG_STD_MAX, LOG_STD_MIN};
 
 /// Sizes of the stacked actors; tensor order as [`crate::nets::ActorArch::shapes`].
@@ -75,29 +76,6 @@ impl ActorAct {
     }
 }
 
-/// Fill each row of `dst` (`rows × len`) with `bias`.
-pub fn fill_rows(dst: &mut [f32], bias: &[f32]) {
-    for row in dst.chunks_exact_mut(bias.len()) {
-        row.copy_from_slice(bias);
-    }
-}
-
-pub fn relu(x: &mut [f32]) {
-    for v in x {
-        *v = v.max(0.0);
-    }
-}
-
-/// Column sums of `rows × cols` `src` into `dst` (overwritten).
-pub fn col_sums(dst: &mut [f32], src: &[f32]) {
-    dst.fill(0.0);
-    for row in src.chunks_exact(dst.len()) {
-        for (d, s) in dst.iter_mut().zip(row) {
-            *d += s;
-        }
-    }
-}
-
 /// softplus(x) = max(x, 0) + ln(1 + e^{−|x|}), as `nets::softplus`.
 #[inline]
 fn softplus(x: f32) -> f32 {
@@ -144,46 +122,44 @@ pub fn forward(
     let ln2x2 = (2.0 * std::f64::consts::LN_2) as f32;
     for m in 0..d.agents {
         let h1 = &mut w.h1[m * b * h..(m + 1) * b * h];
-        fill_rows(h1, &p[l.b1 + m * h..l.b1 + (m + 1) * h]);
         mm(
             b,
             h,
             s,
             h1,
             h,
-            true,
+            false,
             n(obs, s),
             n(&p[l.w1 + m * s * h..], h),
             par,
         );
-        relu(h1);
+        bias_relu(h1, &p[l.b1 + m * h..l.b1 + (m + 1) * h]);
         let h2 = &mut w.h2[m * b * h..(m + 1) * b * h];
-        fill_rows(h2, &p[l.b2 + m * h..l.b2 + (m + 1) * h]);
         mm(
             b,
             h,
             h,
             h2,
             h,
-            true,
+            false,
             n(h1, h),
             n(&p[l.w2 + m * h * h..], h),
             par,
         );
-        relu(h2);
+        bias_relu(h2, &p[l.b2 + m * h..l.b2 + (m + 1) * h]);
         let out = &mut w.out[m * b * o2..(m + 1) * b * o2];
-        fill_rows(out, &p[l.b3 + m * o2..l.b3 + (m + 1) * o2]);
         mm(
             b,
             o2,
             h,
             out,
             o2,
-            true,
+            false,
             n(h2, h),
             n(&p[l.w3 + m * h * o2..], o2),
             par,
         );
+        bias_add(out, &p[l.b3 + m * o2..l.b3 + (m + 1) * o2]);
         for r in 0..b {
             let row = &out[r * o2..(r + 1) * o2];
             let base = (m * b + r) * k;
@@ -265,11 +241,7 @@ pub fn backward(
             t(&p[l.w3 + m * h * o2..], o2),
             par,
         );
-        for (dv, &hv) in dh2.iter_mut().zip(h2) {
-            if hv <= 0.0 {
-                *dv = 0.0;
-            }
-        }
+        relu_mask(dh2, h2);
         mm(
             h,
             h,
@@ -294,11 +266,7 @@ pub fn backward(
             t(&p[l.w2 + m * h * h..], h),
             par,
         );
-        for (dv, &hv) in dh1.iter_mut().zip(h1) {
-            if hv <= 0.0 {
-                *dv = 0.0;
-            }
-        }
+        relu_mask(dh1, h1);
         mm(
             s,
             h,

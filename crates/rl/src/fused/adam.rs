@@ -29,19 +29,12 @@ pub fn adam_step(
         let (lo, hi) = (offsets[i], offsets[i + 1]);
         let p = &mut params[lo..hi];
         let g = &grads[lo..hi];
-        let m = &mut opt.m[i][..];
-        let v = &mut opt.v[i][..];
-        for (((p, &g), m), v) in p.iter_mut().zip(g).zip(m.iter_mut()).zip(v.iter_mut()) {
-            *m = b1 * *m + (1.0 - b1) * g;
-            *v = b2 * *v + (1.0 - b2) * g * g;
-            *p -= step_size * *m / ((*v).sqrt() * inv_sqrt_bc2 + eps);
-        }
+        let c = [b1, b2, eps, step_size, inv_sqrt_bc2];
+        super::simd::adam(p, g, &mut opt.m[i], &mut opt.v[i], c);
     }
 }
 
 /// target ← (1 − τ) target + τ source, as [`crate::optim::polyak`].
 pub fn polyak(target: &mut [f32], source: &[f32], tau: f32) {
-    for (t, &s) in target.iter_mut().zip(source) {
-        *t = (1.0 - tau) * *t + tau * s;
-    }
+    super::simd::polyak(target, source, tau);
 }

@@ -4,8 +4,8 @@
 //!
 //! Copy `c = j·A + m` is agent m of twin j, as in [`crate::nets::AttentionCriticArch`].
 
-use super::actor::{col_sums, fill_rows, relu};
 use super::gemm::{Parallelism, mm, n, t};
+use super::simd::{self, Att, AttGrads, bias_relu, col_sums, relu_mask};
 
 #[derive(Debug, Clone, Copy)]
 pub struct CriticDims {
@@ -110,32 +110,6 @@ impl CriticAct {
     }
 }
 
-#[inline]
-fn dot(a: &[f32], b: &[f32]) -> f32 {
-    // 8 partial sums so the loop vectorises.
-    let mut acc = [0.0f32; 8];
-    let ca = a.chunks_exact(8);
-    let cb = b.chunks_exact(8);
-    let (ra, rb) = (ca.remainder(), cb.remainder());
-    for (x, y) in ca.zip(cb) {
-        for i in 0..8 {
-            acc[i] += x[i] * y[i];
-        }
-    }
-    let mut s: f32 = acc.iter().sum();
-    for (x, y) in ra.iter().zip(rb) {
-        s += x * y;
-    }
-    s
-}
-
-#[inline]
-fn axpy(y: &mut [f32], a: f32, x: &[f32]) {
-    for (y, x) in y.iter_mut().zip(x) {
-        *y += a * x;
-    }
-}
-
 /// Q of every copy (in `w.qv`, `[N, B]`) for state `s` `[B, S]`, `own` and `others`
 /// `[A, B, D]` (agent-major).
 #[allow(clippy::too_many_arguments)]
@@ -162,7 +136,6 @@ pub fn forward(
         for m in 0..na {
             let c = j * na + m;
             let e = &mut w.e[c * b * h..(c + 1) * b * h];
-            fill_rows(e, &p[l.gb + c * h..l.gb + (c + 1) * h]);
             let xm = &w.x_in[m * b * inp..(m + 1) * b * inp];
             mm(
                 b,
@@ -170,12 +143,12 @@ pub fn forward(
                 inp,
                 e,
                 h,
-                true,
+                false,
                 n(xm, inp),
                 n(&p[l.gw + c * inp * h..], h),
                 par,
             );
-            relu(e);
+            bias_relu(e, &p[l.gb + c * h..l.gb + (c + 1) * h]);
         }
     }
     let scale = (1.0 / (kd as f64).sqrt()) as f32;
@@ -220,55 +193,23 @@ pub fn forward(
                 par,
             );
         }
-        let mut sc = vec![0.0f32; na];
-        for j in 0..d.twins {
-            for r in 0..b {
-                for m in 0..na {
-                    let c = j * na + m;
-                    let qrow = &w.q[(c * b + r) * kd..(c * b + r + 1) * kd];
-                    let mut mx = f32::NEG_INFINITY;
-                    for (nn, scv) in sc.iter_mut().enumerate() {
-                        if nn == m {
-                            continue;
-                        }
-                        let kb = ((j * na + nn) * b + r) * kd;
-                        *scv = dot(qrow, &w.k[kb..kb + kd]) * scale;
-                        mx = mx.max(*scv);
-                    }
-                    let mut sum = 0.0f32;
-                    for (nn, scv) in sc.iter_mut().enumerate() {
-                        if nn == m {
-                            *scv = 0.0;
-                        } else {
-                            *scv = (*scv - mx).exp();
-                            sum += *scv;
-                        }
-                    }
-                    let wrow =
-                        &mut w.w[((j * b + r) * na + m) * na..((j * b + r) * na + m + 1) * na];
-                    let xrow = &mut w.x[(c * b + r) * kd..(c * b + r + 1) * kd];
-                    xrow.fill(0.0);
-                    for nn in 0..na {
-                        let wt = sc[nn] / sum;
-                        wrow[nn] = wt;
-                        if nn != m {
-                            let vb = ((j * na + nn) * b + r) * kd;
-                            axpy(xrow, wt, &w.v[vb..vb + kd]);
-                        }
-                    }
-                }
-            }
-        }
+        let att = Att {
+            twins: d.twins,
+            agents: na,
+            batch: b,
+            dim: kd,
+            scale,
+        };
+        simd::attention_fwd(att, &w.q, &w.k, &w.v, &mut w.w, &mut w.x);
     } else {
         w.x.fill(0.0);
         w.w.fill(0.0);
     }
     for c in 0..d.copies() {
         let hc = &mut w.h[c * b * h..(c + 1) * b * h];
-        fill_rows(hc, &p[l.f1b + c * h..l.f1b + (c + 1) * h]);
         let f1 = l.f1w + c * (h + kd) * h;
         let ec = &w.e[c * b * h..(c + 1) * b * h];
-        mm(b, h, h, hc, h, true, n(ec, h), n(&p[f1..], h), par);
+        mm(b, h, h, hc, h, false, n(ec, h), n(&p[f1..], h), par);
         if na > 1 {
             let xc = &w.x[c * b * kd..(c + 1) * b * kd];
             mm(
@@ -283,12 +224,9 @@ pub fn forward(
                 par,
             );
         }
-        relu(hc);
+        bias_relu(hc, &p[l.f1b + c * h..l.f1b + (c + 1) * h]);
         let f2 = &p[l.f2w + c * h..l.f2w + (c + 1) * h];
-        let bias = p[l.f2b + c];
-        for r in 0..b {
-            w.qv[c * b + r] = dot(&hc[r * h..(r + 1) * h], f2) + bias;
-        }
+        simd::gemv_rows(&mut w.qv[c * b..(c + 1) * b], hc, f2, p[l.f2b + c]);
     }
 }
 
@@ -309,25 +247,20 @@ fn backward_to_e(
         let hc = &w.h[c * b * h..(c + 1) * b * h];
         let f2 = &p[l.f2w + c * h..l.f2w + (c + 1) * h];
         let dz = &mut w.dz1[c * b * h..(c + 1) * b * h];
-        for r in 0..b {
-            let dq = dqv[c * b + r];
-            let hr = &hc[r * h..(r + 1) * h];
-            let dzr = &mut dz[r * h..(r + 1) * h];
-            for ((dz, &hv), &wv) in dzr.iter_mut().zip(hr).zip(f2) {
-                *dz = if hv > 0.0 { dq * wv } else { 0.0 };
+        let dqc = &dqv[c * b..(c + 1) * b];
+        let gf2 = g
+            .as_deref_mut()
+            .map(|g| &mut g[l.f2w + c * h..l.f2w + (c + 1) * h]);
+        simd::f2_backward(gf2, dz, hc, dqc, f2);
+        if let Some(g) = g.as_deref_mut() {
+            let mut gb = 0.0f32;
+            for &dq in dqc {
+                gb += dq;
             }
+            g[l.f2b + c] = gb;
         }
         let f1 = l.f1w + c * (h + kd) * h;
         if let Some(g) = g.as_deref_mut() {
-            let gf2 = &mut g[l.f2w + c * h..l.f2w + (c + 1) * h];
-            gf2.fill(0.0);
-            let mut gb = 0.0f32;
-            for r in 0..b {
-                let dq = dqv[c * b + r];
-                gb += dq;
-                axpy(gf2, dq, &hc[r * h..(r + 1) * h]);
-            }
-            g[l.f2b + c] = gb;
             let ec = &w.e[c * b * h..(c + 1) * b * h];
             mm(h, h, b, &mut g[f1..], h, false, t(ec, h), n(dz, h), par);
             let xc = &w.x[c * b * kd..(c + 1) * b * kd];
@@ -364,51 +297,22 @@ fn backward_to_e(
     if na == 1 {
         return;
     }
-    let full = g.is_some();
-    let scale = (1.0 / (kd as f64).sqrt()) as f32;
-    w.dq.fill(0.0);
-    if full {
-        w.dk.fill(0.0);
-        w.dv.fill(0.0);
-    }
-    let mut dw = vec![0.0f32; na];
-    for j in 0..d.twins {
-        for r in 0..b {
-            for m in 0..na {
-                let c = j * na + m;
-                let dxr = (c * b + r) * kd;
-                let wrow = ((j * b + r) * na + m) * na;
-                let mut sdot = 0.0f32;
-                for (nn, dwv) in dw.iter_mut().enumerate() {
-                    if nn == m {
-                        *dwv = 0.0;
-                        continue;
-                    }
-                    let vb = ((j * na + nn) * b + r) * kd;
-                    *dwv = dot(&w.dx[dxr..dxr + kd], &w.v[vb..vb + kd]);
-                    sdot += w.w[wrow + nn] * *dwv;
-                    if full {
-                        let wt = w.w[wrow + nn];
-                        let (dvs, dxs) = (&mut w.dv[vb..vb + kd], &w.dx[dxr..dxr + kd]);
-                        axpy(dvs, wt, dxs);
-                    }
-                }
-                for nn in 0..na {
-                    if nn == m {
-                        continue;
-                    }
-                    let ds = w.w[wrow + nn] * (dw[nn] - sdot) * scale;
-                    let kb = ((j * na + nn) * b + r) * kd;
-                    let (dqs, ks) = (&mut w.dq[dxr..dxr + kd], &w.k[kb..kb + kd]);
-                    axpy(dqs, ds, ks);
-                    if full {
-                        let (dks, qs) = (&mut w.dk[kb..kb + kd], &w.q[dxr..dxr + kd]);
-                        axpy(dks, ds, qs);
-                    }
-                }
-            }
-        }
-    }
+    let att = Att {
+        twins: d.twins,
+        agents: na,
+        batch: b,
+        dim: kd,
+        scale: (1.0 / (kd as f64).sqrt()) as f32,
+    };
+    let grads = AttGrads {
+        dq: &mut w.dq,
+        dkv: if g.is_some() {
+            Some((&mut w.dk[..], &mut w.dv[..]))
+        } else {
+            None
+        },
+    };
+    simd::attention_bwd(att, &w.q, &w.k, &w.v, &w.w, &w.dx, grads);
     let ab = na * b;
     for j in 0..d.twins {
         let dqj = &w.dq[j * ab * kd..(j + 1) * ab * kd];
@@ -481,11 +385,7 @@ pub fn backward(
     let (na, h, b) = (d.agents, d.hidden, w.batch);
     let inp = d.input();
     backward_to_e(d, l, p, others, dqv, w, Some(g), par);
-    for (de, &e) in w.de.iter_mut().zip(&w.e) {
-        if e <= 0.0 {
-            *de = 0.0;
-        }
-    }
+    relu_mask(&mut w.de, &w.e);
     for j in 0..d.twins {
         for m in 0..na {
             let c = j * na + m;
@@ -523,11 +423,7 @@ pub fn backward_to_own(
     let (na, sd, ad, h, b) = (d.agents, d.state, d.action, d.hidden, w.batch);
     let inp = d.input();
     backward_to_e(d, l, p, others, dqv, w, None, par);
-    for (de, &e) in w.de.iter_mut().zip(&w.e) {
-        if e <= 0.0 {
-            *de = 0.0;
-        }
-    }
+    relu_mask(&mut w.de, &w.e);
     for m in 0..na {
         let dm = &mut down[m * b * ad..(m + 1) * b * ad];
         for j in 0..d.twins {

@@ -18,6 +18,10 @@ pub mod actor;
 pub mod adam;
 pub mod critic;
 pub mod gemm;
+pub mod simd;
+
+/// The attention kernels keep per-agent scores on the stack: at most this many agents.
+pub const MAX_AGENTS: usize = 64;
 
 #[cfg(test)]
 mod tests;
@@ -158,6 +162,7 @@ impl FusedHmca {
             || actor.state_dim != critic.state_dim
             || actor.action_dim != critic.action_dim
             || batch == 0
+            || actor.agents > MAX_AGENTS
         {
             return Err(RlError::Shape(
                 "fused HMCA: actor and critic shapes disagree".into(),

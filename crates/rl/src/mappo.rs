@@ -1,5 +1,7 @@
 //! MAPPO (Yu et al. 2022; reference `marlbenchmark/on-policy`), the on-policy baseline of SPEC §8:
-//! per-agent tanh-Gaussian actors, one shared centralised value network, GAE, clipped surrogate.
+//! per-agent Gaussian actors with a state-independent log σ ([`GaussianActorArch`], the
+//! reference's `DiagGaussian`; the environment clips the raw samples into the action box), one
+//! shared centralised value network with normalised targets, GAE, clipped surrogate.
 //!
 //! Data flow. Workers sample with the actor of some version `v` and send rows tagged with `v`;
 //! [`MappoLearner::insert`] keeps rows with `updates − v ≤ mappo_max_staleness` (the importance
@@ -15,13 +17,13 @@
 //! from the mean.
 //!
 //! Losses per minibatch, all agents at once:
-//! * policy: −mean(min(ρ A, clip(ρ, 1 ± ε) A)), ρ = exp(log π_θ(a|s) − behaviour_logp), with
-//!   the stored action inverted through atanh (clamped) and advantages normalised over the
-//!   rollout (mean/std of all agents' advantages, as the reference);
-//! * entropy bonus: −log π of a fresh reparameterised sample (a tanh-Gaussian has no closed-form
-//!   entropy). −log π of the *stored* action would be a score-function estimate whose expected
-//!   gradient is zero at ρ = 1, i.e. no bonus at all;
-//! * value: MSE to the λ-returns, optionally PPO-clipped around the pre-update values
+//! * policy: −mean(min(ρ A, clip(ρ, 1 ± ε) A)), ρ = exp(log π_θ(a|s) − behaviour_logp) with
+//!   the exact Gaussian log-density of the stored raw (unclipped) sample, and advantages
+//!   normalised over the rollout (mean/std of all agents' advantages, as the reference);
+//! * entropy bonus: the closed-form Gaussian entropy Σ_d (log σ_d + ½ log 2πe), averaged over
+//!   agents (it only acts on log σ);
+//! * value: MSE to the λ-returns in [`ValueNorm`] units (running mean/std of the returns, per
+//!   agent), optionally PPO-clipped around the pre-update values
 //!   ([`MappoLearner::set_value_clip`]; off by default, see research notes §7.3).
 //!
 //! Actor and value have separate Adam optimisers over disjoint parameters, so one backward pass
@@ -42,10 +44,8 @@ use crate::api::{Learner, PolicyWeights, TransitionLayout, UpdateStats};
 use crate::checkpoint::{flat_from_safetensors, flat_to_safetensors, write_counters};
 use crate::config::{Algo, RunConfig};
 use crate::gae::{GaeInput, SegmentLinker, gae};
-use crate::nets::{
-    ActorArch, ParamSet, Shapes, normal_tensor, tanh_gaussian_logp_of_action, tanh_gaussian_sample,
-};
-use crate::optim::{Adam, with_f32};
+use crate::nets::{GaussianActorArch, ParamSet, Shapes, gaussian_entropy, gaussian_logp};
+use crate::optim::Adam;
 
 /// Name written into [`PolicyWeights::algo`].
 pub const ALGO: &str = "mappo";
@@ -98,6 +98,14 @@ pub struct MappoDiagnostics {
     pub clip_fraction: f32,
     /// Mean of (ρ − 1) − log ρ, an unbiased, non-negative KL(behaviour ‖ current) estimate.
     pub approx_kl: f32,
+    /// σ of the actor after the update, averaged over agents and action dimensions.
+    pub mean_std: f32,
+    /// |mean action| of the actor after the update over the rollout's states (pre-clip).
+    pub mean_abs_mean: f32,
+    /// Mean value loss over the minibatches (in normalised-return units).
+    pub value_loss: f32,
+    /// Mean reward per agent and row of the rollout.
+    pub mean_reward: f32,
 }
 
 /// Centralised value network: state → hidden → hidden → one value per agent, ReLU. Stored as a
@@ -128,6 +136,83 @@ impl ValueArch {
         let h = layer(obs, 0)?.relu()?;
         let h = layer(&h, 2)?.relu()?;
         layer(&h, 4)?.squeeze(0)
+    }
+}
+
+/// β of [`ValueNorm`]'s running moments (the reference's 0.99999: close to a plain average of
+/// every rollout seen, debiased).
+const VALUE_NORM_BETA: f64 = 0.99999;
+/// Floor of [`ValueNorm`]'s variance (the reference's 1e-2).
+const VALUE_NORM_MIN_VAR: f64 = 1e-2;
+
+/// Running per-agent mean and variance of the λ-returns (the reference's `ValueNorm`). The
+/// value network predicts returns in these normalised units, so its targets are O(1) whatever
+/// the reward scale (here a return is about −40 with γ = 0.95, and a freshly initialised
+/// network outputs ≈ 0: without it the value, and so every advantage, is dominated for many
+/// updates by that offset). GAE runs on denormalised predictions.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+struct ValueNorm {
+    mean: Vec<f64>,
+    mean_sq: Vec<f64>,
+    debias: f64,
+}
+
+impl ValueNorm {
+    fn new(agents: usize) -> Self {
+        Self {
+            mean: vec![0.0; agents],
+            mean_sq: vec![0.0; agents],
+            debias: 0.0,
+        }
+    }
+
+    /// (mean, std) of agent `k`; the identity before the first update.
+    fn stats(&self, k: usize) -> (f64, f64) {
+        if self.debias <= 0.0 {
+            return (0.0, 1.0);
+        }
+        let mean = self.mean[k] / self.debias;
+        let var = (self.mean_sq[k] / self.debias - mean * mean).max(VALUE_NORM_MIN_VAR);
+        (mean, var.sqrt())
+    }
+
+    /// Fold in a batch of returns `[n, agents]`.
+    fn update(&mut self, returns: &[f32]) {
+        let m = self.mean.len();
+        let n = returns.len() / m.max(1);
+        if n == 0 {
+            return;
+        }
+        let b = VALUE_NORM_BETA;
+        for k in 0..m {
+            let (mut s, mut s2) = (0.0f64, 0.0f64);
+            for t in 0..n {
+                let x = f64::from(returns[t * m + k]);
+                s += x;
+                s2 += x * x;
+            }
+            self.mean[k] = b * self.mean[k] + (1.0 - b) * s / n as f64;
+            self.mean_sq[k] = b * self.mean_sq[k] + (1.0 - b) * s2 / n as f64;
+        }
+        self.debias = b * self.debias + (1.0 - b);
+    }
+
+    /// In place, `[n, agents]`: normalised → return units.
+    fn denormalise(&self, x: &mut [f32]) {
+        let m = self.mean.len();
+        for (i, v) in x.iter_mut().enumerate() {
+            let (mean, std) = self.stats(i % m);
+            *v = (f64::from(*v) * std + mean) as f32;
+        }
+    }
+
+    /// In place, `[n, agents]`: return units → normalised.
+    fn normalise(&self, x: &mut [f32]) {
+        let m = self.mean.len();
+        for (i, v) in x.iter_mut().enumerate() {
+            let (mean, std) = self.stats(i % m);
+            *v = ((f64::from(*v) - mean) / std) as f32;
+        }
     }
 }
 
@@ -197,6 +282,20 @@ struct Minibatch {
     old_values: Tensor, // [b, agents]
 }
 
+/// What [`MappoLearner::targets`] derives from a rollout.
+struct Targets {
+    /// Normalised advantages `[agents, n]`.
+    advantage: Tensor,
+    /// λ-returns `[n, agents]`, in [`ValueNorm`] units.
+    returns: Tensor,
+    /// The pre-update predictions `[n, agents]`, in the same units.
+    old_values: Tensor,
+    /// Fraction of rows whose successor was found.
+    linked: f32,
+    /// Mean pre-update value in return units.
+    mean_value: f32,
+}
+
 /// Scalars of one minibatch step (host values).
 #[derive(Default, Clone, Copy)]
 struct StepStats {
@@ -219,6 +318,9 @@ struct SavedState {
     /// `u128` as a decimal string (JSON numbers are not 128-bit safe).
     rng_word_pos: String,
     value_clip: Option<f32>,
+    /// Absent in checkpoints written before value normalisation (then: fresh statistics).
+    #[serde(default)]
+    value_norm: Option<ValueNorm>,
 }
 
 const STATE_FILE: &str = "mappo.state.json";
@@ -231,7 +333,7 @@ const ROLLOUT_FILE: &str = "mappo.rollout.safetensors";
 pub struct MappoLearner {
     layout: TransitionLayout,
     hp: Hyper,
-    actor_arch: ActorArch,
+    actor_arch: GaussianActorArch,
     value_arch: ValueArch,
     actor: ParamSet,
     value: ParamSet,
@@ -243,6 +345,7 @@ pub struct MappoLearner {
     inserted: u64,
     dropped: DropCounts,
     value_clip: Option<f32>,
+    value_norm: ValueNorm,
     rng: ChaCha8Rng,
     last: MappoDiagnostics,
 }
@@ -272,12 +375,11 @@ impl MappoLearner {
                 hp.lambda
             )));
         }
-        let actor_arch = ActorArch {
+        let actor_arch = GaussianActorArch {
             agents: layout.agents,
             state_dim: layout.state_dim,
             hidden: t.hidden,
             action_dim: layout.action_dim,
-            gaussian: true,
         };
         let value_arch = ValueArch {
             state_dim: layout.state_dim,
@@ -288,7 +390,7 @@ impl MappoLearner {
         // before its first weight download already acts with version 0 of this actor, so its
         // behaviour_logp is right. The value init and the minibatch/entropy noise get streams
         // of their own.
-        let actor = ParamSet::init(&actor_arch.shapes(), t.seed)?;
+        let actor = actor_arch.init(t.seed)?;
         let value = ParamSet::init(&value_arch.shapes(), t.seed ^ 0x3a99_0001)?;
         let rng = ChaCha8Rng::seed_from_u64(t.seed ^ 0x3a99_0002);
         Ok(Self {
@@ -305,6 +407,7 @@ impl MappoLearner {
             inserted: 0,
             dropped: DropCounts::default(),
             value_clip: None,
+            value_norm: ValueNorm::new(layout.agents),
             rng,
             last: MappoDiagnostics::default(),
         })
@@ -326,7 +429,7 @@ impl MappoLearner {
     }
 
     /// The actor architecture (the rollout policy must use the same one).
-    pub fn actor_arch(&self) -> ActorArch {
+    pub fn actor_arch(&self) -> GaussianActorArch {
         self.actor_arch
     }
 
@@ -376,15 +479,14 @@ impl MappoLearner {
     /// One clipped-surrogate + value + entropy step on a minibatch; steps both optimisers.
     fn step(&mut self, mb: &Minibatch) -> Result<StepStats, RlError> {
         let actor = self.actor.tensors();
-        let (mean, log_std) = self.actor_arch.mean_log_std(&actor, &mb.states)?;
-        let logp = tanh_gaussian_logp_of_action(&mean, &log_std, &mb.actions)?; // [m, b]
+        let mean = self.actor_arch.mean(&actor, &mb.states)?; // [m, b, A]
+        let log_std = self.actor_arch.log_std(&actor)?; // [m, 1, A]
+        let logp = gaussian_logp(&mb.actions, &mean, &log_std)?; // [m, b]
         let log_ratio = (&logp - &mb.behaviour)?;
         let ratio = log_ratio.exp()?;
         let policy_loss = clipped_surrogate_loss(&ratio, &mb.advantage, self.hp.clip)?;
-
-        let eps = normal_tensor(&mut self.rng, mean.dims())?;
-        let (_, fresh_logp) = tanh_gaussian_sample(&mean, &log_std, &eps)?;
-        let entropy = fresh_logp.mean_all()?.neg()?;
+        // Closed form per agent, averaged over agents.
+        let entropy = gaussian_entropy(&log_std)?.mean_all()?;
 
         let v = self.value_arch.forward(&self.value.tensors(), &mb.states)?; // [b, m]
         let value_loss = self.value_loss(&v, mb)?;
@@ -427,10 +529,12 @@ impl MappoLearner {
 
     /// GAE over the held rollout: normalised advantages `[agents, n]`, returns and values
     /// `[n, agents]`, and the fraction of linked rows.
-    fn targets(&self, data: &RolloutTensors) -> Result<(Tensor, Tensor, Tensor, f32), RlError> {
+    fn targets(&mut self, data: &RolloutTensors) -> Result<Targets, RlError> {
         let (n, m) = (self.rollout.len(), self.layout.agents);
-        let values = self.values_of(&data.states)?;
-        let next_values = self.values_of(&data.next_states)?;
+        let mut values = self.values_of(&data.states)?;
+        let mut next_values = self.values_of(&data.next_states)?;
+        self.value_norm.denormalise(&mut values);
+        self.value_norm.denormalise(&mut next_values);
         let successors = self.rollout.linker.successors();
         let mut adv = vec![0.0f32; n * m];
         let mut ret = vec![0.0f32; n * m];
@@ -443,6 +547,12 @@ impl MappoLearner {
         };
         gae(input, self.hp.gamma, self.hp.lambda, &mut adv, &mut ret)?;
         normalise(&mut adv);
+        // The value targets (and the pre-update values, for value clipping) in the units of
+        // the statistics that include this rollout.
+        let mean_value = values.iter().sum::<f32>() / values.len().max(1) as f32;
+        self.value_norm.update(&ret);
+        self.value_norm.normalise(&mut ret);
+        self.value_norm.normalise(&mut values);
         // [n, m] → [m, n] to match the actor's agent-major log-probs.
         let mut adv_mn = vec![0.0f32; n * m];
         for t in 0..n {
@@ -452,12 +562,13 @@ impl MappoLearner {
         }
         let linked = successors.iter().filter(|s| s.is_some()).count() as f32 / n.max(1) as f32;
         let dev = &Device::Cpu;
-        Ok((
-            Tensor::from_vec(adv_mn, (m, n), dev)?,
-            Tensor::from_vec(ret, (n, m), dev)?,
-            Tensor::from_vec(values, (n, m), dev)?,
+        Ok(Targets {
+            advantage: Tensor::from_vec(adv_mn, (m, n), dev)?,
+            returns: Tensor::from_vec(ret, (n, m), dev)?,
+            old_values: Tensor::from_vec(values, (n, m), dev)?,
             linked,
-        ))
+            mean_value,
+        })
     }
 
     fn save_state(&self, dir: &Path) -> Result<(), RlError> {
@@ -470,6 +581,7 @@ impl MappoLearner {
             rng_seed: self.rng.get_seed(),
             rng_word_pos: self.rng.get_word_pos().to_string(),
             value_clip: self.value_clip,
+            value_norm: Some(self.value_norm.clone()),
         };
         let json = serde_json::to_string_pretty(&state).map_err(|e| checkpoint(dir, e))?;
         std::fs::write(dir.join(STATE_FILE), json)?;
@@ -496,6 +608,11 @@ impl MappoLearner {
         self.inserted = state.inserted;
         self.dropped = state.dropped;
         self.value_clip = state.value_clip;
+        self.value_norm = match state.value_norm {
+            Some(v) if v.mean.len() == self.layout.agents && v.mean_sq.len() == v.mean.len() => v,
+            Some(_) => return Err(checkpoint(dir, "value_norm does not match the layout")),
+            None => ValueNorm::new(self.layout.agents),
+        };
         self.rng = ChaCha8Rng::from_seed(state.rng_seed);
         self.rng.set_word_pos(word_pos);
         Ok(())
@@ -605,7 +722,13 @@ impl Learner for MappoLearner {
             return Ok(None);
         }
         let data = self.rollout_tensors()?;
-        let (advantage, returns, old_values, linked) = self.targets(&data)?;
+        let Targets {
+            advantage,
+            returns,
+            old_values,
+            linked,
+            mean_value,
+        } = self.targets(&data)?;
         let n = self.rollout.len();
         let mut order: Vec<u32> = (0..n as u32).collect();
         let mut sum = StepStats::default();
@@ -632,23 +755,38 @@ impl Learner for MappoLearner {
             }
         }
         let k = 1.0 / steps.max(1) as f32;
-        let mean_v = with_f32(&old_values, |v| {
-            v.iter().sum::<f32>() / v.len().max(1) as f32
-        })?;
+        let detached = self.actor.detached();
+        let mean_std = self
+            .actor_arch
+            .log_std(&detached)?
+            .exp()?
+            .mean_all()?
+            .to_scalar::<f32>()?;
+        let mean_abs_mean = self
+            .actor_arch
+            .mean(&detached, &data.states)?
+            .abs()?
+            .mean_all()?
+            .to_scalar::<f32>()?;
         self.last = MappoDiagnostics {
             rows: n,
             linked,
             entropy: sum.entropy * k,
             clip_fraction: sum.clip_fraction * k,
             approx_kl: sum.approx_kl * k,
+            mean_std,
+            mean_abs_mean,
+            value_loss: sum.value_loss * k,
+            mean_reward: data.rewards.iter().sum::<f32>() / data.rewards.len().max(1) as f32,
         };
+        tracing::debug!(update = self.updates, diagnostics = ?self.last, "mappo update");
         self.rollout.clear();
         self.updates += 1;
         Ok(Some(UpdateStats {
             critic_loss: sum.value_loss * k,
             actor_loss: sum.policy_loss * k,
             alpha: self.hp.entropy,
-            mean_q: mean_v,
+            mean_q: mean_value,
         }))
     }
 
@@ -732,7 +870,7 @@ fn flat_named<'a>(items: &'a [(String, Vec<f32>)], name: &str) -> Option<&'a [f3
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::nets::tanh_gaussian_sample;
+    use crate::nets::normal_tensor;
     use candle_core::Var;
     use rand::Rng;
 
@@ -758,22 +896,24 @@ mod tests {
     /// −‖a_k − TARGET_k‖², states are noise (the best action does not depend on them).
     fn bandit_rows(weights: &PolicyWeights, n: usize, rng: &mut ChaCha8Rng) -> Vec<f32> {
         let l = LAYOUT;
-        let arch = ActorArch {
+        let arch = GaussianActorArch {
             agents: l.agents,
             state_dim: l.state_dim,
             hidden: 32,
             action_dim: l.action_dim,
-            gaussian: true,
         };
-        let params = ParamSet::init(&arch.shapes(), 0).unwrap();
+        let params = arch.init(0).unwrap();
         params.load_safetensors(&weights.bytes).unwrap();
         let states: Vec<f32> = (0..n * l.state_dim)
             .map(|_| rng.random_range(-1.0..1.0))
             .collect();
         let obs = Tensor::from_vec(states.clone(), (n, l.state_dim), &Device::Cpu).unwrap();
-        let (mean, log_std) = arch.mean_log_std(&params.tensors(), &obs).unwrap();
+        let p = params.tensors();
+        let mean = arch.mean(&p, &obs).unwrap();
+        let log_std = arch.log_std(&p).unwrap();
         let eps = normal_tensor(rng, mean.dims()).unwrap();
-        let (act, logp) = tanh_gaussian_sample(&mean, &log_std, &eps).unwrap();
+        let act = (&mean + eps.broadcast_mul(&log_std.exp().unwrap()).unwrap()).unwrap();
+        let logp = gaussian_logp(&act, &mean, &log_std).unwrap();
         let act = act.to_vec3::<f32>().unwrap(); // [m][n][a]
         let logp = logp.to_vec2::<f32>().unwrap(); // [m][n]
         let mut rows = Vec::with_capacity(n * l.width());
@@ -783,10 +923,11 @@ mod tests {
                 rows.extend_from_slice(&a[t]);
             }
             for (k, a) in act.iter().enumerate() {
+                // The environment clips the raw sample into the action box.
                 let d: f32 = a[t]
                     .iter()
                     .zip(TARGET[k])
-                    .map(|(x, y)| (x - y).powi(2))
+                    .map(|(x, y)| (x.clamp(-1.0, 1.0) - y).powi(2))
                     .sum();
                 rows.push(-d);
             }
@@ -886,9 +1027,9 @@ mod tests {
         let mut learner = MappoLearner::new(&small_config(256), LAYOUT).unwrap();
         let mut rng = ChaCha8Rng::seed_from_u64(3);
         let before = deterministic_error(&learner);
-        // The default lr (3e-4) is used: at 3e-3 the state-dependent log σ collapses and the
-        // ratios blow up after ~30 updates (clip fraction 0.6), a known PPO failure mode.
-        for _ in 0..30 {
+        // The default lr (3e-4). (With the earlier tanh-Gaussian actor and its state-dependent
+        // log σ, lr 3e-3 collapsed σ and blew up the ratios: clip fraction 0.6.)
+        for _ in 0..40 {
             let weights = learner.export_policy().unwrap();
             let rows = bandit_rows(&weights, 256, &mut rng);
             assert_eq!(learner.insert(&rows, weights.version).unwrap(), 256);
@@ -898,7 +1039,7 @@ mod tests {
         let after = deterministic_error(&learner);
         let diag = learner.diagnostics();
         assert!(diag.entropy.is_finite() && diag.approx_kl >= -1e-4);
-        assert_eq!(learner.updates(), 30);
+        assert_eq!(learner.updates(), 40);
         assert!(after < 0.1 && after < before / 4.0, "{before} -> {after}");
     }
 
@@ -978,10 +1119,9 @@ mod tests {
             .unwrap();
 
         let x = Tensor::from_vec(obs, (n, LAYOUT.state_dim), &Device::Cpu).unwrap();
-        let (mean, log_std) = learner
-            .actor_arch
-            .mean_log_std(&learner.actor.tensors(), &x)
-            .unwrap();
+        let p = learner.actor.tensors();
+        let mean = learner.actor_arch.mean(&p, &x).unwrap();
+        let log_std = learner.actor_arch.log_std(&p).unwrap();
         // [n, agents, A] → [agents, n, A]
         let a = Tensor::from_vec(actions, (n, LAYOUT.agents, LAYOUT.action_dim), &Device::Cpu)
             .unwrap()
@@ -989,7 +1129,7 @@ mod tests {
             .unwrap()
             .contiguous()
             .unwrap();
-        let ours = tanh_gaussian_logp_of_action(&mean, &log_std, &a).unwrap();
+        let ours = gaussian_logp(&a, &mean, &log_std).unwrap();
         let theirs = Tensor::from_vec(logp, (n, LAYOUT.agents), &Device::Cpu)
             .unwrap()
             .t()
@@ -1117,14 +1257,13 @@ mod tests {
     }
 
     /// The trainer end to end on the small scenario of `tests/learns.rs` (2 UAVs, 25-slot
-    /// episodes, 4 copies): prints MAPPO's deterministic-policy reward against uniform random.
-    /// A measurement, not a check — at the time of writing MAPPO does *not* beat random here
-    /// (about −3.7 vs −3.1 after 1200 episodes / 150 updates). Run with
-    /// `cargo test --release -p uavirs-rl mappo_vs_random_on_a_small_scenario -- --ignored
-    /// --nocapture`.
+    /// episodes, 4 copies, 1200 episodes = 150 updates of 200 rows): MAPPO's deterministic
+    /// policy must beat uniform random by a margin. Measured (seed 3): −2.44 against −3.11
+    /// (seeds 1–5: margins 0.50–1.14); about 4 s in release. With the earlier tanh-Gaussian
+    /// actor (state-dependent log σ) it scored −3.67 here although its stochastic training
+    /// reward had reached −2.05 (see docs/notes/mappo.md).
     #[test]
-    #[ignore]
-    fn mappo_vs_random_on_a_small_scenario() {
+    fn mappo_beats_random_on_a_small_scenario() {
         use crate::trainer::{MeanMetrics, Trainer, TrainerOptions, evaluate};
         let text = "[scenario.uav]\ncount = 2\n[scenario.episode]\nslots = 25\n\
              [train]\nalgo = \"mappo\"\nepisodes = 1200\nhidden = 32\nlr = 0.0003\n\
@@ -1154,13 +1293,15 @@ mod tests {
         random_cfg.train.algo = crate::config::Algo::Random;
         let mut random = crate::make_policy(&random_cfg, layout).unwrap();
         let baseline = reward(random.as_mut());
-        println!(
+        let msg = format!(
             "mappo: {} updates; training reward first/last 10 %: {:.3} / {:.3}; \
              deterministic eval {learned:.3} vs random {baseline:.3}",
             trainer.learner().updates(),
             avg(&train_rewards[..tenth]),
             avg(&train_rewards[train_rewards.len() - tenth..]),
         );
+        println!("{msg}");
         assert!(learned.is_finite() && baseline.is_finite());
+        assert!(learned > baseline + 0.3, "{msg}");
     }
 }

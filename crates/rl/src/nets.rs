@@ -102,6 +102,8 @@ impl ParamSet {
     }
 
     /// safetensors encoding (f32, little endian) of all parameters, with `meta` as metadata.
+    /// Deterministic: the same parameters and metadata always give the same bytes (the
+    /// header's JSON keys are sorted).
     pub fn to_safetensors(
         &self,
         meta: Option<std::collections::HashMap<String, String>>,
@@ -122,7 +124,15 @@ impl ParamSet {
             })
             .collect::<Result<Vec<_>, _>>()
             .map_err(|e| RlError::Weights(e.to_string()))?;
-        safetensors::tensor::serialize(views, meta).map_err(|e| RlError::Weights(e.to_string()))
+        // Without metadata the bytes are already deterministic (tensors sorted by name, the
+        // header's fields in declaration order); the metadata map is a `HashMap`, whose
+        // iteration order changes from run to run, so it is spliced in with sorted keys.
+        let bytes = safetensors::tensor::serialize(views, None)
+            .map_err(|e| RlError::Weights(e.to_string()))?;
+        match meta {
+            Some(meta) if !meta.is_empty() => with_sorted_metadata(&bytes, meta),
+            _ => Ok(bytes),
+        }
     }
 
     /// Overwrite all parameters from safetensors bytes; every name and shape must match.
@@ -157,6 +167,56 @@ impl ParamSet {
         }
         Ok(())
     }
+}
+
+/// Rewrite a metadata-free safetensors file with `meta` as its `__metadata__`, every JSON
+/// object of the header with sorted keys (8-byte aligned with trailing spaces, as the crate
+/// writes it). The tensor data is copied unchanged.
+fn with_sorted_metadata(
+    bytes: &[u8],
+    meta: std::collections::HashMap<String, String>,
+) -> Result<Vec<u8>, RlError> {
+    use serde_json::{Map, Value};
+    let bad = |e: String| RlError::Weights(format!("safetensors header: {e}"));
+    let len_bytes: [u8; 8] = bytes
+        .get(..8)
+        .and_then(|b| b.try_into().ok())
+        .ok_or_else(|| bad("too short".into()))?;
+    let n = usize::try_from(u64::from_le_bytes(len_bytes)).map_err(|e| bad(e.to_string()))?;
+    let header = bytes.get(8..8 + n).ok_or_else(|| bad("truncated".into()))?;
+    let mut tensors: Map<String, Value> =
+        serde_json::from_slice(header).map_err(|e| bad(e.to_string()))?;
+    // Insert in sorted order, so the result is sorted whether serde_json's map is a BTreeMap
+    // or (feature `preserve_order`) insertion-ordered.
+    let mut meta: Vec<(String, String)> = meta.into_iter().collect();
+    meta.sort();
+    let meta: Map<String, Value> = meta
+        .into_iter()
+        .map(|(k, v)| (k, Value::String(v)))
+        .collect();
+    let mut names: Vec<String> = tensors.keys().cloned().collect();
+    names.sort();
+    let mut out = Map::new();
+    out.insert("__metadata__".into(), Value::Object(meta));
+    for name in names {
+        let info = tensors.remove(&name).unwrap_or(Value::Null);
+        let info = match info {
+            Value::Object(o) => {
+                let mut keys: Vec<(String, Value)> = o.into_iter().collect();
+                keys.sort_by(|a, b| a.0.cmp(&b.0));
+                Value::Object(keys.into_iter().collect())
+            }
+            other => other,
+        };
+        out.insert(name, info);
+    }
+    let mut head = serde_json::to_vec(&Value::Object(out)).map_err(|e| bad(e.to_string()))?;
+    head.resize(head.len().next_multiple_of(8), b' ');
+    let mut file = Vec::with_capacity(8 + head.len() + bytes.len() - 8 - n);
+    file.extend_from_slice(&(head.len() as u64).to_le_bytes());
+    file.extend_from_slice(&head);
+    file.extend_from_slice(&bytes[8 + n..]);
+    Ok(file)
 }
 
 /// safetensors metadata of a file (empty if none).
@@ -289,6 +349,109 @@ impl ActorArch {
         let out = self.head(p, obs)?;
         out.narrow(2, 0, self.action_dim)?.tanh()
     }
+}
+
+/// log σ of [`GaussianActorArch`] at initialisation: σ = 0.5, so ±2σ spans the action box
+/// [−1, 1] around a centred mean.
+pub const GAUSSIAN_LOG_STD_INIT: f32 = -std::f32::consts::LN_2;
+/// Bounds of [`GaussianActorArch`]'s log σ parameter (σ ∈ [0.0067, 1.65]).
+pub const GAUSSIAN_LOG_STD_MIN: f32 = -5.0;
+pub const GAUSSIAN_LOG_STD_MAX: f32 = 0.5;
+/// Scale of the mean head's initial weights (the reference's orthogonal gain 0.01): the
+/// initial policy is centred in the action box for every state.
+pub const GAUSSIAN_MEAN_INIT_SCALE: f32 = 0.01;
+
+/// MAPPO's actor, the `DiagGaussian` of `marlbenchmark/on-policy`: per agent an MLP state →
+/// hidden → hidden → mean (ReLU, no squashing) and a **state-independent** log σ parameter per
+/// action dimension. Actions are plain Gaussian samples; the environment clips them into
+/// [−1, 1], and the stored action is the raw sample, so its log-prob is exact (no atanh of a
+/// saturated float). The deterministic action is the mean clipped into [−1, 1].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct GaussianActorArch {
+    pub agents: usize,
+    pub state_dim: usize,
+    pub hidden: usize,
+    pub action_dim: usize,
+}
+
+impl GaussianActorArch {
+    /// Parameter names, in `forward` order: `actor.l1`, `actor.l2`, `actor.out` (mean head,
+    /// `action_dim` outputs) as [`ActorArch`], then `actor.log_std` `[agents, 1, action_dim]`.
+    pub fn shapes(&self) -> Shapes {
+        let mut s = Vec::new();
+        linear_shapes(&mut s, "actor.l1", self.agents, self.state_dim, self.hidden);
+        linear_shapes(&mut s, "actor.l2", self.agents, self.hidden, self.hidden);
+        linear_shapes(
+            &mut s,
+            "actor.out",
+            self.agents,
+            self.hidden,
+            self.action_dim,
+        );
+        s.push((
+            "actor.log_std".into(),
+            vec![self.agents, 1, self.action_dim],
+        ));
+        s
+    }
+
+    /// The initial parameters of seed `seed`: [`ParamSet::init`] for the MLP, the mean head
+    /// scaled by [`GAUSSIAN_MEAN_INIT_SCALE`], log σ = [`GAUSSIAN_LOG_STD_INIT`].
+    pub fn init(&self, seed: u64) -> Result<ParamSet, RlError> {
+        let params = ParamSet::init(&self.shapes(), seed)?;
+        for i in [4, 5] {
+            let v = &params.vars[i];
+            v.set(
+                &v.as_tensor()
+                    .affine(f64::from(GAUSSIAN_MEAN_INIT_SCALE), 0.0)?,
+            )?;
+        }
+        let log_std = &params.vars[6];
+        log_std.set(&Tensor::full(
+            GAUSSIAN_LOG_STD_INIT,
+            log_std.dims(),
+            &Device::Cpu,
+        )?)?;
+        Ok(params)
+    }
+
+    /// `obs` `[B, state_dim]` → mean `[agents, B, action_dim]`.
+    pub fn mean(&self, p: &[Tensor], obs: &Tensor) -> candle_core::Result<Tensor> {
+        let h = linear(obs, &p[0], &p[1])?.relu()?;
+        let h = linear(&h, &p[2], &p[3])?.relu()?;
+        linear(&h, &p[4], &p[5])
+    }
+
+    /// log σ `[agents, 1, action_dim]`, clamped into the bounds.
+    pub fn log_std(&self, p: &[Tensor]) -> candle_core::Result<Tensor> {
+        p[6].clamp(GAUSSIAN_LOG_STD_MIN, GAUSSIAN_LOG_STD_MAX)
+    }
+
+    /// The deterministic action `[agents, B, action_dim]`: the mean clipped into [−1, 1].
+    pub fn deterministic(&self, p: &[Tensor], obs: &Tensor) -> candle_core::Result<Tensor> {
+        self.mean(p, obs)?.clamp(-1.0, 1.0)
+    }
+}
+
+/// Log-density of a diagonal Gaussian at `x` (`[agents, B, d]`; `log_std` broadcasts),
+/// summed over the last dimension: `[agents, B]`.
+pub fn gaussian_logp(x: &Tensor, mean: &Tensor, log_std: &Tensor) -> candle_core::Result<Tensor> {
+    let half_log_2pi = 0.5 * (2.0 * std::f64::consts::PI).ln();
+    let z = x.broadcast_sub(mean)?.broadcast_div(&log_std.exp()?)?;
+    z.sqr()?
+        .affine(-0.5, -half_log_2pi)?
+        .broadcast_sub(log_std)?
+        .sum(candle_core::D::Minus1)
+}
+
+/// Entropy of a diagonal Gaussian per agent, `Σ_d (log σ_d + ½ log(2πe))`: `log_std`
+/// `[agents, 1, d]` → `[agents]`.
+pub fn gaussian_entropy(log_std: &Tensor) -> candle_core::Result<Tensor> {
+    let c = 0.5 * (2.0 * std::f64::consts::PI * std::f64::consts::E).ln();
+    log_std
+        .affine(1.0, c)?
+        .sum(candle_core::D::Minus1)?
+        .squeeze(1)
 }
 
 /// The self-attention critic of SPEC §8 (Eq. (28)), `twins` stacked copies per agent.
@@ -498,4 +661,113 @@ pub fn normal_tensor(rng: &mut impl Rng, shape: &[usize]) -> Result<Tensor, RlEr
         .map(|_| rng.sample::<f32, _>(rand_distr::StandardNormal))
         .collect();
     Ok(Tensor::from_vec(data, shape, &Device::Cpu)?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::collections::HashMap;
+
+    fn meta() -> HashMap<String, String> {
+        (0..8)
+            .map(|i| (format!("key{i}"), format!("value {i}")))
+            .collect()
+    }
+
+    /// Same parameters + same metadata ⇒ byte-identical files, whatever the HashMap order; the
+    /// file reloads into equal parameters and keeps its metadata.
+    #[test]
+    fn safetensors_bytes_are_deterministic_and_reload() {
+        let arch = GaussianActorArch {
+            agents: 2,
+            state_dim: 3,
+            hidden: 8,
+            action_dim: 4,
+        };
+        let params = arch.init(5).unwrap();
+        let a = params.to_safetensors(Some(meta())).unwrap();
+        // A map filled in another order (and so, likely, iterated in another order).
+        let mut pairs: Vec<(String, String)> = meta().into_iter().collect();
+        pairs.reverse();
+        let mut reversed = HashMap::with_capacity(64);
+        reversed.extend(pairs);
+        let b = params.to_safetensors(Some(reversed)).unwrap();
+        assert_eq!(a, b);
+        for _ in 0..4 {
+            assert_eq!(a, params.to_safetensors(Some(meta())).unwrap());
+        }
+        let len = u64::from_le_bytes(a[..8].try_into().unwrap()) as usize;
+        assert_eq!(len % 8, 0, "header padded to 8 bytes");
+        assert_eq!(safetensors_metadata(&a).unwrap(), meta());
+
+        let other = arch.init(6).unwrap();
+        other.load_safetensors(&a).unwrap();
+        for (x, y) in params.vars.iter().zip(&other.vars) {
+            let d = (x.as_tensor() - y.as_tensor()).unwrap().abs().unwrap();
+            assert_eq!(d.max_all().unwrap().to_scalar::<f32>().unwrap(), 0.0);
+        }
+        // Without metadata: deterministic too, and readable.
+        let plain = params.to_safetensors(None).unwrap();
+        assert_eq!(plain, params.to_safetensors(Some(HashMap::new())).unwrap());
+        assert!(safetensors_metadata(&plain).unwrap().is_empty());
+        other.load_safetensors(&plain).unwrap();
+    }
+
+    #[test]
+    fn gaussian_logp_and_entropy_match_the_formulas() {
+        let dev = &Device::Cpu;
+        let x = Tensor::from_vec(vec![0.3f32, -1.2, 2.0, 0.0], (1, 2, 2), dev).unwrap();
+        let mean = Tensor::from_vec(vec![0.1f32, -1.0, 1.5, 0.5], (1, 2, 2), dev).unwrap();
+        let log_std = Tensor::from_vec(vec![-0.5f32, 0.2], (1, 1, 2), dev).unwrap();
+        let got = gaussian_logp(&x, &mean, &log_std)
+            .unwrap()
+            .to_vec2::<f32>()
+            .unwrap();
+        let ls = [-0.5f64, 0.2];
+        let lp = |xs: [f64; 2], ms: [f64; 2]| -> f64 {
+            (0..2)
+                .map(|d| {
+                    let z = (xs[d] - ms[d]) / ls[d].exp();
+                    -0.5 * z * z - ls[d] - 0.5 * (2.0 * std::f64::consts::PI).ln()
+                })
+                .sum()
+        };
+        let want = [lp([0.3, -1.2], [0.1, -1.0]), lp([2.0, 0.0], [1.5, 0.5])];
+        for (g, w) in got[0].iter().zip(want) {
+            assert!((f64::from(*g) - w).abs() < 1e-5, "{g} vs {w}");
+        }
+        let h = gaussian_entropy(&log_std)
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap();
+        let want_h =
+            ls.iter().sum::<f64>() + (2.0 * std::f64::consts::PI * std::f64::consts::E).ln();
+        assert!((f64::from(h[0]) - want_h).abs() < 1e-5);
+    }
+
+    #[test]
+    fn gaussian_actor_init_is_centred_with_the_initial_sigma() {
+        let arch = GaussianActorArch {
+            agents: 3,
+            state_dim: 5,
+            hidden: 16,
+            action_dim: 4,
+        };
+        let p = arch.init(1).unwrap().tensors();
+        let obs = Tensor::ones((7, 5), DType::F32, &Device::Cpu).unwrap();
+        let mean = arch.mean(&p, &obs).unwrap();
+        assert_eq!(mean.dims(), &[3, 7, 4]);
+        let worst = mean.abs().unwrap().max_all().unwrap();
+        assert!(worst.to_scalar::<f32>().unwrap() < 0.05);
+        let sd = arch
+            .log_std(&p)
+            .unwrap()
+            .exp()
+            .unwrap()
+            .flatten_all()
+            .unwrap();
+        for s in sd.to_vec1::<f32>().unwrap() {
+            assert!((s - 0.5).abs() < 1e-6);
+        }
+    }
 }

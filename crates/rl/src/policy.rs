@@ -1,8 +1,10 @@
 //! Rollout-side policies: the actor networks of every algorithm, and the uniform random one.
 //!
-//! [`ActorPolicy`] serves HMCA, MASAC, SAL and MAPPO (tanh-squashed Gaussian actors) and MADDPG
-//! (deterministic actors + Gaussian noise). Version 0 of an off-policy algorithm means
-//! "untrained": `Explore` then acts uniformly at random in [−1, 1] (SPEC §8 warm-up).
+//! [`ActorPolicy`] serves HMCA, MASAC and SAL (tanh-squashed Gaussian actors), MADDPG
+//! (deterministic actors + Gaussian noise) and MAPPO (a plain Gaussian with a
+//! state-independent σ, [`GaussianActorArch`]; its raw samples are clipped by the
+//! environment). Version 0 of an off-policy algorithm means "untrained": `Explore` then acts
+//! uniformly at random in [−1, 1] (SPEC §8 warm-up).
 
 use candle_core::{Device, Tensor};
 use rand::{Rng, SeedableRng};
@@ -11,7 +13,7 @@ use rand_chacha::ChaCha8Rng;
 use crate::RlError;
 use crate::api::{ActMode, Policy, PolicyWeights, TransitionLayout};
 use crate::config::{Algo, RunConfig};
-use crate::nets::{self, ActorArch, ParamSet};
+use crate::nets::{self, ActorArch, GaussianActorArch, ParamSet};
 
 /// Gravity exploration (Eq. (29)) on the horizontal speed, action index 1.
 #[derive(Debug, Clone, PartialEq)]
@@ -57,10 +59,23 @@ pub fn actor_arch(cfg: &RunConfig, layout: TransitionLayout) -> ActorArch {
     }
 }
 
+/// MAPPO's actor arch (the learner's and the policy's).
+pub fn mappo_actor_arch(cfg: &RunConfig, layout: TransitionLayout) -> GaussianActorArch {
+    GaussianActorArch {
+        agents: layout.agents,
+        state_dim: layout.state_dim,
+        hidden: cfg.train.hidden,
+        action_dim: layout.action_dim,
+    }
+}
+
 /// The policy of actor networks (every algorithm but `random`).
 pub struct ActorPolicy {
     algo: Algo,
+    /// The dimensions (and, but for MAPPO, the network).
     arch: ActorArch,
+    /// MAPPO's network (`arch` then only gives the dimensions).
+    mappo: Option<GaussianActorArch>,
     params: ParamSet,
     /// Detached parameter tensors for inference (rebuilt on load).
     tensors: Vec<Tensor>,
@@ -76,10 +91,15 @@ impl ActorPolicy {
     pub fn new(cfg: &RunConfig, layout: TransitionLayout) -> Result<Self, RlError> {
         let algo = cfg.train.algo;
         let arch = actor_arch(cfg, layout);
-        let params = ParamSet::init(&arch.shapes(), cfg.train.seed)?;
+        let mappo = (algo == Algo::Mappo).then(|| mappo_actor_arch(cfg, layout));
+        let params = match mappo {
+            Some(g) => g.init(cfg.train.seed)?,
+            None => ParamSet::init(&arch.shapes(), cfg.train.seed)?,
+        };
         Ok(Self {
             algo,
             arch,
+            mappo,
             tensors: params.detached(),
             params,
             version: 0,
@@ -129,6 +149,35 @@ impl ActorPolicy {
         })
     }
 
+    /// MAPPO: the clipped mean, or a raw Gaussian sample with its exact log-prob.
+    fn act_mappo(
+        &mut self,
+        g: GaussianActorArch,
+        x: &Tensor,
+        n: usize,
+        mode: ActMode,
+        actions: &mut [f32],
+        logp: &mut [f32],
+    ) -> Result<(), RlError> {
+        match mode {
+            ActMode::Deterministic => {
+                let act = g.deterministic(&self.tensors, x)?;
+                self.write_agent_major(&act, n, actions)?;
+                logp.fill(0.0);
+            }
+            ActMode::Explore { .. } => {
+                let mean = g.mean(&self.tensors, x)?;
+                let log_std = g.log_std(&self.tensors)?;
+                let eps = nets::normal_tensor(&mut self.rng, &[g.agents, n, g.action_dim])?;
+                let act = (&mean + eps.broadcast_mul(&log_std.exp()?)?)?;
+                let lp = nets::gaussian_logp(&act, &mean, &log_std)?;
+                self.write_agent_major(&act, n, actions)?;
+                self.write_agent_major(&lp.unsqueeze(2)?, n, logp)?;
+            }
+        }
+        Ok(())
+    }
+
     fn act_uniform(&mut self, actions: &mut [f32], logp: &mut [f32]) {
         for x in actions.iter_mut() {
             *x = self.rng.random_range(-1.0..=1.0);
@@ -160,6 +209,9 @@ impl Policy for ActorPolicy {
         }
         let a = self.arch;
         let x = Tensor::from_slice(obs, (n, a.state_dim), &Device::Cpu)?;
+        if let Some(g) = self.mappo {
+            return self.act_mappo(g, &x, n, mode, actions, logp);
+        }
         match mode {
             ActMode::Deterministic => {
                 let act = a.deterministic(&self.tensors, &x)?;

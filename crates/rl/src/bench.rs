@@ -97,6 +97,23 @@ pub fn fused_phase_times(
     })
 }
 
+/// Milliseconds to copy all four fused parameter sets into their candle `ParamSet`s (the
+/// lazy sync the learner does before a save; an export copies the actor only). Best of 5.
+pub fn sync_ms(cfg: &RunConfig, layout: TransitionLayout) -> Result<f64, crate::RlError> {
+    let mut cfg = cfg.clone();
+    cfg.train.fused_update = true;
+    let mut net = crate::offpolicy::ActorCritic::new(&cfg, layout)?;
+    let batch = crate::replay::Batch::new(layout, cfg.train.batch);
+    let mut best = f64::INFINITY;
+    for _ in 0..5 {
+        net.update_on_batch(&batch)?;
+        let t = std::time::Instant::now();
+        net.sync()?;
+        best = best.min(t.elapsed().as_secs_f64() * 1e3);
+    }
+    Ok(best)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -121,6 +138,10 @@ mod tests {
             + t.polyak;
         println!("{}", serde_json::to_string_pretty(&t).unwrap());
         println!("total {total:.1} ms/update");
+        println!(
+            "full flat → ParamSet sync: {:.2} ms",
+            sync_ms(&cfg, layout).unwrap()
+        );
     }
 
     #[test]

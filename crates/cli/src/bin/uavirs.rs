@@ -48,6 +48,8 @@ enum BenchCommand {
     Ingest(cmd::bench_net::IngestArgs),
     /// Weight broadcast latency from publish to applied in every worker.
     Broadcast(cmd::bench_net::BroadcastArgs),
+    /// The whole service on loopback: env steps/s and updates/s against worker count.
+    E2e(cmd::bench_e2e::Args),
 }
 
 fn main() {
@@ -63,6 +65,7 @@ fn main() {
         Command::Bench(BenchCommand::Update(a)) => cmd::bench_update::run(a),
         Command::Bench(BenchCommand::Ingest(a)) => cmd::bench_net::run_ingest(a),
         Command::Bench(BenchCommand::Broadcast(a)) => cmd::bench_net::run_broadcast(a),
+        Command::Bench(BenchCommand::E2e(a)) => cmd::bench_e2e::run(a),
         Command::Experiment(a) => cmd::experiment::run(a),
         Command::Plot(a) => cmd::plot::run(a),
     };

@@ -280,6 +280,11 @@ impl ActorCritic {
         self.fused.as_deref()
     }
 
+    /// The fused engine, mutably (e.g. to choose its GEMM parallelism).
+    pub fn fused_mut(&mut self) -> Option<&mut crate::fused::FusedHmca> {
+        self.fused.as_deref_mut()
+    }
+
     /// Bring the public `ParamSet`s up to date with the fused engine (a no-op on the candle
     /// path or when nothing changed). `update_on`, `save` and `export_policy` call it; call
     /// it before reading `actor`, `critic` or the targets after [`Learner::update`].

@@ -142,6 +142,10 @@ pub struct FusedHmca {
     pub batch: FusedBatch,
     aw: ActorAct,
     cw: CriticAct,
+    /// Workspace and noise of the target pass (separate so it can overlap the critic pass).
+    aw_t: ActorAct,
+    cw_t: CriticAct,
+    eps_t: Vec<f32>,
     eps: Vec<f32>,
     y: Vec<f32>,
     dqv: Vec<f32>,
@@ -211,6 +215,9 @@ impl FusedHmca {
             },
             aw: ActorAct::new(ad, batch),
             cw: CriticAct::new(cd, batch),
+            aw_t: ActorAct::new(ad, batch),
+            cw_t: CriticAct::new(cd, batch),
+            eps_t: vec![0.0; na * nb * nd],
             eps: vec![0.0; na * nb * nd],
             y: vec![0.0; na * nb],
             dqv: vec![0.0; cd.copies() * nb],
@@ -238,6 +245,9 @@ impl FusedHmca {
         };
         self.aw = ActorAct::new(self.ad, batch);
         self.cw = CriticAct::new(self.cd, batch);
+        self.aw_t = ActorAct::new(self.ad, batch);
+        self.cw_t = CriticAct::new(self.cd, batch);
+        self.eps_t = vec![0.0; na * batch * nd];
         self.eps = vec![0.0; na * batch * nd];
         self.y = vec![0.0; na * batch];
         self.dqv = vec![0.0; self.cd.copies() * batch];
@@ -295,15 +305,22 @@ impl FusedHmca {
         flat_to_params(&self.critic_target, &self.critic_off, critic_target)
     }
 
-    /// Standard normal noise `[A, B, D]` in the order of `nets::normal_tensor`.
-    fn draw_noise(&mut self, rng: &mut impl Rng) {
-        for e in &mut self.eps {
-            *e = rng.sample::<f32, _>(rand_distr::StandardNormal);
+    fn ctx(&self) -> Ctx {
+        Ctx {
+            ad: self.ad,
+            cd: self.cd,
+            al: self.al,
+            cl: self.cl,
+            nb: self.batch_size,
+            par: self.par,
         }
     }
 
     /// One update on `self.batch`; `alphas` the temperatures per agent (before this update).
-    #[allow(clippy::too_many_arguments)]
+    ///
+    /// With a rayon pool of ≥ 2 threads, independent phases overlap (target pass ∥ critic
+    /// forward; critic backward + Adam ∥ actor forward; critic Polyak ∥ policy step) and the
+    /// remaining GEMMs split over the pool. The arithmetic is the same either way.
     pub fn update(
         &mut self,
         rng: &mut impl Rng,
@@ -313,35 +330,148 @@ impl FusedHmca {
         actor_opt: &mut Adam,
         critic_opt: &mut Adam,
     ) -> FusedStats {
+        let cx = self.ctx();
+        let two = matches!(cx.par, Parallelism::Rayon(n) if n > 1);
+        let serial = Ctx {
+            par: Parallelism::None,
+            ..cx
+        };
         let mut times = self.times;
         times.updates += 1;
         let mut lap = Lap(Instant::now());
-        self.draw_noise(rng);
-        self.td_target(alphas, gamma);
-        lap.lap(&mut times.target);
-        let (critic_loss, mean_q) = self.critic_grad(&mut times, &mut lap);
+        // Same draws, same order as the candle path: target noise, then the policy's.
+        draw_noise(rng, &mut self.eps_t);
+        draw_noise(rng, &mut self.eps);
+        let Self {
+            actor,
+            actor_target,
+            critic,
+            critic_target,
+            g_actor,
+            g_critic,
+            batch,
+            aw,
+            cw,
+            aw_t,
+            cw_t,
+            eps_t,
+            eps,
+            y,
+            dqv,
+            dact,
+            dlogp,
+            actor_off,
+            critic_off,
+            ..
+        } = self;
+        let batch = &*batch;
+        let (ad, cd) = (cx.ad, cx.cd);
         // With one agent the attention is not in the graph: wq, wk, wv get no gradient.
-        let attention_used = self.ad.agents > 1;
-        adam::adam_step(
-            critic_opt,
-            &mut self.critic,
-            &self.g_critic,
-            &self.critic_off,
-            |i| attention_used || !(2..=4).contains(&i),
-        );
-        lap.lap(&mut times.critic_adam);
-        self.draw_noise(rng);
-        let (actor_loss, mean_logp) = self.actor_grad(alphas, &mut times, &mut lap);
-        adam::adam_step(
-            actor_opt,
-            &mut self.actor,
-            &self.g_actor,
-            &self.actor_off,
-            |_| true,
-        );
+        let attention_used = ad.agents > 1;
+        let has_grad = move |i: usize| attention_used || !(2..=4).contains(&i);
+
+        // 1. TD target (target nets) and the critic's forward pass.
+        let crit_fwd = |cw: &mut CriticAct, par| {
+            critic::forward(cd, &cx.cl, critic, &batch.s, &batch.a, &batch.a, cw, par)
+        };
+        if two {
+            rayon::join(
+                || {
+                    td_target(
+                        serial,
+                        actor_target,
+                        critic_target,
+                        batch,
+                        eps_t,
+                        aw_t,
+                        cw_t,
+                        alphas,
+                        gamma,
+                        y,
+                    )
+                },
+                || crit_fwd(cw, Parallelism::None),
+            );
+            lap.lap(&mut times.target);
+        } else {
+            td_target(
+                cx,
+                actor_target,
+                critic_target,
+                batch,
+                eps_t,
+                aw_t,
+                cw_t,
+                alphas,
+                gamma,
+                y,
+            );
+            lap.lap(&mut times.target);
+            crit_fwd(cw, cx.par);
+        }
+        let (critic_loss, mean_q) = critic_dq(cx, cw, y, dqv);
+        lap.lap(&mut times.critic_fwd);
+
+        // 2. Critic backward + Adam; the actor's forward pass needs neither.
+        if two {
+            rayon::join(
+                || {
+                    critic::backward(
+                        cd,
+                        &cx.cl,
+                        critic,
+                        &batch.a,
+                        dqv,
+                        cw,
+                        g_critic,
+                        Parallelism::None,
+                    );
+                    adam::adam_step(critic_opt, critic, g_critic, critic_off, has_grad);
+                },
+                || actor::forward(ad, &cx.al, actor, &batch.s, eps, aw, Parallelism::None),
+            );
+            lap.lap(&mut times.critic_bwd);
+        } else {
+            critic::backward(cd, &cx.cl, critic, &batch.a, dqv, cw, g_critic, cx.par);
+            lap.lap(&mut times.critic_bwd);
+            adam::adam_step(critic_opt, critic, g_critic, critic_off, has_grad);
+            lap.lap(&mut times.critic_adam);
+            actor::forward(ad, &cx.al, actor, &batch.s, eps, aw, cx.par);
+            lap.lap(&mut times.actor_fwd);
+        }
+
+        // 3. Policy step through the updated critic; the critic's Polyak step meanwhile.
+        let critic = &*critic;
+        let mut pg = PolicyGrad {
+            actor,
+            critic,
+            batch,
+            eps,
+            aw,
+            cw,
+            dqv,
+            dact,
+            dlogp,
+            g_actor,
+        };
+        let (actor_loss, mean_logp) = if two {
+            let mut t2 = PhaseTimes::default();
+            let mut l2 = Lap(Instant::now());
+            let (r, ()) = rayon::join(
+                || policy_grad(cx, &mut pg, alphas, &mut t2, &mut l2),
+                || adam::polyak(critic_target, critic, tau),
+            );
+            lap.lap(&mut times.actor_critic_bwd);
+            r
+        } else {
+            policy_grad(cx, &mut pg, alphas, &mut times, &mut lap)
+        };
+        adam::adam_step(actor_opt, actor, g_actor, actor_off, |_| true);
         lap.lap(&mut times.actor_adam);
-        adam::polyak(&mut self.critic_target, &self.critic, tau);
-        adam::polyak(&mut self.actor_target, &self.actor, tau);
+        if !two {
+            adam::polyak(critic_target, critic, tau);
+        }
+        adam::polyak(actor_target, actor, tau);
         lap.lap(&mut times.polyak);
         self.times = times;
         FusedStats {
@@ -352,174 +482,221 @@ impl FusedHmca {
         }
     }
 
-    /// y = r + γ (min_j Q̄_j(s', ā') − α log π̄(ā'|s')) into `self.y`, noise in `self.eps`.
+    /// The TD target into `self.y` from the noise in `self.eps_t` (tests).
+    #[cfg(test)]
     fn td_target(&mut self, alphas: &[f32], gamma: f32) {
-        let (ad, cd, nb, par) = (self.ad, self.cd, self.batch_size, self.par);
-        let na = ad.agents;
-        actor::forward(
-            ad,
-            &self.al,
+        let cx = self.ctx();
+        td_target(
+            cx,
             &self.actor_target,
-            &self.batch.s2,
-            &self.eps,
-            &mut self.aw,
-            par,
-        );
-        critic::forward(
-            cd,
-            &self.cl,
             &self.critic_target,
-            &self.batch.s2,
-            &self.aw.act,
-            &self.aw.act,
-            &mut self.cw,
-            par,
+            &self.batch,
+            &self.eps_t,
+            &mut self.aw_t,
+            &mut self.cw_t,
+            alphas,
+            gamma,
+            &mut self.y,
         );
-        for m in 0..na {
-            for r in 0..nb {
-                let mut q = self.cw.qv[m * nb + r];
-                for j in 1..cd.twins {
-                    q = q.min(self.cw.qv[(j * na + m) * nb + r]);
-                }
-                let next_v = q - self.aw.logp[m * nb + r] * alphas[m];
-                self.y[m * nb + r] = self.batch.r[m * nb + r] + next_v * gamma;
-            }
-        }
     }
 
-    /// Critic loss Σ_twins Σ_m mean_b (Q − y)² and its gradient into `g_critic`.
-    /// Returns (loss, mean Q).
-    fn critic_grad(&mut self, times: &mut PhaseTimes, lap: &mut Lap) -> (f32, f32) {
-        let (cd, nb, par) = (self.cd, self.batch_size, self.par);
-        let (na, nc) = (cd.agents, cd.copies());
+    /// Critic loss and its gradient into `g_critic` (tests). Returns (loss, mean Q).
+    #[cfg(test)]
+    fn critic_grad(&mut self) -> (f32, f32) {
+        let cx = self.ctx();
+        let b = &self.batch;
         critic::forward(
-            cd,
-            &self.cl,
+            cx.cd,
+            &cx.cl,
             &self.critic,
-            &self.batch.s,
-            &self.batch.a,
-            &self.batch.a,
+            &b.s,
+            &b.a,
+            &b.a,
             &mut self.cw,
-            par,
+            cx.par,
         );
-        let inv_b = (1.0 / nb as f64) as f32;
-        let mut loss = 0.0f32;
-        let mut qsum = 0.0f32;
-        for c in 0..nc {
-            let m = c % na;
-            for r in 0..nb {
-                let q = self.cw.qv[c * nb + r];
-                let diff = q - self.y[m * nb + r];
-                loss += diff * diff;
-                qsum += q;
-                self.dqv[c * nb + r] = 2.0 * diff * inv_b;
-            }
-        }
-        lap.lap(&mut times.critic_fwd);
+        let out = critic_dq(cx, &self.cw, &self.y, &mut self.dqv);
         critic::backward(
-            cd,
-            &self.cl,
+            cx.cd,
+            &cx.cl,
             &self.critic,
-            &self.batch.a,
+            &b.a,
             &self.dqv,
             &mut self.cw,
             &mut self.g_critic,
-            par,
+            cx.par,
         );
-        lap.lap(&mut times.critic_bwd);
-        (loss * inv_b, qsum / (nc * nb) as f32)
+        out
     }
 
-    /// Σ_m mean_b(α_m log π_m − min_j Q_j(s, ã_m, a_−m)) through the current critic, and
-    /// its gradient w.r.t. the actor weights into `g_actor`; noise in `self.eps`.
-    /// Returns (loss, mean log π per agent).
-    fn actor_grad(
-        &mut self,
-        alphas: &[f32],
-        times: &mut PhaseTimes,
-        lap: &mut Lap,
-    ) -> (f32, Vec<f32>) {
-        let (ad, cd, nb, par) = (self.ad, self.cd, self.batch_size, self.par);
-        let (na, twins) = (ad.agents, cd.twins);
-        let inv_b = (1.0 / nb as f64) as f32;
+    /// Policy loss and its gradient into `g_actor` from the noise in `self.eps` (tests).
+    #[cfg(test)]
+    fn actor_grad(&mut self, alphas: &[f32]) -> (f32, Vec<f32>) {
+        let cx = self.ctx();
         actor::forward(
-            ad,
-            &self.al,
+            cx.ad,
+            &cx.al,
             &self.actor,
             &self.batch.s,
             &self.eps,
             &mut self.aw,
-            par,
+            cx.par,
         );
-        lap.lap(&mut times.actor_fwd);
-        critic::forward(
-            cd,
-            &self.cl,
-            &self.critic,
-            &self.batch.s,
-            &self.aw.act,
-            &self.batch.a,
-            &mut self.cw,
-            par,
-        );
-        let mut actor_loss = 0.0f32;
-        let mut mean_logp = vec![0.0f32; na];
-        let dmin = -inv_b;
-        for m in 0..na {
-            let mut per_agent = 0.0f32;
-            let mut lp_sum = 0.0f32;
-            for r in 0..nb {
-                // min over twins with candle's tie rule (equal minima share the gradient).
-                let mut q = self.cw.qv[m * nb + r];
-                for j in 1..twins {
-                    q = q.min(self.cw.qv[(j * na + m) * nb + r]);
-                }
-                let ties = (0..twins)
-                    .filter(|&j| self.cw.qv[(j * na + m) * nb + r] == q)
-                    .count();
-                for j in 0..twins {
-                    let c = j * na + m;
-                    self.dqv[c * nb + r] = if self.cw.qv[c * nb + r] == q {
-                        dmin / ties as f32
-                    } else {
-                        0.0
-                    };
-                }
-                let lp = self.aw.logp[m * nb + r];
-                per_agent += lp * alphas[m] - q;
-                lp_sum += lp;
-            }
-            actor_loss += per_agent * inv_b;
-            mean_logp[m] = lp_sum / nb as f32;
-            self.dlogp[m] = alphas[m] * inv_b;
-        }
-        lap.lap(&mut times.actor_critic_fwd);
-        critic::backward_to_own(
-            cd,
-            &self.cl,
-            &self.critic,
-            &self.batch.a,
-            &self.dqv,
-            &mut self.cw,
-            &mut self.dact,
-            par,
-        );
-        lap.lap(&mut times.actor_critic_bwd);
-        actor::backward(
-            ad,
-            &self.al,
-            &self.actor,
-            &self.batch.s,
-            &self.eps,
-            &self.dact,
-            &self.dlogp,
-            &mut self.aw,
-            &mut self.g_actor,
-            par,
-        );
-        lap.lap(&mut times.actor_bwd);
-        (actor_loss, mean_logp)
+        let mut pg = PolicyGrad {
+            actor: &self.actor,
+            critic: &self.critic,
+            batch: &self.batch,
+            eps: &self.eps,
+            aw: &mut self.aw,
+            cw: &mut self.cw,
+            dqv: &mut self.dqv,
+            dact: &mut self.dact,
+            dlogp: &mut self.dlogp,
+            g_actor: &mut self.g_actor,
+        };
+        let (mut t, mut l) = (PhaseTimes::default(), Lap(Instant::now()));
+        policy_grad(cx, &mut pg, alphas, &mut t, &mut l)
     }
+}
+
+/// Sizes, layouts and GEMM parallelism of one update.
+#[derive(Clone, Copy)]
+struct Ctx {
+    ad: ActorDims,
+    cd: CriticDims,
+    al: ActorLayout,
+    cl: CriticLayout,
+    nb: usize,
+    par: Parallelism,
+}
+
+/// Standard normal noise `[A, B, D]` in the order of `nets::normal_tensor`.
+pub fn draw_noise(rng: &mut impl Rng, buf: &mut [f32]) {
+    for e in buf {
+        *e = rng.sample::<f32, _>(rand_distr::StandardNormal);
+    }
+}
+
+/// y = r + γ (min_j Q̄_j(s', ā') − α log π̄(ā'|s')) into `y`.
+#[allow(clippy::too_many_arguments)]
+fn td_target(
+    cx: Ctx,
+    actor_t: &[f32],
+    critic_t: &[f32],
+    batch: &FusedBatch,
+    eps_t: &[f32],
+    aw: &mut ActorAct,
+    cw: &mut CriticAct,
+    alphas: &[f32],
+    gamma: f32,
+    y: &mut [f32],
+) {
+    let (na, nb) = (cx.ad.agents, cx.nb);
+    actor::forward(cx.ad, &cx.al, actor_t, &batch.s2, eps_t, aw, cx.par);
+    critic::forward(
+        cx.cd, &cx.cl, critic_t, &batch.s2, &aw.act, &aw.act, cw, cx.par,
+    );
+    for m in 0..na {
+        for r in 0..nb {
+            let mut q = cw.qv[m * nb + r];
+            for j in 1..cx.cd.twins {
+                q = q.min(cw.qv[(j * na + m) * nb + r]);
+            }
+            let next_v = q - aw.logp[m * nb + r] * alphas[m];
+            y[m * nb + r] = batch.r[m * nb + r] + next_v * gamma;
+        }
+    }
+}
+
+/// From the critic's Q (forward done): loss Σ_twins Σ_m mean_b (Q − y)², ∂L/∂Q into `dqv`,
+/// and mean Q.
+fn critic_dq(cx: Ctx, cw: &CriticAct, y: &[f32], dqv: &mut [f32]) -> (f32, f32) {
+    let (na, nc, nb) = (cx.cd.agents, cx.cd.copies(), cx.nb);
+    let inv_b = (1.0 / nb as f64) as f32;
+    let mut loss = 0.0f32;
+    let mut qsum = 0.0f32;
+    for c in 0..nc {
+        let m = c % na;
+        for r in 0..nb {
+            let q = cw.qv[c * nb + r];
+            let diff = q - y[m * nb + r];
+            loss += diff * diff;
+            qsum += q;
+            dqv[c * nb + r] = 2.0 * diff * inv_b;
+        }
+    }
+    (loss * inv_b, qsum / (nc * nb) as f32)
+}
+
+/// What the policy step reads and writes.
+struct PolicyGrad<'a> {
+    actor: &'a [f32],
+    critic: &'a [f32],
+    batch: &'a FusedBatch,
+    eps: &'a [f32],
+    aw: &'a mut ActorAct,
+    cw: &'a mut CriticAct,
+    dqv: &'a mut [f32],
+    dact: &'a mut [f32],
+    dlogp: &'a mut [f32],
+    g_actor: &'a mut [f32],
+}
+
+/// Σ_m mean_b(α_m log π_m − min_j Q_j(s, ã_m, a_−m)) through the critic (actor forward
+/// already in `aw`), and its gradient w.r.t. the actor weights into `g_actor`.
+/// Returns (loss, mean log π per agent).
+fn policy_grad(
+    cx: Ctx,
+    pg: &mut PolicyGrad<'_>,
+    alphas: &[f32],
+    times: &mut PhaseTimes,
+    lap: &mut Lap,
+) -> (f32, Vec<f32>) {
+    let (ad, cd, nb, par) = (cx.ad, cx.cd, cx.nb, cx.par);
+    let (na, twins) = (ad.agents, cd.twins);
+    let inv_b = (1.0 / nb as f64) as f32;
+    let b = pg.batch;
+    critic::forward(cd, &cx.cl, pg.critic, &b.s, &pg.aw.act, &b.a, pg.cw, par);
+    let mut actor_loss = 0.0f32;
+    let mut mean_logp = vec![0.0f32; na];
+    let dmin = -inv_b;
+    let qv = &pg.cw.qv;
+    for m in 0..na {
+        let mut per_agent = 0.0f32;
+        let mut lp_sum = 0.0f32;
+        for r in 0..nb {
+            // min over twins with candle's tie rule (equal minima share the gradient).
+            let mut q = qv[m * nb + r];
+            for j in 1..twins {
+                q = q.min(qv[(j * na + m) * nb + r]);
+            }
+            let ties = (0..twins)
+                .filter(|&j| qv[(j * na + m) * nb + r] == q)
+                .count();
+            for j in 0..twins {
+                let c = j * na + m;
+                pg.dqv[c * nb + r] = if qv[c * nb + r] == q {
+                    dmin / ties as f32
+                } else {
+                    0.0
+                };
+            }
+            let lp = pg.aw.logp[m * nb + r];
+            per_agent += lp * alphas[m] - q;
+            lp_sum += lp;
+        }
+        actor_loss += per_agent * inv_b;
+        mean_logp[m] = lp_sum / nb as f32;
+        pg.dlogp[m] = alphas[m] * inv_b;
+    }
+    lap.lap(&mut times.actor_critic_fwd);
+    critic::backward_to_own(cd, &cx.cl, pg.critic, &b.a, pg.dqv, pg.cw, pg.dact, par);
+    lap.lap(&mut times.actor_critic_bwd);
+    actor::backward(
+        ad, &cx.al, pg.actor, &b.s, pg.eps, pg.dact, pg.dlogp, pg.aw, pg.g_actor, par,
+    );
+    lap.lap(&mut times.actor_bwd);
+    (actor_loss, mean_logp)
 }
 
 /// Adds the time since the last lap to a phase slot.

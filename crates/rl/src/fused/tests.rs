@@ -142,14 +142,13 @@ fn check_gradients(sz: Size) {
     // Replay the candle learner's noise stream: same seed, two updates of two draws each.
     let mut rng = ChaCha8Rng::seed_from_u64(c.train.seed ^ 0x1ea2_0002);
     for _ in 0..4 {
-        f.draw_noise(&mut rng);
+        draw_noise(&mut rng, &mut f.eps);
     }
     let alphas = vec![(c.train.alpha.max(1e-12) as f32).ln().exp(); sz.agents];
-    let (mut times, mut lap) = (PhaseTimes::default(), Lap(Instant::now()));
 
     // TD target.
     let y = net.td_target(&bt).unwrap();
-    f.draw_noise(&mut rng);
+    draw_noise(&mut rng, &mut f.eps_t);
     f.td_target(&alphas, c.train.gamma as f32);
     close("td target", &f.y, &tensor_vec(&y), 1e-5);
 
@@ -168,7 +167,7 @@ fn check_gradients(sz: Size) {
         / sz.batch as f64)
         .unwrap();
     let grads = loss.backward().unwrap();
-    let (floss, _) = f.critic_grad(&mut times, &mut lap);
+    let (floss, _) = f.critic_grad();
     close(
         "critic loss",
         &[floss],
@@ -187,8 +186,8 @@ fn check_gradients(sz: Size) {
     let (per_agent, mean_logp) = net.actor_loss_per_agent(&bt).unwrap();
     let loss = per_agent.sum_all().unwrap();
     let grads = loss.backward().unwrap();
-    f.draw_noise(&mut rng);
-    let (floss, flogp) = f.actor_grad(&alphas, &mut times, &mut lap);
+    draw_noise(&mut rng, &mut f.eps);
+    let (floss, flogp) = f.actor_grad(&alphas);
     close(
         "actor loss",
         &[floss],
@@ -303,4 +302,30 @@ fn fused_update_is_deterministic() {
     let a = run();
     let b = run();
     assert!(a == b, "two fused runs from the same seed differ");
+}
+
+#[test]
+fn one_and_two_threads_give_bit_identical_updates() {
+    let sz = MEDIUM;
+    let run = |par: Parallelism| {
+        let mut net = ActorCritic::new(&cfg(sz, true, true), layout(sz)).unwrap();
+        net.fused_mut().unwrap().par = par;
+        let mut stats = Vec::new();
+        for step in 0..3 {
+            let bt = BatchTensors::from_batch(&random_batch(sz, step), layout(sz)).unwrap();
+            stats.push(format!("{:?}", net.update_on(&bt).unwrap()));
+        }
+        (
+            stats,
+            values(&net.actor),
+            values(&net.critic),
+            values(&net.actor_target),
+            values(&net.critic_target),
+            net.actor_opt.to_flat(),
+            net.critic_opt.to_flat(),
+        )
+    };
+    let a = run(Parallelism::None);
+    let b = run(Parallelism::Rayon(2));
+    assert!(a == b, "the two-thread schedule changed the numbers");
 }

@@ -174,3 +174,44 @@ mod tests {
         }
     }
 }
+
+#[cfg(test)]
+mod speed {
+    use super::*;
+
+    /// `cargo test --release -p uavirs-rl --lib gemm_shapes -- --ignored --nocapture`:
+    /// GFLOP/s of the update's GEMM shapes and transposes on one thread (no assertion).
+    #[test]
+    #[ignore]
+    fn gemm_shapes() {
+        let shapes = [
+            (256, 256, 256),
+            (256, 256, 32),
+            (256, 256, 64),
+            (2048, 64, 256),
+            (256, 8, 256),
+            (32, 256, 256),
+            (64, 256, 256),
+            (256, 4, 256),
+        ];
+        for (m, nn, k) in shapes {
+            let a = vec![0.5f32; m.max(k) * m.max(k).max(nn)];
+            let b = vec![0.25f32; k.max(nn) * k.max(nn).max(m)];
+            let mut c = vec![0.0f32; m * nn];
+            for (name, lhs, rhs) in [
+                ("NN", n(&a, k), super::n(&b, nn)),
+                ("TN", t(&a, m), super::n(&b, nn)),
+                ("NT", n(&a, k), t(&b, k)),
+            ] {
+                let reps = (2e9 / (2.0 * (m * nn * k) as f64)).ceil() as usize;
+                let t0 = std::time::Instant::now();
+                for _ in 0..reps {
+                    mm(m, nn, k, &mut c, nn, false, lhs, rhs, Parallelism::None);
+                }
+                let s = t0.elapsed().as_secs_f64();
+                let gf = 2.0 * (m * nn * k * reps) as f64 / s / 1e9;
+                println!("{m}x{nn}x{k} {name}: {gf:.0} GFLOP/s");
+            }
+        }
+    }
+}

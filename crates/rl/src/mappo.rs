@@ -1024,11 +1024,15 @@ mod tests {
 
     #[test]
     fn mappo_learns_a_multi_agent_bandit() {
-        let mut learner = MappoLearner::new(&small_config(256), LAYOUT).unwrap();
+        let mut cfg = small_config(256);
+        // lr 3e-3: at 3e-4 the σ = 1 start leaves the signal-to-noise ratio of this bandit so
+        // low that 40 updates only reach an error of 0.6 (0.4 at 1e-3). With the earlier
+        // tanh-Gaussian actor and its state-dependent log σ, 3e-3 collapsed σ and blew up the
+        // ratios (clip fraction 0.6); the state-independent σ stays at ≈ 0.1 here.
+        cfg.train.lr = 3e-3;
+        let mut learner = MappoLearner::new(&cfg, LAYOUT).unwrap();
         let mut rng = ChaCha8Rng::seed_from_u64(3);
         let before = deterministic_error(&learner);
-        // The default lr (3e-4). (With the earlier tanh-Gaussian actor and its state-dependent
-        // log σ, lr 3e-3 collapsed σ and blew up the ratios: clip fraction 0.6.)
         for _ in 0..40 {
             let weights = learner.export_policy().unwrap();
             let rows = bandit_rows(&weights, 256, &mut rng);
@@ -1039,6 +1043,7 @@ mod tests {
         let after = deterministic_error(&learner);
         let diag = learner.diagnostics();
         assert!(diag.entropy.is_finite() && diag.approx_kl >= -1e-4);
+        assert!(diag.mean_std > 0.02 && diag.clip_fraction < 0.5, "{diag:?}");
         assert_eq!(learner.updates(), 40);
         assert!(after < 0.1 && after < before / 4.0, "{before} -> {after}");
     }
@@ -1258,8 +1263,8 @@ mod tests {
 
     /// The trainer end to end on the small scenario of `tests/learns.rs` (2 UAVs, 25-slot
     /// episodes, 4 copies, 1200 episodes = 150 updates of 200 rows): MAPPO's deterministic
-    /// policy must beat uniform random by a margin. Measured (seed 3): −2.44 against −3.11
-    /// (seeds 1–5: margins 0.50–1.14); about 4 s in release. With the earlier tanh-Gaussian
+    /// policy must beat uniform random by a margin. Measured (seed 3): −2.25 against −3.11
+    /// (seeds 1–7: margins 0.60–1.25); about 3–4 s in release. With the earlier tanh-Gaussian
     /// actor (state-dependent log σ) it scored −3.67 here although its stochastic training
     /// reward had reached −2.05 (see docs/notes/mappo.md).
     #[test]

@@ -351,9 +351,9 @@ impl ActorArch {
     }
 }
 
-/// log σ of [`GaussianActorArch`] at initialisation: σ = 0.5, so ±2σ spans the action box
-/// [−1, 1] around a centred mean.
-pub const GAUSSIAN_LOG_STD_INIT: f32 = -std::f32::consts::LN_2;
+/// log σ of [`GaussianActorArch`] at initialisation: σ = 1, as the reference (`AddBias(zeros)`).
+/// On the small scenario it beat σ = 0.5 on all 7 seeds tried (docs/notes/mappo.md).
+pub const GAUSSIAN_LOG_STD_INIT: f32 = 0.0;
 /// Bounds of [`GaussianActorArch`]'s log σ parameter (σ ∈ [0.0067, 1.65]).
 pub const GAUSSIAN_LOG_STD_MIN: f32 = -5.0;
 pub const GAUSSIAN_LOG_STD_MAX: f32 = 0.5;
@@ -767,7 +767,7 @@ mod tests {
             .flatten_all()
             .unwrap();
         for s in sd.to_vec1::<f32>().unwrap() {
-            assert!((s - 0.5).abs() < 1e-6);
+            assert!((s - GAUSSIAN_LOG_STD_INIT.exp()).abs() < 1e-6);
         }
     }
 }

@@ -36,24 +36,32 @@ pub struct SlotMetrics {
 }
 
 /// Figures of one finished episode of one copy.
+///
+/// The one definition of these fields: the training logs (`metrics.jsonl`), the service's
+/// episode reports and the experiments' readers embed it (`#[serde(flatten)]`). The fields
+/// marked `default` may be absent when reading (older logs lacked them).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct EpisodeMetrics {
-    /// Per-copy episode counter (0 for the first).
+    /// Per-copy episode counter (0 for the first); global in a training log.
     pub episode: u64,
+    #[serde(default)]
     pub slots: u32,
     /// Per agent per slot.
     pub mean_reward: f64,
     /// Σ over slots of the agents' mean reward.
+    #[serde(default)]
     pub total_reward: f64,
     /// Mean per slot (bit/s).
     pub secrecy_rate: f64,
     /// Mean per slot.
+    #[serde(default)]
     pub max_sll: f64,
     /// Mean per slot of the dB value.
     pub max_sll_db: f64,
     /// Total over the episode and all UAVs (J).
     pub energy_j: f64,
     /// Boundary + collision flags in the episode.
+    #[serde(default)]
     pub violations: u32,
 }
 

@@ -18,22 +18,34 @@ use crate::api::{ActMode, Learner, Policy, TransitionLayout};
 use crate::checkpoint::{self, Counters};
 use crate::config::RunConfig;
 
-/// One line of `metrics.jsonl`.
+/// One line of `metrics.jsonl` (written by `uavirs train` and `learner serve`, read by the
+/// experiments and `uavirs plot`): the episode's [`EpisodeMetrics`], flattened, whose
+/// `episode` is the global, 0-based number in the order the trainer counted it, plus the run's
+/// state at that point. Reads the metrics' fields through `Deref`.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct EpisodeRecord {
-    /// Global, 0-based, in the order the trainer counted it.
-    pub episode: u64,
+    #[serde(flatten)]
+    pub metrics: EpisodeMetrics,
+    #[serde(default)]
     pub algo: String,
-    pub slots: u32,
-    pub mean_reward: f64,
-    pub total_reward: f64,
-    pub secrecy_rate: f64,
-    pub max_sll: f64,
-    pub max_sll_db: f64,
-    pub energy_j: f64,
-    pub violations: u32,
+    #[serde(default)]
     pub updates: u64,
+    #[serde(default)]
     pub wall_s: f64,
+}
+
+impl std::ops::Deref for EpisodeRecord {
+    type Target = EpisodeMetrics;
+    fn deref(&self) -> &EpisodeMetrics {
+        &self.metrics
+    }
+}
+
+/// Appends one record as a JSON line and flushes it (a run may be read while it writes).
+pub fn write_record(w: &mut impl Write, r: &EpisodeRecord) -> std::io::Result<()> {
+    serde_json::to_writer(&mut *w, r)?;
+    w.write_all(b"\n")?;
+    w.flush()
 }
 
 /// Mean SPEC §7 figures over a set of episodes (`summary.json`, `uavirs eval --json`).
@@ -280,9 +292,7 @@ impl Trainer {
             };
             let record = self.record(&m);
             if let Some(f) = &mut self.metrics {
-                serde_json::to_writer(&mut *f, &record).map_err(|e| RlError::Io(e.into()))?;
-                f.write_all(b"\n")?;
-                f.flush()?;
+                write_record(f, &record)?;
             }
             self.history.push(m);
             self.episodes_done += 1;
@@ -307,16 +317,11 @@ impl Trainer {
 
     fn record(&self, m: &EpisodeMetrics) -> EpisodeRecord {
         EpisodeRecord {
-            episode: self.episodes_done,
+            metrics: EpisodeMetrics {
+                episode: self.episodes_done,
+                ..*m
+            },
             algo: self.cfg.train.algo.name().to_string(),
-            slots: m.slots,
-            mean_reward: m.mean_reward,
-            total_reward: m.total_reward,
-            secrecy_rate: m.secrecy_rate,
-            max_sll: m.max_sll,
-            max_sll_db: m.max_sll_db,
-            energy_j: m.energy_j,
-            violations: m.violations,
             updates: self.learner.updates(),
             wall_s: self.wall_s(),
         }
@@ -388,15 +393,41 @@ pub fn pack_rows(
     progress: f32,
     rows: &mut [f32],
 ) {
+    let parts = RowParts {
+        obs,
+        actions,
+        rewards: &step.rewards,
+        next_obs: &step.next_obs,
+        episode_end: &step.episode_end,
+        logp,
+        progress,
+    };
+    pack_row_parts(l, &parts, rows);
+}
+
+/// The per-copy arrays of one vectorised step, each copy-major (`[copies * n]`).
+#[derive(Debug, Clone, Copy)]
+pub struct RowParts<'a> {
+    pub obs: &'a [f32],
+    pub actions: &'a [f32],
+    pub rewards: &'a [f32],
+    pub next_obs: &'a [f32],
+    pub episode_end: &'a [bool],
+    pub logp: &'a [f32],
+    pub progress: f32,
+}
+
+/// [`pack_rows`] from the step's arrays, wherever they come from (the service's workers).
+pub fn pack_row_parts(l: TransitionLayout, p: &RowParts<'_>, rows: &mut [f32]) {
     let (s, na, a) = (l.state_dim, l.agents * l.action_dim, l.agents);
     for (c, row) in rows.chunks_exact_mut(l.width()).enumerate() {
-        row[l.state()].copy_from_slice(&obs[c * s..(c + 1) * s]);
-        row[l.actions()].copy_from_slice(&actions[c * na..(c + 1) * na]);
-        row[l.rewards()].copy_from_slice(&step.rewards[c * a..(c + 1) * a]);
-        row[l.next_state()].copy_from_slice(&step.next_obs[c * s..(c + 1) * s]);
-        row[l.behaviour_logp()].copy_from_slice(&logp[c * a..(c + 1) * a]);
-        row[l.episode_end()] = if step.episode_end[c] { 1.0 } else { 0.0 };
-        row[l.progress()] = progress;
+        row[l.state()].copy_from_slice(&p.obs[c * s..(c + 1) * s]);
+        row[l.actions()].copy_from_slice(&p.actions[c * na..(c + 1) * na]);
+        row[l.rewards()].copy_from_slice(&p.rewards[c * a..(c + 1) * a]);
+        row[l.next_state()].copy_from_slice(&p.next_obs[c * s..(c + 1) * s]);
+        row[l.behaviour_logp()].copy_from_slice(&p.logp[c * a..(c + 1) * a]);
+        row[l.episode_end()] = if p.episode_end[c] { 1.0 } else { 0.0 };
+        row[l.progress()] = p.progress;
     }
 }
 

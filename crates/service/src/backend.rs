@@ -6,23 +6,9 @@
 //! real HMCA stack and the deterministic stand-in used by protocol tests and benchmarks.
 
 use crate::ServiceError;
-use serde::{Deserialize, Serialize};
+pub use uavirs_env::EpisodeMetrics;
 use uavirs_rl::api::{Learner, Policy, TransitionLayout};
 use uavirs_rl::config::RunConfig;
-
-/// One finished episode as reported by a worker (the fields of `uavirs_env::EpisodeMetrics`).
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
-pub struct EpisodeSummary {
-    pub episode: u64,
-    pub slots: u64,
-    pub mean_reward: f64,
-    pub total_reward: f64,
-    pub secrecy_rate: f64,
-    pub max_sll: f64,
-    pub max_sll_db: f64,
-    pub energy_j: f64,
-    pub violations: u64,
-}
 
 /// Output buffers of one vectorised step, reused across steps (no allocation per slot).
 #[derive(Debug, Clone, Default)]
@@ -34,7 +20,7 @@ pub struct RolloutStep {
     /// `[copies]`, true on the last slot of an episode (a time limit).
     pub episode_end: Vec<bool>,
     /// Episodes that ended in this step (at most one per copy); cleared by `step`.
-    pub finished: Vec<EpisodeSummary>,
+    pub finished: Vec<EpisodeMetrics>,
 }
 
 impl RolloutStep {

@@ -1,8 +1,8 @@
 //! The real stack: `uavirs_env::VecEnv` and the learners and policies of `uavirs_rl`.
 
 use crate::ServiceError;
-use crate::backend::{Backend, EpisodeSummary, RolloutEnv, RolloutStep};
-use uavirs_env::{EpisodeMetrics, StepOut, VecEnv};
+use crate::backend::{Backend, RolloutEnv, RolloutStep};
+use uavirs_env::{StepOut, VecEnv};
 use uavirs_rl::api::{Learner, Policy, TransitionLayout};
 use uavirs_rl::config::RunConfig;
 
@@ -40,20 +40,6 @@ struct RealEnv {
     out: StepOut,
 }
 
-fn summary(m: &EpisodeMetrics) -> EpisodeSummary {
-    EpisodeSummary {
-        episode: m.episode,
-        slots: u64::from(m.slots),
-        mean_reward: m.mean_reward,
-        total_reward: m.total_reward,
-        secrecy_rate: m.secrecy_rate,
-        max_sll: m.max_sll,
-        max_sll_db: m.max_sll_db,
-        energy_j: m.energy_j,
-        violations: u64::from(m.violations),
-    }
-}
-
 impl RolloutEnv for RealEnv {
     fn copies(&self) -> usize {
         self.env.copies()
@@ -70,7 +56,7 @@ impl RolloutEnv for RealEnv {
         out.episode_end.copy_from_slice(&self.out.episode_end);
         out.finished.clear();
         out.finished
-            .extend(self.out.finished.iter().flatten().map(summary));
+            .extend(self.out.finished.iter().flatten().copied());
         Ok(())
     }
 }

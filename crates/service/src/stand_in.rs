@@ -6,7 +6,7 @@
 //! Selected with `--backend stand-in`.
 
 use crate::ServiceError;
-use crate::backend::{Backend, EpisodeSummary, RolloutEnv, RolloutStep};
+use crate::backend::{Backend, EpisodeMetrics, RolloutEnv, RolloutStep};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use uavirs_rl::RlError;
@@ -142,10 +142,10 @@ impl RolloutEnv for StandInEnv {
 }
 
 impl StandInEnv {
-    fn summary(&self, c: usize) -> EpisodeSummary {
-        let slots = self.slot[c] as u64;
+    fn summary(&self, c: usize) -> EpisodeMetrics {
+        let slots = self.slot[c] as u32;
         let mean = self.total[c] / (slots as f64 * self.layout.agents as f64);
-        EpisodeSummary {
+        EpisodeMetrics {
             episode: self.episode[c],
             slots,
             mean_reward: mean,
@@ -153,7 +153,7 @@ impl StandInEnv {
             secrecy_rate: 1.0e6 * (1.0 + mean),
             max_sll: 0.5,
             max_sll_db: 20.0 * 0.5f64.log10(),
-            energy_j: 100.0 * slots as f64,
+            energy_j: 100.0 * f64::from(slots),
             violations: 0,
         }
     }

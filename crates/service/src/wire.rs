@@ -3,7 +3,7 @@
 //! Payloads travel as little-endian `f32` bytes: prost decodes a `bytes` field without a
 //! per-element loop, and the learner checks length and finiteness once here.
 
-use crate::backend::EpisodeSummary;
+use crate::backend::EpisodeMetrics;
 use tonic::Status;
 use uavirs_proto::v1::{EpisodeReport, TransitionBatch};
 
@@ -75,57 +75,34 @@ pub fn validate_batch(
     Ok(())
 }
 
-impl From<&EpisodeSummary> for EpisodeReport {
-    fn from(e: &EpisodeSummary) -> Self {
-        let EpisodeSummary {
-            episode,
-            slots,
-            mean_reward,
-            total_reward,
-            secrecy_rate,
-            max_sll,
-            max_sll_db,
-            energy_j,
-            violations,
-        } = *e;
-        EpisodeReport {
-            episode,
-            slots,
-            mean_reward,
-            total_reward,
-            secrecy_rate,
-            max_sll,
-            max_sll_db,
-            energy_j,
-            violations,
-        }
+/// A worker's report of a finished episode.
+pub fn report(e: &EpisodeMetrics) -> EpisodeReport {
+    EpisodeReport {
+        episode: e.episode,
+        slots: u64::from(e.slots),
+        mean_reward: e.mean_reward,
+        total_reward: e.total_reward,
+        secrecy_rate: e.secrecy_rate,
+        max_sll: e.max_sll,
+        max_sll_db: e.max_sll_db,
+        energy_j: e.energy_j,
+        violations: u64::from(e.violations),
     }
 }
 
-impl From<&EpisodeReport> for EpisodeSummary {
-    fn from(e: &EpisodeReport) -> Self {
-        let EpisodeReport {
-            episode,
-            slots,
-            mean_reward,
-            total_reward,
-            secrecy_rate,
-            max_sll,
-            max_sll_db,
-            energy_j,
-            violations,
-        } = *e;
-        EpisodeSummary {
-            episode,
-            slots,
-            mean_reward,
-            total_reward,
-            secrecy_rate,
-            max_sll,
-            max_sll_db,
-            energy_j,
-            violations,
-        }
+/// The learner's side of an episode report; counts beyond `u32` saturate.
+pub fn metrics(e: &EpisodeReport) -> EpisodeMetrics {
+    let count = |n: u64| u32::try_from(n).unwrap_or(u32::MAX);
+    EpisodeMetrics {
+        episode: e.episode,
+        slots: count(e.slots),
+        mean_reward: e.mean_reward,
+        total_reward: e.total_reward,
+        secrecy_rate: e.secrecy_rate,
+        max_sll: e.max_sll,
+        max_sll_db: e.max_sll_db,
+        energy_j: e.energy_j,
+        violations: count(e.violations),
     }
 }
 

@@ -30,6 +30,7 @@ use uavirs_proto::v1::{
 };
 use uavirs_rl::api::{ActMode, Policy, PolicyWeights, TransitionLayout};
 use uavirs_rl::config::RunConfig;
+use uavirs_rl::trainer::{RowParts, pack_row_parts};
 
 /// Flags of `worker`.
 #[derive(Debug, Clone)]
@@ -201,6 +202,8 @@ struct Stepper {
     obs: Vec<f32>,
     actions: Vec<f32>,
     logp: Vec<f32>,
+    /// One slot's K packed rows.
+    rows: Vec<f32>,
     step: RolloutStep,
 }
 
@@ -220,6 +223,7 @@ impl Stepper {
             obs: vec![0.0; k * layout.state_dim],
             actions: vec![0.0; k * layout.agents * layout.action_dim],
             logp: vec![0.0; k * layout.agents],
+            rows: vec![0.0; k * layout.width()],
             step: RolloutStep::new(layout, k),
             env,
             policy,
@@ -297,20 +301,18 @@ impl Stepper {
             &mut self.logp,
         )?;
         self.env.step(&self.actions, &mut self.step)?;
-        let (sd, na) = (l.state_dim, l.agents * l.action_dim);
-        for c in 0..k {
-            wire::encode_f32(&self.obs[c * sd..(c + 1) * sd], payload);
-            wire::encode_f32(&self.actions[c * na..(c + 1) * na], payload);
-            wire::encode_f32(
-                &self.step.rewards[c * l.agents..(c + 1) * l.agents],
-                payload,
-            );
-            wire::encode_f32(&self.step.next_obs[c * sd..(c + 1) * sd], payload);
-            wire::encode_f32(&self.logp[c * l.agents..(c + 1) * l.agents], payload);
-            let end = if self.step.episode_end[c] { 1.0 } else { 0.0 };
-            wire::encode_f32(&[end, progress], payload);
-        }
-        episodes.extend(self.step.finished.iter().map(EpisodeReport::from));
+        let parts = RowParts {
+            obs: &self.obs,
+            actions: &self.actions,
+            rewards: &self.step.rewards,
+            next_obs: &self.step.next_obs,
+            episode_end: &self.step.episode_end,
+            logp: &self.logp,
+            progress,
+        };
+        pack_row_parts(l, &parts, &mut self.rows);
+        wire::encode_f32(&self.rows, payload);
+        episodes.extend(self.step.finished.iter().map(wire::report));
         Ok(())
     }
 }

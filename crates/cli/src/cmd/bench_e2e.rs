@@ -184,7 +184,10 @@ async fn measure(a: &Args, cfg: &RunConfig, n: usize) -> Result<Point> {
         let m = tokio::task::spawn_blocking(move || scrape(metrics)).await??;
         let connected = counter(&m, "uavirs_workers_connected")? as usize;
         let updates = counter(&m, "uavirs_updates_total")?;
-        if connected >= n && updates > 0.0 {
+        let received = counter(&m, "uavirs_transitions_received_total")?;
+        // The random policy's learner never updates: data flowing is its warm-up.
+        let learning = updates > 0.0 || (cfg.train.algo == Algo::Random && received > 0.0);
+        if connected >= n && learning {
             break;
         }
         if started.elapsed() > limit {

@@ -7,33 +7,14 @@
 //! error because it means the file is not what the contract says.
 
 use anyhow::{Context, Result, bail};
-use serde::{Deserialize, Serialize};
 use std::path::Path;
 
-/// One finished episode as `metrics.jsonl` records it. Unknown fields are ignored so the
-/// writer may add more; the ones we plot are required.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct EpisodeRecord {
-    pub episode: u64,
-    #[serde(default)]
-    pub algo: String,
-    pub mean_reward: f64,
-    #[serde(default)]
-    pub total_reward: f64,
-    /// Mean per slot, bit/s.
-    pub secrecy_rate: f64,
-    #[serde(default)]
-    pub max_sll: f64,
-    pub max_sll_db: f64,
-    /// Total per episode over all UAVs, J.
-    pub energy_j: f64,
-    #[serde(default)]
-    pub violations: u64,
-    #[serde(default)]
-    pub updates: u64,
-    #[serde(default)]
-    pub wall_s: f64,
-}
+use uavirs_env::EpisodeMetrics;
+/// One finished episode as `metrics.jsonl` records it: the writers' own type (episode
+/// metrics flattened, plus algorithm, updates and wall time). Unknown fields are ignored so
+/// the writers may add more; `episode`, `mean_reward`, `secrecy_rate`, `max_sll_db` and
+/// `energy_j` are required, the rest default.
+pub use uavirs_rl::trainer::EpisodeRecord;
 
 /// The file names of the contract, in one place.
 pub const METRICS_FILE: &str = "metrics.jsonl";
@@ -80,15 +61,18 @@ pub fn tail_mean(records: &[EpisodeRecord], fraction: f64) -> Option<EpisodeReco
     let mean = |f: fn(&EpisodeRecord) -> f64| tail.iter().map(f).sum::<f64>() / n as f64;
     let last = records.last()?;
     Some(EpisodeRecord {
-        episode: last.episode,
+        metrics: EpisodeMetrics {
+            episode: last.episode,
+            slots: last.slots,
+            mean_reward: mean(|r| r.mean_reward),
+            total_reward: mean(|r| r.total_reward),
+            secrecy_rate: mean(|r| r.secrecy_rate),
+            max_sll: mean(|r| r.max_sll),
+            max_sll_db: mean(|r| r.max_sll_db),
+            energy_j: mean(|r| r.energy_j),
+            violations: (mean(|r| f64::from(r.violations))).round() as u32,
+        },
         algo: last.algo.clone(),
-        mean_reward: mean(|r| r.mean_reward),
-        total_reward: mean(|r| r.total_reward),
-        secrecy_rate: mean(|r| r.secrecy_rate),
-        max_sll: mean(|r| r.max_sll),
-        max_sll_db: mean(|r| r.max_sll_db),
-        energy_j: mean(|r| r.energy_j),
-        violations: (mean(|r| r.violations as f64)).round() as u64,
         updates: last.updates,
         wall_s: last.wall_s,
     })

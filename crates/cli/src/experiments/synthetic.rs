@@ -36,15 +36,18 @@ fn fake_episode(cfg: &RunConfig, episode: u64) -> EpisodeRecord {
     let n = cfg.scenario.uav.count as f64;
     let learned = 1.0 - (-4.0 * x).exp();
     EpisodeRecord {
-        episode,
+        metrics: uavirs_env::EpisodeMetrics {
+            episode,
+            slots: cfg.scenario.episode.slots as u32,
+            mean_reward: learned + noise,
+            total_reward: (learned + noise) * cfg.scenario.episode.slots as f64,
+            secrecy_rate: 1e6 * (1.0 + learned + noise),
+            max_sll: 0.99,
+            max_sll_db: -0.05 - noise.abs(),
+            energy_j: 150.0 * n * cfg.scenario.episode.slots as f64 * (1.0 - 0.1 * learned),
+            violations: 0,
+        },
         algo: cfg.train.algo.name().into(),
-        mean_reward: learned + noise,
-        total_reward: (learned + noise) * cfg.scenario.episode.slots as f64,
-        secrecy_rate: 1e6 * (1.0 + learned + noise),
-        max_sll: 0.99,
-        max_sll_db: -0.05 - noise.abs(),
-        energy_j: 150.0 * n * cfg.scenario.episode.slots as f64 * (1.0 - 0.1 * learned),
-        violations: 0,
         updates: episode * 10,
         wall_s: episode as f64,
     }

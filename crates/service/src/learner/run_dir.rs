@@ -1,31 +1,16 @@
 //! The run directory's episode log (`metrics.jsonl`) and end-of-run `summary.json`.
 
 use crate::ServiceError;
-use crate::backend::EpisodeSummary;
-use serde::Serialize;
-use std::io::{BufRead, Write};
+use crate::backend::EpisodeMetrics;
+use std::io::BufRead;
 use std::path::{Path, PathBuf};
+use uavirs_rl::trainer::{EpisodeRecord, MeanMetrics, write_record};
 
-/// One line of `metrics.jsonl`.
-#[derive(Debug, Serialize)]
-struct Line<'a> {
-    episode: u64,
-    algo: &'a str,
-    mean_reward: f64,
-    total_reward: f64,
-    secrecy_rate: f64,
-    max_sll: f64,
-    max_sll_db: f64,
-    energy_j: f64,
-    violations: u64,
-    updates: u64,
-    wall_s: f64,
-}
-
-/// Appends episodes to `metrics.jsonl`, flushing each line.
+/// Appends episodes to `metrics.jsonl`, flushing each line; the lines are `uavirs train`'s
+/// ([`EpisodeRecord`]).
 pub struct EpisodeLog {
     path: PathBuf,
-    file: std::fs::File,
+    file: std::io::BufWriter<std::fs::File>,
 }
 
 impl EpisodeLog {
@@ -41,37 +26,27 @@ impl EpisodeLog {
             .append(true)
             .open(&path)
             .map_err(|e| ServiceError::io(&path, e))?;
-        Ok(Self { path, file })
+        Ok(Self {
+            path,
+            file: std::io::BufWriter::new(file),
+        })
     }
 
     pub fn append(
         &mut self,
         episode: u64,
         algo: &str,
-        m: &EpisodeSummary,
+        m: &EpisodeMetrics,
         updates: u64,
         wall_s: f64,
     ) -> Result<(), ServiceError> {
-        let line = Line {
-            episode,
-            algo,
-            mean_reward: m.mean_reward,
-            total_reward: m.total_reward,
-            secrecy_rate: m.secrecy_rate,
-            max_sll: m.max_sll,
-            max_sll_db: m.max_sll_db,
-            energy_j: m.energy_j,
-            violations: m.violations,
+        let record = EpisodeRecord {
+            metrics: EpisodeMetrics { episode, ..*m },
+            algo: algo.to_string(),
             updates,
             wall_s,
         };
-        let mut text =
-            serde_json::to_string(&line).map_err(|e| ServiceError::Other(e.to_string()))?;
-        text.push('\n');
-        self.file
-            .write_all(text.as_bytes())
-            .and_then(|_| self.file.flush())
-            .map_err(|e| ServiceError::io(&self.path, e))
+        write_record(&mut self.file, &record).map_err(|e| ServiceError::io(&self.path, e))
     }
 }
 
@@ -106,33 +81,26 @@ pub fn write_summary(
 ) -> Result<(), ServiceError> {
     let path = dir.join("metrics.jsonl");
     let text = std::fs::read_to_string(&path).unwrap_or_default();
-    let rows: Vec<serde_json::Value> = text
+    let rows: Vec<EpisodeMetrics> = text
         .lines()
-        .filter_map(|l| serde_json::from_str(l).ok())
+        .filter_map(|l| serde_json::from_str::<EpisodeRecord>(l).ok())
+        .map(|r| r.metrics)
         .collect();
     let tail = rows.len().div_ceil(10).max(1).min(rows.len());
-    let last = &rows[rows.len() - tail..];
-    let mean = |key: &str| {
-        let v: Vec<f64> = last.iter().filter_map(|r| r.get(key)?.as_f64()).collect();
-        if v.is_empty() {
-            0.0
-        } else {
-            v.iter().sum::<f64>() / v.len() as f64
-        }
-    };
+    let m = MeanMetrics::of(&rows[rows.len() - tail..]);
     let summary = serde_json::json!({
         "algo": algo,
         "episodes": episodes,
         "updates": updates,
         "wall_s": wall_s,
         "tail_episodes": tail,
-        "mean_reward": mean("mean_reward"),
-        "total_reward": mean("total_reward"),
-        "secrecy_rate": mean("secrecy_rate"),
-        "max_sll": mean("max_sll"),
-        "max_sll_db": mean("max_sll_db"),
-        "energy_j": mean("energy_j"),
-        "violations": mean("violations"),
+        "mean_reward": m.mean_reward,
+        "total_reward": m.total_reward,
+        "secrecy_rate": m.secrecy_rate,
+        "max_sll": m.max_sll,
+        "max_sll_db": m.max_sll_db,
+        "energy_j": m.energy_j,
+        "violations": m.violations,
     });
     let out = dir.join("summary.json");
     std::fs::write(
@@ -153,9 +121,9 @@ mod tests {
         let _ = std::fs::remove_file(dir.join("metrics.jsonl"));
         let mut log = EpisodeLog::open(&dir, 0).unwrap();
         for n in 0..20 {
-            let m = EpisodeSummary {
+            let m = EpisodeMetrics {
                 mean_reward: n as f64,
-                ..EpisodeSummary::default()
+                ..EpisodeMetrics::default()
             };
             log.append(n, "hmca", &m, n, 0.0).unwrap();
         }
@@ -167,6 +135,48 @@ mod tests {
                 .unwrap();
         // 15 lines kept; the last 2 (episodes 13, 14) average 13.5.
         assert_eq!(s["mean_reward"].as_f64().unwrap(), 13.5);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn lines_keep_the_field_names_of_uavirs_train() {
+        let dir = std::env::temp_dir().join(format!("uavirs-rundir-keys-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let _ = std::fs::remove_file(dir.join("metrics.jsonl"));
+        let mut log = EpisodeLog::open(&dir, 0).unwrap();
+        let m = EpisodeMetrics {
+            episode: 99,
+            slots: 100,
+            violations: 3,
+            ..EpisodeMetrics::default()
+        };
+        log.append(7, "masac", &m, 5, 1.5).unwrap();
+        drop(log);
+        let text = std::fs::read_to_string(dir.join("metrics.jsonl")).unwrap();
+        let v: serde_json::Value = serde_json::from_str(text.trim()).unwrap();
+        let mut keys: Vec<&str> = v.as_object().unwrap().keys().map(String::as_str).collect();
+        keys.sort_unstable();
+        assert_eq!(
+            keys,
+            [
+                "algo",
+                "energy_j",
+                "episode",
+                "max_sll",
+                "max_sll_db",
+                "mean_reward",
+                "secrecy_rate",
+                "slots",
+                "total_reward",
+                "updates",
+                "violations",
+                "wall_s"
+            ]
+        );
+        // The learner's global number, not the copy's.
+        assert_eq!(v["episode"], 7);
+        assert_eq!(v["violations"], 3);
+        assert_eq!(v["algo"], "masac");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

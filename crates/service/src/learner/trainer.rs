@@ -9,7 +9,7 @@
 use super::checkpoint::{self, Counters};
 use super::run_dir::{self, EpisodeLog};
 use crate::ServiceError;
-use crate::backend::EpisodeSummary;
+use crate::backend::EpisodeMetrics;
 use crate::state::{Admission, SharedRegistry, Stats};
 use crate::wire;
 use std::path::PathBuf;
@@ -237,12 +237,12 @@ impl Trainer {
             .replay_size
             .store(self.learner.stored() as u64, Ordering::Relaxed);
         for e in &b.episodes {
-            self.episode(&EpisodeSummary::from(e))?;
+            self.episode(&wire::metrics(e))?;
         }
         Ok(kept)
     }
 
-    fn episode(&mut self, m: &EpisodeSummary) -> Result<(), ServiceError> {
+    fn episode(&mut self, m: &EpisodeMetrics) -> Result<(), ServiceError> {
         if self.counters.episodes >= self.budget {
             return Ok(());
         }

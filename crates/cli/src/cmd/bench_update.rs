@@ -1,5 +1,10 @@
 //! `uavirs bench update`: milliseconds per full learner update of all agents (critics, actors,
 //! targets) at chosen sizes, on this machine. `--json` prints one object.
+//!
+//! `--algo mappo` measures one on-policy update instead: GAE over a rollout of `--rollout`
+//! rows (default `mappo_rollout` = 2000) and `--epochs` passes of `--minibatch`-row Adam steps
+//! (defaults 5 and 500, the config's), i.e. what the learner pays per `mappo_rollout` collected
+//! rows; `ms_per_row` divides by the rollout.
 
 use std::time::Instant;
 
@@ -13,8 +18,18 @@ pub struct Args {
     /// Number of UAVs (agents); the state has one eavesdropper as in the default scenario.
     #[arg(long, default_value_t = 8)]
     pub uavs: usize,
+    /// Off-policy minibatch (the replay sample of one update).
     #[arg(long, default_value_t = 256)]
     pub batch: usize,
+    /// MAPPO: rows per update (default: the config's `mappo_rollout`, 2000).
+    #[arg(long)]
+    pub rollout: Option<usize>,
+    /// MAPPO: rows per Adam step (default: the config's `mappo_minibatch`, 500).
+    #[arg(long)]
+    pub minibatch: Option<usize>,
+    /// MAPPO: passes over the rollout per update (default: the config's `mappo_epochs`, 5).
+    #[arg(long)]
+    pub epochs: Option<usize>,
     #[arg(long, default_value_t = 256)]
     pub hidden: usize,
     /// Threads for candle's matmuls (sets RAYON_NUM_THREADS; default 1, the fastest here).
@@ -24,9 +39,10 @@ pub struct Args {
     /// `candle` (autograd; the reference implementation).
     #[arg(long, default_value = "fused", value_parser = ["fused", "candle"])]
     pub engine: String,
-    /// Timed updates (after 3 warm-up updates).
-    #[arg(long, default_value_t = 20)]
-    pub iters: usize,
+    /// Timed updates, after 3 warm-up updates (MAPPO: 1). Default 20 (MAPPO: 5, as one
+    /// paper-size MAPPO update takes seconds).
+    #[arg(long)]
+    pub iters: Option<usize>,
     #[arg(long)]
     pub json: bool,
 }
@@ -46,6 +62,17 @@ struct BenchOut {
     /// Multiply-adds × 2 of the matmuls of one update, counted from the layer shapes.
     gflop_per_update: f64,
     gflop_per_s: f64,
+    /// MAPPO: rows consumed per update (the rollout).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    rows_per_update: Option<usize>,
+    /// MAPPO: `ms_per_update / rows_per_update`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    ms_per_row: Option<f64>,
+    /// MAPPO: rows per Adam step and passes per update.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    minibatch: Option<usize>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    epochs: Option<usize>,
 }
 
 /// Set the matmul thread count before candle's first matmul reads it.
@@ -58,9 +85,55 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     pin_threads(args.threads);
     uavirs_rl::tune_allocator();
     let algo: Algo = args.algo.parse()?;
+    let out = if algo == Algo::Mappo {
+        measure_mappo(&args)?
+    } else {
+        measure_off_policy(&args, algo)?
+    };
+    if args.json {
+        println!("{}", serde_json::to_string(&out)?);
+    } else if let (Some(rows), Some(ms_row)) = (out.rows_per_update, out.ms_per_row) {
+        println!(
+            "mappo update, {} agents, rollout {rows}, minibatch {}, {} epochs, hidden {}, {} thread(s): {:.1} ms median ({:.1} min) = {:.3} ms per row; {:.2} GFLOP/update, {:.1} GFLOP/s",
+            out.uavs,
+            out.batch,
+            out.epochs.unwrap_or(0),
+            out.hidden,
+            out.threads,
+            out.ms_per_update,
+            out.ms_min,
+            ms_row,
+            out.gflop_per_update,
+            out.gflop_per_s
+        );
+    } else {
+        println!(
+            "{} update, {} agents, batch {}, hidden {}, {} thread(s): {:.1} ms median ({:.1} min) = {:.1} updates/s; {:.2} GFLOP/update, {:.1} GFLOP/s",
+            out.algo,
+            out.uavs,
+            out.batch,
+            out.hidden,
+            out.threads,
+            out.ms_per_update,
+            out.ms_min,
+            out.updates_per_s,
+            out.gflop_per_update,
+            out.gflop_per_s
+        );
+    }
+    Ok(())
+}
+
+/// Median and minimum of `times` (ms).
+fn median_min(mut times: Vec<f64>) -> (f64, f64) {
+    times.sort_by(f64::total_cmp);
+    (times[times.len() / 2], times[0])
+}
+
+fn measure_off_policy(args: &Args, algo: Algo) -> anyhow::Result<BenchOut> {
     anyhow::ensure!(
-        !matches!(algo, Algo::Random | Algo::Mappo),
-        "bench update measures the off-policy learners (hmca, masac, maddpg, sal)"
+        algo != Algo::Random,
+        "bench update measures the learners (hmca, masac, maddpg, sal, mappo)"
     );
     let mut cfg = RunConfig::default();
     cfg.scenario.uav.count = args.uavs;
@@ -78,45 +151,158 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     for _ in 0..3 {
         learner.update()?;
     }
-    let mut times = Vec::with_capacity(args.iters);
-    for _ in 0..args.iters.max(1) {
+    let iters = args.iters.unwrap_or(20).max(1);
+    let mut times = Vec::with_capacity(iters);
+    for _ in 0..iters {
         let t = Instant::now();
         learner.update()?;
         times.push(t.elapsed().as_secs_f64() * 1e3);
     }
-    times.sort_by(f64::total_cmp);
-    let median = times[times.len() / 2];
+    let (median, min) = median_min(times);
     let gflop = uavirs_rl::bench::update_flops(&cfg, layout) / 1e9;
-    let out = BenchOut {
+    Ok(BenchOut {
         algo: algo.name().into(),
         engine: args.engine.clone(),
         uavs: args.uavs,
         batch: args.batch,
         hidden: args.hidden,
         threads: args.threads,
-        iters: times.len(),
+        iters,
         ms_per_update: median,
-        ms_min: times[0],
+        ms_min: min,
         updates_per_s: 1e3 / median,
         gflop_per_update: gflop,
         gflop_per_s: gflop / (median / 1e3),
-    };
-    if args.json {
-        println!("{}", serde_json::to_string(&out)?);
-    } else {
-        println!(
-            "{} update, {} agents, batch {}, hidden {}, {} thread(s): {:.1} ms median ({:.1} min) = {:.1} updates/s; {:.2} GFLOP/update, {:.1} GFLOP/s",
-            out.algo,
-            out.uavs,
-            out.batch,
-            out.hidden,
-            out.threads,
-            out.ms_per_update,
-            out.ms_min,
-            out.updates_per_s,
-            out.gflop_per_update,
-            out.gflop_per_s
-        );
+        rows_per_update: None,
+        ms_per_row: None,
+        minibatch: None,
+        epochs: None,
+    })
+}
+
+/// One MAPPO update per iteration on a fresh rollout of random rows (inserting is not timed).
+fn measure_mappo(args: &Args) -> anyhow::Result<BenchOut> {
+    let mut cfg = RunConfig::default();
+    cfg.scenario.uav.count = args.uavs;
+    cfg.train.algo = Algo::Mappo;
+    cfg.train.hidden = args.hidden;
+    if let Some(r) = args.rollout {
+        cfg.train.mappo_rollout = r;
     }
-    Ok(())
+    if let Some(m) = args.minibatch {
+        cfg.train.mappo_minibatch = m;
+    }
+    if let Some(e) = args.epochs {
+        cfg.train.mappo_epochs = e;
+    }
+    cfg.validate()?;
+    let t = &cfg.train;
+    let (rollout, minibatch, epochs) = (t.mappo_rollout, t.mappo_minibatch, t.mappo_epochs);
+    let layout = uavirs_rl::layout_of(&cfg.scenario);
+    let mut learner = uavirs_rl::make_learner(&cfg, layout)?;
+    let rows = uavirs_rl::bench::random_rows(layout, rollout, 1);
+    let update = |learner: &mut Box<dyn uavirs_rl::api::Learner>| -> anyhow::Result<f64> {
+        let kept = learner.insert(&rows, learner.updates())?;
+        anyhow::ensure!(
+            kept == rollout,
+            "mappo refused {} bench rows",
+            rollout - kept
+        );
+        let start = Instant::now();
+        anyhow::ensure!(learner.update()?.is_some(), "mappo was not ready");
+        Ok(start.elapsed().as_secs_f64() * 1e3)
+    };
+    update(&mut learner)?; // warm-up
+    let iters = args.iters.unwrap_or(5).max(1);
+    let mut times = Vec::with_capacity(iters);
+    for _ in 0..iters {
+        times.push(update(&mut learner)?);
+    }
+    let (median, min) = median_min(times);
+    let gflop = mappo_update_flops(&cfg, layout) / 1e9;
+    Ok(BenchOut {
+        algo: Algo::Mappo.name().into(),
+        engine: "candle".into(),
+        uavs: args.uavs,
+        batch: minibatch,
+        hidden: args.hidden,
+        threads: args.threads,
+        iters,
+        ms_per_update: median,
+        ms_min: min,
+        updates_per_s: 1e3 / median,
+        gflop_per_update: gflop,
+        gflop_per_s: gflop / (median / 1e3),
+        rows_per_update: Some(rollout),
+        ms_per_row: Some(median / rollout as f64),
+        minibatch: Some(minibatch),
+        epochs: Some(epochs),
+    })
+}
+
+/// Matmul FLOPs of one MAPPO update counted from the layer shapes: the value forward over
+/// states and next states for GAE, then per minibatch the actor and value forward and
+/// backward (≈ 3 forwards each), summed over `epochs` passes of the rollout.
+fn mappo_update_flops(cfg: &RunConfig, layout: uavirs_rl::api::TransitionLayout) -> f64 {
+    let t = &cfg.train;
+    let (s, h, m) = (layout.state_dim, t.hidden, layout.agents);
+    let actor = uavirs_rl::policy::mappo_actor_arch(cfg, layout);
+    let actor_per_row: f64 = actor
+        .shapes()
+        .iter()
+        .filter(|(n, sh)| n.ends_with(".w") && sh.len() == 3)
+        .map(|(_, sh)| 2.0 * (sh[0] * sh[1] * sh[2]) as f64)
+        .sum();
+    let value_per_row = 2.0 * (s * h + h * h + h * m) as f64;
+    let n = t.mappo_rollout as f64;
+    let gae = 2.0 * n * value_per_row;
+    gae + t.mappo_epochs as f64 * n * 3.0 * (actor_per_row + value_per_row)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn args(algo: &str) -> Args {
+        Args {
+            algo: algo.into(),
+            uavs: 2,
+            batch: 8,
+            rollout: Some(40),
+            minibatch: Some(16),
+            epochs: Some(2),
+            hidden: 8,
+            threads: 1,
+            engine: "fused".into(),
+            iters: Some(2),
+            json: true,
+        }
+    }
+
+    #[test]
+    fn mappo_bench_reports_ms_per_update_and_per_row() {
+        let out = measure_mappo(&args("mappo")).unwrap();
+        let v = serde_json::to_value(&out).unwrap();
+        assert_eq!(
+            (v["algo"].as_str(), v["threads"].as_u64()),
+            (Some("mappo"), Some(1))
+        );
+        let ms = v["ms_per_update"].as_f64().unwrap();
+        assert!(ms > 0.0);
+        assert_eq!(v["rows_per_update"], 40);
+        assert!((v["ms_per_row"].as_f64().unwrap() - ms / 40.0).abs() < 1e-12);
+        assert_eq!(
+            (v["minibatch"].as_u64(), v["epochs"].as_u64()),
+            (Some(16), Some(2))
+        );
+        assert!(v["gflop_per_update"].as_f64().unwrap() > 0.0);
+    }
+
+    #[test]
+    fn off_policy_bench_has_no_mappo_fields_and_random_is_refused() {
+        let out = measure_off_policy(&args("masac"), Algo::Masac).unwrap();
+        let v = serde_json::to_value(&out).unwrap();
+        assert!(v.get("ms_per_row").is_none() && v["ms_per_update"].as_f64().unwrap() > 0.0);
+        assert!(measure_off_policy(&args("random"), Algo::Random).is_err());
+    }
 }

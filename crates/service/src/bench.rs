@@ -58,6 +58,41 @@ fn scratch_dir(name: &str) -> std::path::PathBuf {
     std::env::temp_dir().join(format!("uavirs-bench-{name}-{}", std::process::id()))
 }
 
+/// An in-process learner on 127.0.0.1 (port 0) with `backend`, and what stops it.
+struct BenchLearner {
+    handle: learner::LearnerHandle,
+    stop: tokio::sync::oneshot::Sender<()>,
+    out: std::path::PathBuf,
+}
+
+impl BenchLearner {
+    async fn start(
+        name: &str,
+        cfg: RunConfig,
+        backend: Arc<dyn Backend>,
+    ) -> Result<Self, ServiceError> {
+        let out = scratch_dir(name);
+        let opts = LearnerOptions {
+            listen: ([127, 0, 0, 1], 0).into(),
+            config: Some(cfg),
+            out: out.clone(),
+            ..LearnerOptions::default()
+        };
+        let (stop, stop_rx) = tokio::sync::oneshot::channel::<()>();
+        let handle = learner::start(opts, backend, async {
+            let _ = stop_rx.await;
+        })
+        .await?;
+        Ok(Self { handle, stop, out })
+    }
+
+    async fn stop(self) {
+        let _ = self.stop.send(());
+        let _ = self.handle.wait().await;
+        let _ = std::fs::remove_dir_all(&self.out);
+    }
+}
+
 async fn client(addr: std::net::SocketAddr) -> Result<LearnerClient<Channel>, ServiceError> {
     let channel = tonic::transport::Endpoint::from_shared(format!("http://{addr}"))
         .map_err(|e| ServiceError::Config(e.to_string()))?
@@ -143,18 +178,8 @@ pub async fn ingest(
         ..StandIn::default()
     };
     let layout = shape.layout();
-    let out = scratch_dir("ingest");
-    let opts = LearnerOptions {
-        listen: ([127, 0, 0, 1], 0).into(),
-        config: Some(bench_config(0.0, 1)),
-        out: out.clone(),
-        ..LearnerOptions::default()
-    };
-    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let handle = learner::start(opts, Arc::new(shape), async {
-        let _ = stop_rx.await;
-    })
-    .await?;
+    let bench = BenchLearner::start("ingest", bench_config(0.0, 1), Arc::new(shape)).await?;
+    let addr = bench.handle.addr;
     let mut payload = Vec::new();
     crate::wire::encode_f32(&vec![0.5; rows_per_batch * layout.width()], &mut payload);
     let payload: uavirs_proto::bytes::Bytes = payload.into();
@@ -162,7 +187,7 @@ pub async fn ingest(
     let tasks: Vec<_> = (0..senders)
         .map(|i| {
             tokio::spawn(sender(
-                handle.addr,
+                addr,
                 i,
                 payload.clone(),
                 rows_per_batch as u32,
@@ -176,9 +201,7 @@ pub async fn ingest(
         transitions += t.await.map_err(|e| ServiceError::Other(e.to_string()))??;
     }
     let seconds = started.elapsed().as_secs_f64();
-    let _ = stop_tx.send(());
-    let _ = handle.wait().await;
-    let _ = std::fs::remove_dir_all(&out);
+    bench.stop().await;
     let row_bytes = layout.width() * 4;
     Ok(IngestPoint {
         senders,
@@ -276,21 +299,16 @@ pub async fn broadcast(
         weight_bytes,
         ..StandIn::default()
     };
-    let out = scratch_dir("broadcast");
-    let opts = LearnerOptions {
-        listen: ([127, 0, 0, 1], 0).into(),
-        config: Some(bench_config(1.0, 1)),
-        out: out.clone(),
-        ..LearnerOptions::default()
-    };
-    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let handle = learner::start(opts, Arc::new(StampingBackend(shape)), async {
-        let _ = stop_rx.await;
-    })
+    let bench = BenchLearner::start(
+        "broadcast",
+        bench_config(1.0, 1),
+        Arc::new(StampingBackend(shape)),
+    )
     .await?;
+    let addr = bench.handle.addr;
     let (lat_tx, mut lat_rx) = mpsc::unbounded_channel::<(u64, f64)>();
     for _ in 0..workers {
-        let mut c = client(handle.addr).await?;
+        let mut c = client(addr).await?;
         let mut stream = c
             .weights(WeightsRequest {
                 worker_id: 0,
@@ -310,7 +328,7 @@ pub async fn broadcast(
         });
     }
     // One row per publication: the rate limiter allows one update, publish_every = 1.
-    let mut c = client(handle.addr).await?;
+    let mut c = client(addr).await?;
     let id = register(&mut c, "bench-driver", 7).await?;
     let layout = shape.layout();
     let mut payload = Vec::new();
@@ -348,9 +366,7 @@ pub async fn broadcast(
             }
         }
     }
-    let _ = stop_tx.send(());
-    let _ = handle.wait().await;
-    let _ = std::fs::remove_dir_all(&out);
+    bench.stop().await;
     samples.sort_by(f64::total_cmp);
     let pct = |p: f64| {
         samples

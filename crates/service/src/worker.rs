@@ -132,15 +132,16 @@ pub async fn run(
         budget: reply.episode_budget.max(1),
         stop: AtomicBool::new(false),
     });
-    let stepper = Stepper::new(
+    let stepper = Stepper {
+        buf: Buffers::new(layout, env.copies()),
         env,
         policy,
         layout,
-        opts.batch_slots,
-        weights_rx,
-        shared.clone(),
-        outbox_tx,
-    );
+        batch_slots: opts.batch_slots.max(1),
+        weights: weights_rx,
+        shared: shared.clone(),
+        outbox: outbox_tx,
+    };
     let stepping = std::thread::Builder::new()
         .name("uavirs-stepper".into())
         .spawn(move || stepper.run())
@@ -190,7 +191,7 @@ struct Progress {
     stop: AtomicBool,
 }
 
-/// The stepping thread's state; buffers are allocated once.
+/// The stepping thread's state.
 struct Stepper {
     env: Box<dyn RolloutEnv>,
     policy: Box<dyn Policy>,
@@ -199,42 +200,32 @@ struct Stepper {
     weights: watch::Receiver<Option<Arc<WeightsUpdate>>>,
     shared: Arc<Progress>,
     outbox: mpsc::Sender<Outgoing>,
+    buf: Buffers,
+}
+
+/// One slot's arrays for K copies, allocated once.
+struct Buffers {
     obs: Vec<f32>,
     actions: Vec<f32>,
     logp: Vec<f32>,
-    /// One slot's K packed rows.
+    /// The K packed rows.
     rows: Vec<f32>,
     step: RolloutStep,
 }
 
-impl Stepper {
-    #[allow(clippy::too_many_arguments)]
-    fn new(
-        env: Box<dyn RolloutEnv>,
-        policy: Box<dyn Policy>,
-        layout: TransitionLayout,
-        batch_slots: usize,
-        weights: watch::Receiver<Option<Arc<WeightsUpdate>>>,
-        shared: Arc<Progress>,
-        outbox: mpsc::Sender<Outgoing>,
-    ) -> Self {
-        let k = env.copies();
+impl Buffers {
+    fn new(layout: TransitionLayout, k: usize) -> Self {
         Self {
             obs: vec![0.0; k * layout.state_dim],
             actions: vec![0.0; k * layout.agents * layout.action_dim],
             logp: vec![0.0; k * layout.agents],
             rows: vec![0.0; k * layout.width()],
             step: RolloutStep::new(layout, k),
-            env,
-            policy,
-            layout,
-            batch_slots: batch_slots.max(1),
-            weights,
-            shared,
-            outbox,
         }
     }
+}
 
+impl Stepper {
     fn run(mut self) -> Result<(), ServiceError> {
         while !self.shared.stop.load(Ordering::Relaxed) {
             self.swap_weights();
@@ -290,29 +281,30 @@ impl Stepper {
         let k = self.env.copies();
         let done = self.shared.episodes.load(Ordering::Relaxed) as f32;
         let progress = (done / self.shared.budget as f32).clamp(0.0, 1.0);
-        self.env.observe(&mut self.obs);
+        let b = &mut self.buf;
+        self.env.observe(&mut b.obs);
         // The policy acts uniformly at version 0 for off-policy algorithms (the warm-up) and
         // from its initial actor for MAPPO, whose importance ratio needs true log-probs.
         self.policy.act(
-            &self.obs,
+            &b.obs,
             k,
             ActMode::Explore { progress },
-            &mut self.actions,
-            &mut self.logp,
+            &mut b.actions,
+            &mut b.logp,
         )?;
-        self.env.step(&self.actions, &mut self.step)?;
+        self.env.step(&b.actions, &mut b.step)?;
         let parts = RowParts {
-            obs: &self.obs,
-            actions: &self.actions,
-            rewards: &self.step.rewards,
-            next_obs: &self.step.next_obs,
-            episode_end: &self.step.episode_end,
-            logp: &self.logp,
+            obs: &b.obs,
+            actions: &b.actions,
+            rewards: &b.step.rewards,
+            next_obs: &b.step.next_obs,
+            episode_end: &b.step.episode_end,
+            logp: &b.logp,
             progress,
         };
-        pack_row_parts(l, &parts, &mut self.rows);
-        wire::encode_f32(&self.rows, payload);
-        episodes.extend(self.step.finished.iter().map(wire::report));
+        pack_row_parts(l, &parts, &mut b.rows);
+        wire::encode_f32(&b.rows, payload);
+        episodes.extend(b.step.finished.iter().map(wire::report));
         Ok(())
     }
 }

@@ -85,6 +85,10 @@ pub struct ActorPolicy {
     maddpg_noise: f32,
     /// Off-policy algorithms act uniformly at random while `version == 0`.
     uniform_warmup: bool,
+    /// Host copy of the weights for the batch-1 path (rebuilt on load).
+    host: HostActor,
+    /// Use the candle path for batch 1 too (tests compare the two).
+    candle_only: bool,
 }
 
 impl ActorPolicy {
@@ -101,6 +105,8 @@ impl ActorPolicy {
             arch,
             mappo,
             tensors: params.detached(),
+            host: HostActor::new(&params, arch)?,
+            candle_only: false,
             params,
             version: 0,
             rng: ChaCha8Rng::seed_from_u64(cfg.train.seed ^ 0x5eed_0001),
@@ -147,6 +153,83 @@ impl ActorPolicy {
                 }
             }
         })
+    }
+
+    /// Batch 1 without candle: the same maths, random draws and their order as the tensor
+    /// path (matmuls summed in input order instead of by the GEMM kernel, so results agree to
+    /// rounding, not bit for bit; see the tests).
+    fn act_one(&mut self, obs: &[f32], mode: ActMode, actions: &mut [f32], logp: &mut [f32]) {
+        let a = self.arch;
+        let d = a.action_dim;
+        let half_log_2pi = 0.5 * (2.0 * std::f32::consts::PI).ln();
+        let explore = matches!(mode, ActMode::Explore { .. });
+        // The tensor path draws all agents' noise first ([agents, 1, d], agent-major).
+        let draws = if explore && a.gaussian {
+            a.agents * d
+        } else {
+            0
+        };
+        self.host.eps.resize(draws, 0.0);
+        for e in self.host.eps.iter_mut() {
+            *e = self.rng.sample(rand_distr::StandardNormal);
+        }
+        for k in 0..a.agents {
+            self.host.forward(k, obs);
+            let (out, eps) = (&self.host.out, &self.host.eps);
+            let act = &mut actions[k * d..(k + 1) * d];
+            match (mode, self.mappo.is_some()) {
+                (ActMode::Deterministic, mappo) => {
+                    for (x, &m) in act.iter_mut().zip(&out[..d]) {
+                        *x = if mappo { m.clamp(-1.0, 1.0) } else { m.tanh() };
+                    }
+                    logp[k] = 0.0;
+                }
+                (ActMode::Explore { .. }, true) => {
+                    let log_std = &self.host.log_std[k * d..(k + 1) * d];
+                    let mut lp = 0.0f32;
+                    for j in 0..d {
+                        let ls = log_std[j];
+                        let x = out[j] + ls.exp() * eps[k * d + j];
+                        let z = (x - out[j]) / ls.exp();
+                        lp += z * z * -0.5 - half_log_2pi - ls;
+                        act[j] = x;
+                    }
+                    logp[k] = lp;
+                }
+                (ActMode::Explore { .. }, false) if a.gaussian => {
+                    let mut lp = 0.0f32;
+                    for j in 0..d {
+                        let ls = out[d + j].clamp(nets::LOG_STD_MIN, nets::LOG_STD_MAX);
+                        let e = eps[k * d + j];
+                        let u = out[j] + ls.exp() * e;
+                        let normal = e * e * -0.5 - half_log_2pi - ls;
+                        let sp = softplus(-2.0 * u);
+                        let corr = (sp + u) * -2.0 + 2.0 * std::f32::consts::LN_2;
+                        lp += normal - corr;
+                        act[j] = u.tanh();
+                    }
+                    logp[k] = lp;
+                }
+                (ActMode::Explore { .. }, false) => {
+                    for (x, &m) in act.iter_mut().zip(&out[..d]) {
+                        *x = m.tanh();
+                    }
+                    logp[k] = 0.0;
+                }
+            }
+        }
+        if let ActMode::Explore { progress } = mode {
+            if !a.gaussian {
+                for x in actions.iter_mut() {
+                    let noise: f32 = self.rng.sample(rand_distr::StandardNormal);
+                    *x = (*x + self.maddpg_noise * noise).clamp(-1.0, 1.0);
+                }
+            } else if let Some(g) = &self.gravity {
+                for chunk in actions.chunks_exact_mut(d) {
+                    chunk[SPEED_INDEX] = g.apply(&mut self.rng, chunk[SPEED_INDEX], progress);
+                }
+            }
+        }
     }
 
     /// MAPPO: the clipped mean, or a raw Gaussian sample with its exact log-prob.
@@ -207,6 +290,10 @@ impl Policy for ActorPolicy {
             self.act_uniform(actions, logp);
             return Ok(());
         }
+        if n == 1 && !self.candle_only {
+            self.act_one(obs, mode, actions, logp);
+            return Ok(());
+        }
         let a = self.arch;
         let x = Tensor::from_slice(obs, (n, a.state_dim), &Device::Cpu)?;
         if let Some(g) = self.mappo {
@@ -257,12 +344,146 @@ impl Policy for ActorPolicy {
         }
         self.params.load_safetensors(&weights.bytes)?;
         self.tensors = self.params.detached();
+        self.host = HostActor::new(&self.params, self.arch)?;
         self.version = weights.version;
         Ok(())
     }
 
     fn set_seed(&mut self, seed: u64) {
         self.rng = ChaCha8Rng::seed_from_u64(seed);
+    }
+}
+
+/// Numerically stable softplus, as [`nets::softplus`]: max(x, 0) + log(1 + exp(−|x|)).
+fn softplus(x: f32) -> f32 {
+    x.max(0.0) + ((-x.abs()).exp() + 1.0).ln()
+}
+
+/// The actor's weights on the host, for the batch-1 forward (three small mat-vecs per agent:
+/// at batch 1 candle's per-op tensor overhead is most of the cost).
+struct HostActor {
+    /// `[agents, in, out]` weights and `[agents, out]` biases of the three layers.
+    layers: [(Vec<f32>, Vec<f32>, usize, usize); 3],
+    /// MAPPO's log σ `[agents, action_dim]`, clamped as the tensor path does (else empty).
+    log_std: Vec<f32>,
+    h1: Vec<f32>,
+    h2: Vec<f32>,
+    out: Vec<f32>,
+    /// The noise of one explore call.
+    eps: Vec<f32>,
+}
+
+impl HostActor {
+    fn new(params: &ParamSet, arch: ActorArch) -> Result<Self, RlError> {
+        let host = |i: usize| -> Result<Vec<f32>, RlError> {
+            Ok(params.vars[i].as_tensor().flatten_all()?.to_vec1::<f32>()?)
+        };
+        let dims = |i: usize| {
+            let d = params.vars[i].dims();
+            (d[1], d[2])
+        };
+        let layer = |i: usize| -> Result<(Vec<f32>, Vec<f32>, usize, usize), RlError> {
+            let (fan_in, fan_out) = dims(i);
+            Ok((host(i)?, host(i + 1)?, fan_in, fan_out))
+        };
+        let log_std = if params.vars.len() > 6 {
+            host(6)?
+                .into_iter()
+                .map(|x| x.clamp(nets::GAUSSIAN_LOG_STD_MIN, nets::GAUSSIAN_LOG_STD_MAX))
+                .collect()
+        } else {
+            Vec::new()
+        };
+        let layers = [layer(0)?, layer(2)?, layer(4)?];
+        let out = layers[2].3;
+        Ok(Self {
+            layers,
+            log_std,
+            h1: vec![0.0; arch.hidden],
+            h2: vec![0.0; arch.hidden],
+            out: vec![0.0; out],
+            eps: Vec::new(),
+        })
+    }
+
+    /// Head output of agent `k` for one observation, into `self.out`.
+    fn forward(&mut self, k: usize, obs: &[f32]) {
+        let [l1, l2, l3] = &self.layers;
+        matvec(l1, k, obs, &mut self.h1, true);
+        matvec(l2, k, &self.h1, &mut self.h2, true);
+        matvec(l3, k, &self.h2, &mut self.out, false);
+    }
+}
+
+/// `y = x W_k + b_k` (optionally ReLU) for copy `k` of a stacked `[copies, in, out]` layer,
+/// summed over the inputs in order (row-major axpys: the inner loop vectorises). Runs an
+/// AVX-512 (or AVX2) compilation of the same loop when the CPU has it: no FMA contraction, the
+/// same order of operations, so every build gives the same bits.
+fn matvec(
+    layer: &(Vec<f32>, Vec<f32>, usize, usize),
+    k: usize,
+    x: &[f32],
+    y: &mut [f32],
+    relu: bool,
+) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU supports AVX-512F (checked above).
+            return unsafe { matvec_avx512(layer, k, x, y, relu) };
+        }
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2 (checked above).
+            return unsafe { matvec_avx2(layer, k, x, y, relu) };
+        }
+    }
+    matvec_generic(layer, k, x, y, relu)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn matvec_avx512(
+    layer: &(Vec<f32>, Vec<f32>, usize, usize),
+    k: usize,
+    x: &[f32],
+    y: &mut [f32],
+    relu: bool,
+) {
+    matvec_generic(layer, k, x, y, relu)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn matvec_avx2(
+    layer: &(Vec<f32>, Vec<f32>, usize, usize),
+    k: usize,
+    x: &[f32],
+    y: &mut [f32],
+    relu: bool,
+) {
+    matvec_generic(layer, k, x, y, relu)
+}
+
+#[inline(always)]
+fn matvec_generic(
+    layer: &(Vec<f32>, Vec<f32>, usize, usize),
+    k: usize,
+    x: &[f32],
+    y: &mut [f32],
+    relu: bool,
+) {
+    let (w, b, fan_in, fan_out) = (&layer.0, &layer.1, layer.2, layer.3);
+    let w = &w[k * fan_in * fan_out..(k + 1) * fan_in * fan_out];
+    y.copy_from_slice(&b[k * fan_out..(k + 1) * fan_out]);
+    for (xi, row) in x.iter().zip(w.chunks_exact(fan_out)) {
+        for (yj, wij) in y.iter_mut().zip(row) {
+            *yj += xi * wij;
+        }
+    }
+    if relu {
+        for v in y.iter_mut() {
+            *v = v.max(0.0);
+        }
     }
 }
 
@@ -328,5 +549,122 @@ impl Policy for RandomPolicy {
 
     fn set_seed(&mut self, seed: u64) {
         self.rng = ChaCha8Rng::seed_from_u64(seed);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::Rng;
+
+    fn policies(algo: Algo) -> (ActorPolicy, ActorPolicy, TransitionLayout) {
+        let mut cfg = RunConfig::default();
+        cfg.train.algo = algo;
+        cfg.train.hidden = 64;
+        cfg.scenario.uav.count = 3;
+        let layout = crate::layout_of(&cfg.scenario);
+        let shapes = match algo {
+            Algo::Mappo => mappo_actor_arch(&cfg, layout).shapes(),
+            _ => actor_arch(&cfg, layout).shapes(),
+        };
+        // Plain init (log σ of MAPPO uniform in ±1), version 1: the trained path.
+        let bytes = ParamSet::init(&shapes, 77)
+            .unwrap()
+            .to_safetensors(None)
+            .unwrap();
+        let weights = PolicyWeights {
+            version: 1,
+            algo: algo.name().into(),
+            bytes,
+        };
+        let mut host = ActorPolicy::new(&cfg, layout).unwrap();
+        let mut candle = ActorPolicy::new(&cfg, layout).unwrap();
+        candle.candle_only = true;
+        for p in [&mut host, &mut candle] {
+            p.load(&weights).unwrap();
+            p.set_seed(9);
+        }
+        (host, candle, layout)
+    }
+
+    /// The batch-1 host forward agrees with candle's within 1e-6 (the mat-vec sums in another
+    /// order) and draws the same noise in the same order, for every actor kind and mode.
+    #[test]
+    fn batch1_host_path_matches_candle() {
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        for algo in [Algo::Hmca, Algo::Masac, Algo::Maddpg, Algo::Mappo] {
+            let (mut host, mut candle, l) = policies(algo);
+            let (mut worst_a, mut worst_lp) = (0.0f32, 0.0f32);
+            for step in 0..50 {
+                let obs: Vec<f32> = (0..l.state_dim)
+                    .map(|_| rng.random_range(-1.0..1.0))
+                    .collect();
+                let mode = if step % 2 == 0 {
+                    ActMode::Explore { progress: 0.3 }
+                } else {
+                    ActMode::Deterministic
+                };
+                let n_act = l.agents * l.action_dim;
+                let (mut a1, mut a2) = (vec![0.0; n_act], vec![0.0; n_act]);
+                let (mut p1, mut p2) = (vec![0.0; l.agents], vec![0.0; l.agents]);
+                host.act(&obs, 1, mode, &mut a1, &mut p1).unwrap();
+                candle.act(&obs, 1, mode, &mut a2, &mut p2).unwrap();
+                for (x, y) in a1.iter().zip(&a2) {
+                    worst_a = worst_a.max((x - y).abs());
+                }
+                for (x, y) in p1.iter().zip(&p2) {
+                    worst_lp = worst_lp.max((x - y).abs() / y.abs().max(1.0));
+                }
+            }
+            assert!(
+                worst_a < 1e-6 && worst_lp < 1e-6,
+                "{algo:?}: max |Δaction| {worst_a:e}, max relative |Δlogp| {worst_lp:e}"
+            );
+            println!("{algo:?}: max |Δaction| {worst_a:e}, max relative |Δlogp| {worst_lp:e}");
+        }
+    }
+
+    /// Batch-1 `act` latency at paper size, host path against candle (µs; min and median of
+    /// 20 blocks of 200 calls). A measurement, not a check:
+    /// `RAYON_NUM_THREADS=1 cargo test --release -p uavirs-rl batch1_latency -- --ignored --nocapture`.
+    #[test]
+    #[ignore]
+    fn batch1_latency() {
+        for algo in [Algo::Hmca, Algo::Mappo] {
+            let mut cfg = RunConfig::default();
+            cfg.train.algo = algo;
+            let layout = crate::layout_of(&cfg.scenario);
+            let learner = crate::make_learner(&cfg, layout).unwrap();
+            let mut w = learner.export_policy().unwrap();
+            w.version = 1;
+            for candle_only in [false, true] {
+                let mut p = ActorPolicy::new(&cfg, layout).unwrap();
+                p.load(&w).unwrap();
+                p.candle_only = candle_only;
+                let obs = vec![0.1f32; layout.state_dim];
+                let mut act = vec![0.0; layout.agents * layout.action_dim];
+                let mut lp = vec![0.0; layout.agents];
+                for (name, mode) in [
+                    ("explore", ActMode::Explore { progress: 0.5 }),
+                    ("deterministic", ActMode::Deterministic),
+                ] {
+                    let mut blocks = Vec::new();
+                    for _ in 0..20 {
+                        let t = std::time::Instant::now();
+                        for _ in 0..200 {
+                            p.act(&obs, 1, mode, &mut act, &mut lp).unwrap();
+                        }
+                        blocks.push(t.elapsed().as_secs_f64() * 1e6 / 200.0);
+                    }
+                    blocks.sort_by(f64::total_cmp);
+                    println!(
+                        "{algo:?} {name} {}: min {:.1} µs, median {:.1} µs",
+                        if candle_only { "candle" } else { "host" },
+                        blocks[0],
+                        blocks[10]
+                    );
+                }
+            }
+        }
     }
 }

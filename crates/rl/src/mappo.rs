@@ -1147,7 +1147,8 @@ mod tests {
             .unwrap()
             .to_scalar::<f32>()
             .unwrap();
-        assert!(worst < 1e-2, "max |log ratio| = {worst}");
+        // Exact Gaussian log-densities of the raw samples on both sides: only rounding differs.
+        assert!(worst < 1e-4, "max |log ratio| = {worst}");
     }
 
     #[test]

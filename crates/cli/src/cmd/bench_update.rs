@@ -162,7 +162,12 @@ fn measure_off_policy(args: &Args, algo: Algo) -> anyhow::Result<BenchOut> {
     let gflop = uavirs_rl::bench::update_flops(&cfg, layout) / 1e9;
     Ok(BenchOut {
         algo: algo.name().into(),
-        engine: args.engine.clone(),
+        // Only HMCA has a fused engine; the others always run on candle.
+        engine: if algo == Algo::Hmca {
+            args.engine.clone()
+        } else {
+            "candle".into()
+        },
         uavs: args.uavs,
         batch: args.batch,
         hidden: args.hidden,

@@ -16,7 +16,8 @@ pub struct Args {
     /// convergence (Fig. 7), scaling (Fig. 6), irs (Fig. 8), trajectory (Fig. 9), hyper (Fig. 5), or all.
     #[arg(value_enum)]
     pub name: Experiment,
-    /// quick: scaled down to about 90 min for all five on 2 cores; paper: the paper's settings.
+    /// quick: scaled down (900 updates per run; all five in ~3 min on 2 cores); medium: 16× the
+    /// updates (~40 min); paper: the paper's settings.
     #[arg(long, value_enum, default_value = "quick")]
     pub preset: PresetName,
     /// Seeds per configuration (default: the preset's, 2 for quick, 3 for paper).

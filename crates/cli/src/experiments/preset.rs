@@ -1,6 +1,6 @@
 //! Experiment sizes. `paper` is the paper's setting (SPEC §8 defaults: N_E = 2000 episodes of
 //! 100 slots, one update per inserted transition, hidden 256, batch 256); `quick` scales it
-//! down so that all five experiments finish in about 90 minutes on a 2-core machine; `tiny`
+//! down so that all five experiments finish in minutes on a 2-core machine, `medium` in ~40; `tiny`
 //! (hidden from `--help`) only checks that every experiment produces well-formed output.
 
 use uavirs_rl::config::RunConfig;
@@ -8,6 +8,9 @@ use uavirs_rl::config::RunConfig;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum PresetName {
     Quick,
+    /// 300 episodes at replay ratio 0.5: ~14 500 updates per run (7 % of the paper's), about
+    /// 40 min for all five experiments on 2 cores with the fused HMCA update.
+    Medium,
     Paper,
     #[value(hide = true)]
     Tiny,
@@ -69,13 +72,29 @@ impl Preset {
             PresetName::Paper => paper,
             // 100 episodes instead of 2000 (5 %), hidden 64 and batch 64 instead of 256,
             // replay ratio 0.1 instead of 1: 900 updates per run instead of 199 000 (0.45 %).
-            // Sized from a measured ~0.1 s per update at these sizes on the shared 2-core
-            // machine (candle's per-op overhead dominates: the small nets are only ~4× faster).
+            // Sized when an update took ~0.1 s on candle; with the fused HMCA update (~4 ms here)
+            // all five experiments now take ~3 min.
             PresetName::Quick => Preset {
                 episodes: 100,
                 hidden: 64,
                 batch: 64,
                 replay_ratio: 0.1,
+                learning_starts: 1000,
+                mappo_rollout: 1000,
+                mappo_minibatch: 250,
+                seeds: 2,
+                eval_episodes: 4,
+                irs_train_per_size: false,
+                scaling_seeds: 1,
+                ..paper
+            },
+            // 16× the quick preset's updates (7.3 % of the paper's), still at hidden/batch 64:
+            // sized from the fused HMCA update's ~4 ms at these sizes.
+            PresetName::Medium => Preset {
+                episodes: 300,
+                hidden: 64,
+                batch: 64,
+                replay_ratio: 0.5,
                 learning_starts: 1000,
                 mappo_rollout: 1000,
                 mappo_minibatch: 250,
@@ -165,7 +184,12 @@ mod tests {
 
     #[test]
     fn every_preset_gives_a_valid_config() {
-        for name in [PresetName::Paper, PresetName::Quick, PresetName::Tiny] {
+        for name in [
+            PresetName::Paper,
+            PresetName::Medium,
+            PresetName::Quick,
+            PresetName::Tiny,
+        ] {
             Preset::get(name).run_config().validate().unwrap();
         }
     }

@@ -66,6 +66,10 @@ struct ServeArgs {
     /// Batches the ingest queue holds before backpressure reaches the workers.
     #[arg(long, default_value_t = 64)]
     ingest_queue: usize,
+    /// Unacknowledged batches one stream may have read before the learner stops reading it
+    /// (bounds each stream's ack queue; keep it at least the workers' in-flight window, 16).
+    #[arg(long, default_value_t = 64, value_parser = clap::value_parser!(u64).range(1..))]
+    ack_window: u64,
     /// Largest gRPC message accepted or sent (MiB).
     #[arg(long, default_value_t = 64)]
     max_message_mb: usize,
@@ -135,6 +139,7 @@ async fn serve(a: ServeArgs) -> Result<()> {
         resume: a.resume.clone(),
         episodes: a.episodes,
         ingest_queue: a.ingest_queue,
+        ack_window: a.ack_window as usize,
         max_message_bytes: a.max_message_mb << 20,
         save_replay: a.save_replay,
         ..LearnerOptions::default()

@@ -255,8 +255,14 @@ fn draw_series<'a>(chart: &mut Chart<'a, 'a>, s: &Series, text: bool) -> Result<
             .map_err(plot_err)?;
     }
     let anno = match s.style {
+        // One path per segment: plotters joins a thick polyline with unlimited miters, so a
+        // sharp reversal (a UAV turning back) would draw a long spike far off the data.
         Mark::Line | Mark::LineAndDots => chart
-            .draw_series(LineSeries::new(s.points.iter().copied(), line))
+            .draw_series(
+                s.points
+                    .windows(2)
+                    .map(|w| PathElement::new(vec![w[0], w[1]], line)),
+            )
             .map_err(plot_err)?,
         Mark::Dots => chart
             .draw_series(s.points.iter().map(|&p| Circle::new(p, 3, c.filled())))

@@ -68,41 +68,33 @@ impl Preset {
             scaling_uavs: &PAPER_UAVS,
             scaling_seeds: u64::MAX,
         };
+        // 100 episodes instead of 2000 (5 %), hidden 64 and batch 64 instead of 256,
+        // replay ratio 0.1 instead of 1: 900 updates per run instead of 199 000 (0.45 %).
+        // Sized when an update took ~0.1 s on candle; with the fused HMCA update (~4 ms here)
+        // all five experiments now take ~3 min.
+        let quick = Preset {
+            episodes: 100,
+            hidden: 64,
+            batch: 64,
+            replay_ratio: 0.1,
+            learning_starts: 1000,
+            mappo_rollout: 1000,
+            mappo_minibatch: 250,
+            seeds: 2,
+            eval_episodes: 4,
+            irs_train_per_size: false,
+            scaling_seeds: 1,
+            ..paper.clone()
+        };
         match name {
             PresetName::Paper => paper,
-            // 100 episodes instead of 2000 (5 %), hidden 64 and batch 64 instead of 256,
-            // replay ratio 0.1 instead of 1: 900 updates per run instead of 199 000 (0.45 %).
-            // Sized when an update took ~0.1 s on candle; with the fused HMCA update (~4 ms here)
-            // all five experiments now take ~3 min.
-            PresetName::Quick => Preset {
-                episodes: 100,
-                hidden: 64,
-                batch: 64,
-                replay_ratio: 0.1,
-                learning_starts: 1000,
-                mappo_rollout: 1000,
-                mappo_minibatch: 250,
-                seeds: 2,
-                eval_episodes: 4,
-                irs_train_per_size: false,
-                scaling_seeds: 1,
-                ..paper
-            },
+            PresetName::Quick => quick,
             // 16× the quick preset's updates (7.3 % of the paper's), still at hidden/batch 64:
             // sized from the fused HMCA update's ~4 ms at these sizes.
             PresetName::Medium => Preset {
                 episodes: 300,
-                hidden: 64,
-                batch: 64,
                 replay_ratio: 0.5,
-                learning_starts: 1000,
-                mappo_rollout: 1000,
-                mappo_minibatch: 250,
-                seeds: 2,
-                eval_episodes: 4,
-                irs_train_per_size: false,
-                scaling_seeds: 1,
-                ..paper
+                ..quick
             },
             PresetName::Tiny => Preset {
                 episodes: 3,

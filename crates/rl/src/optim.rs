@@ -81,26 +81,15 @@ impl Adam {
         }
     }
 
-    /// Advance the step counter and return this step's coefficients `[β1, β2, ε, lr/(1 − β1^t),
-    /// 1/sqrt(1 − β2^t)]` for [`crate::fused::simd::adam`] (shared by the candle and the
-    /// fused paths, so both do exactly the same arithmetic).
-    pub fn next_step_coefficients(&mut self) -> [f32; 5] {
+    /// One step on every parameter that has a gradient in `grads` (others are untouched).
+    pub fn step(&mut self, params: &ParamSet, grads: &GradStore) -> Result<(), RlError> {
         self.step += 1;
         let t = self.step as i32;
         let bc1 = 1.0 - self.beta1.powi(t);
         let bc2 = 1.0 - self.beta2.powi(t);
-        [
-            self.beta1,
-            self.beta2,
-            self.eps,
-            self.lr / bc1,
-            1.0 / bc2.sqrt(),
-        ]
-    }
-
-    /// One step on every parameter that has a gradient in `grads` (others are untouched).
-    pub fn step(&mut self, params: &ParamSet, grads: &GradStore) -> Result<(), RlError> {
-        let c = self.next_step_coefficients();
+        let (b1, b2, eps) = (self.beta1, self.beta2, self.eps);
+        let step_size = self.lr / bc1;
+        let inv_sqrt_bc2 = 1.0 / bc2.sqrt();
         for (i, var) in params.vars.iter().enumerate() {
             let Some(g) = grads.get(var.as_tensor()) else {
                 continue;
@@ -109,7 +98,14 @@ impl Adam {
             let v = std::cell::RefCell::new(&mut self.v[i]);
             with_f32(g, |g| {
                 update_in_place(var.as_tensor(), |p| {
-                    crate::fused::simd::adam(p, g, &mut m.borrow_mut(), &mut v.borrow_mut(), c)
+                    let mut m = m.borrow_mut();
+                    let mut v = v.borrow_mut();
+                    for (((p, &g), m), v) in p.iter_mut().zip(g).zip(m.iter_mut()).zip(v.iter_mut())
+                    {
+                        *m = b1 * *m + (1.0 - b1) * g;
+                        *v = b2 * *v + (1.0 - b2) * g * g;
+                        *p -= step_size * *m / ((*v).sqrt() * inv_sqrt_bc2 + eps);
+                    }
                 })
             })??;
         }
@@ -151,7 +147,11 @@ pub fn polyak(target: &ParamSet, source: &ParamSet, tau: f32) -> Result<(), RlEr
     target.check_same(source)?;
     for (t, s) in target.vars.iter().zip(&source.vars) {
         with_f32(s.as_tensor(), |s| {
-            update_in_place(t.as_tensor(), |t| crate::fused::simd::polyak(t, s, tau))
+            update_in_place(t.as_tensor(), |t| {
+                for (t, &s) in t.iter_mut().zip(s) {
+                    *t = (1.0 - tau) * *t + tau * s;
+                }
+            })
         })??;
     }
     Ok(())

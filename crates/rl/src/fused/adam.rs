@@ -15,7 +15,13 @@ pub fn adam_step(
     offsets: &[usize],
     has_grad: impl Fn(usize) -> bool,
 ) {
-    let c = opt.next_step_coefficients();
+    opt.step += 1;
+    let t = opt.step as i32;
+    let bc1 = 1.0 - opt.beta1.powi(t);
+    let bc2 = 1.0 - opt.beta2.powi(t);
+    let (b1, b2, eps) = (opt.beta1, opt.beta2, opt.eps);
+    let step_size = opt.lr / bc1;
+    let inv_sqrt_bc2 = 1.0 / bc2.sqrt();
     for i in 0..opt.m.len() {
         if !has_grad(i) {
             continue;
@@ -23,6 +29,7 @@ pub fn adam_step(
         let (lo, hi) = (offsets[i], offsets[i + 1]);
         let p = &mut params[lo..hi];
         let g = &grads[lo..hi];
+        let c = [b1, b2, eps, step_size, inv_sqrt_bc2];
         super::simd::adam(p, g, &mut opt.m[i], &mut opt.v[i], c);
     }
 }

@@ -44,6 +44,23 @@ pub struct UavConfig {
     pub l_max: f64,
     /// Attempts at drawing a start with all pairs ≥ D_min apart before giving up.
     pub start_attempts: usize,
+    /// How the network's horizontal outputs become a velocity (SPEC §5) **[choice]**.
+    pub action_mapping: ActionMapping,
+}
+
+/// How the two horizontal action coordinates map onto a horizontal velocity (SPEC §5).
+///
+/// Both describe the same action set; they differ in where an untrained policy (outputs ≈ 0)
+/// flies and where the heading wraps around.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ActionMapping {
+    /// (u_x, u_y) ↦ v = v_max · min(1, ‖u‖), φ = atan2(u_y, u_x): outputs 0 hover, no wrap.
+    #[default]
+    Cartesian,
+    /// The paper's v = v_max (a_v + 1)/2, φ = (a_φ + 1)π: outputs 0 fly due west at v_max/2,
+    /// and the heading wraps at φ = 0, the IRS's bearing in the default scenario.
+    Polar,
 }
 
 impl Default for UavConfig {
@@ -59,6 +76,7 @@ impl Default for UavConfig {
             v_max: 20.0,
             l_max: 5.0,
             start_attempts: 10_000,
+            action_mapping: ActionMapping::Cartesian,
         }
     }
 }
@@ -261,6 +279,21 @@ pub struct RewardConfig {
     pub direction_weight: f64,
     /// ζ_2: distance-from-box-centre cost.
     pub centre_weight: f64,
+    /// In which space the heading incentive's cosine is taken (SPEC §7) **[choice]**.
+    pub direction_term: DirectionTerm,
+}
+
+/// The space of the heading incentive ζ_1 cos(w_mR, d_m) (SPEC §7).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub enum DirectionTerm {
+    /// Both vectors projected on the horizontal plane: the IRS lies 55–75 m below the
+    /// altitude band, and the 3-D cosine pays for descending straight through H_min.
+    #[default]
+    #[serde(rename = "horizontal")]
+    Horizontal,
+    /// The paper's 3-D cosine.
+    #[serde(rename = "3d")]
+    ThreeD,
 }
 
 impl Default for RewardConfig {
@@ -273,6 +306,7 @@ impl Default for RewardConfig {
             collision_penalty: 5.0,
             direction_weight: 0.5,
             centre_weight: 0.5,
+            direction_term: DirectionTerm::Horizontal,
         }
     }
 }
@@ -659,18 +693,17 @@ impl ScenarioConfig {
         self.uav.v_max
     }
 
-    /// Physical horizontal speed → the normalised action coordinate (inverse of
-    /// [`Self::action_to_speed`]), clamped to [−1, 1].
-    pub fn speed_to_action(&self, v: f64) -> f32 {
-        if self.uav.v_max <= 0.0 {
-            return -1.0;
-        }
-        ((2.0 * v / self.uav.v_max - 1.0).clamp(-1.0, 1.0)) as f32
+    /// The horizontal speed (m/s) a normalised action of one UAV asks for, under the
+    /// configured mapping.
+    pub fn action_speed(&self, action: &[f32]) -> f64 {
+        crate::mobility::UavAction::from_normalised(action, &self.uav).speed
     }
 
-    /// Normalised action coordinate in [−1, 1] (clamped) → horizontal speed in [0, v_max].
-    pub fn action_to_speed(&self, a: f32) -> f64 {
-        (f64::from(a).clamp(-1.0, 1.0) + 1.0) * 0.5 * self.uav.v_max
+    /// Rewrite one UAV's normalised action so that it asks for horizontal speed `v` (clamped
+    /// to [0, v_max]) while keeping its heading; under the Cartesian mapping an action with no
+    /// heading (u = 0) takes `fallback_heading` (rad).
+    pub fn set_action_speed(&self, action: &mut [f32], v: f64, fallback_heading: f64) {
+        crate::mobility::set_speed(action, v, fallback_heading, &self.uav);
     }
 
     /// v_me: the speed minimising propulsion power, found numerically (≈ 10.21 m/s).
@@ -724,13 +757,29 @@ mod tests {
     }
 
     #[test]
-    fn speed_action_maps_are_inverse() {
-        let cfg = ScenarioConfig::default();
-        for v in [0.0, 5.0, 10.21, 20.0] {
-            let a = cfg.speed_to_action(v);
-            assert!((cfg.action_to_speed(a) - v).abs() < 1e-5);
+    fn set_speed_then_read_it_back_under_both_mappings() {
+        for mapping in [ActionMapping::Cartesian, ActionMapping::Polar] {
+            let mut cfg = ScenarioConfig::default();
+            cfg.uav.action_mapping = mapping;
+            for v in [0.0, 5.0, 10.21, 20.0] {
+                let mut a = [1.0, 0.3, -0.4, 0.0];
+                cfg.set_action_speed(&mut a, v, 1.0);
+                assert!((cfg.action_speed(&a) - v).abs() < 1e-5, "{mapping:?} {v}");
+            }
+            let mut a = [1.0, 0.0, 0.0, 0.0];
+            cfg.set_action_speed(&mut a, 25.0, 1.0);
+            assert!((cfg.action_speed(&a) - 20.0).abs() < 1e-5);
         }
-        assert_eq!(cfg.action_to_speed(-1.0), 0.0);
-        assert_eq!(cfg.action_to_speed(1.0), 20.0);
+    }
+
+    #[test]
+    fn enums_use_the_documented_names() {
+        let mut cfg = ScenarioConfig::default();
+        cfg.uav.action_mapping = ActionMapping::Polar;
+        cfg.reward.direction_term = DirectionTerm::ThreeD;
+        let text = cfg.to_toml_string();
+        assert!(text.contains("action_mapping = \"polar\""), "{text}");
+        assert!(text.contains("direction_term = \"3d\""), "{text}");
+        assert_eq!(ScenarioConfig::from_toml_str(&text).unwrap(), cfg);
     }
 }

@@ -6,6 +6,7 @@
 //! * [`channel`], [`irs`]: IRS response, channels, gains, rates, IRS phase policies.
 //! * [`power`], [`mobility`]: propulsion energy, UAV motion, Gauss-Markov ground mobility.
 //! * [`mdp`], [`vec_env`]: one environment copy and K copies stepped together ([`VecEnv`]).
+//! * [`heuristic`]: the scripted controller every learner must beat.
 //! * [`physics_io`]: one JSON snapshot in, every model quantity out (SPEC §10).
 
 // Numeric kernels walk several parallel arrays by index; iterator zips would obscure them.
@@ -14,6 +15,7 @@
 pub mod channel;
 pub mod config;
 mod error;
+pub mod heuristic;
 pub mod irs;
 pub mod math;
 pub mod mdp;
@@ -25,5 +27,6 @@ pub mod vec_env;
 
 pub use config::ScenarioConfig;
 pub use error::EnvError;
+pub use heuristic::Heuristic;
 pub use mdp::{ACTION_DIM, EpisodeMetrics, SlotMetrics};
 pub use vec_env::{StepOut, VecEnv};

@@ -7,7 +7,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::channel::{Channels, IrsGeometry, LinkParams, SecrecyRates};
-use crate::config::{IrsPolicyKind, ScenarioConfig};
+use crate::config::{DirectionTerm, IrsPolicyKind, ScenarioConfig};
 use crate::irs;
 use crate::math::{V3, dot, norm, sub};
 use crate::mobility::{GroundNode, UavAction, collision_pairs, move_uav, sample_start};
@@ -379,16 +379,8 @@ impl Env {
                 -r.boundary_penalty * f64::from(u8::from(clipped))
                     - r.collision_penalty * f64::from(close)
             } else {
-                // w_mR is taken from where the UAV started the slot, so the term rewards
-                // moving towards the IRS.
-                let to_irs = sub(self.irs.position, s.old[m]);
-                let moved = sub(self.uavs[m], s.old[m]);
-                let (a, b) = (norm(to_irs), norm(moved));
-                let heading = if a > 0.0 && b > 0.0 {
-                    dot(to_irs, moved) / (a * b)
-                } else {
-                    0.0
-                };
+                let heading =
+                    heading_cosine(self.irs.position, s.old[m], self.uavs[m], r.direction_term);
                 psi + r.direction_weight * heading
                     - r.centre_weight * norm(sub(self.uavs[m], centre)) / l_ref
             };
@@ -426,6 +418,24 @@ impl Env {
     }
 }
 
+/// cos(w_mR, d_m) of the heading incentive (Eq. (23)): w_mR from where the UAV started the
+/// slot to the IRS, d_m its displacement; 0 when either vanishes. `Horizontal` drops the z
+/// components first (SPEC §7).
+pub fn heading_cosine(irs: V3, from: V3, to: V3, term: DirectionTerm) -> f64 {
+    let mut to_irs = sub(irs, from);
+    let mut moved = sub(to, from);
+    if term == DirectionTerm::Horizontal {
+        to_irs[2] = 0.0;
+        moved[2] = 0.0;
+    }
+    let (a, b) = (norm(to_irs), norm(moved));
+    if a > 0.0 && b > 0.0 {
+        dot(to_irs, moved) / (a * b)
+    } else {
+        0.0
+    }
+}
+
 /// Uniform random actions in [−1, 1] from their own seeded stream: the `random` baseline of
 /// the `simulate` and `bench env` commands.
 #[derive(Debug, Clone)]
@@ -460,7 +470,7 @@ mod tests {
     }
 
     /// Action (I, v, φ, l) in normalised coordinates that hovers with full weight.
-    const HOVER: [f32; 4] = [1.0, -1.0, -1.0, 0.0];
+    const HOVER: [f32; 4] = [1.0, 0.0, 0.0, 0.0];
 
     #[test]
     fn penalties_replace_the_reward_of_offenders() {
@@ -487,6 +497,26 @@ mod tests {
     }
 
     #[test]
+    fn heading_cosine_is_horizontal_by_default() {
+        let irs = [110.0, 50.0, 20.0];
+        let from = [50.0, 50.0, 80.0];
+        // Level flight straight at the IRS's bearing: 1 horizontally, cos(atan(60/60)) in 3-D.
+        let level = [60.0, 50.0, 80.0];
+        let h = heading_cosine(irs, from, level, DirectionTerm::Horizontal);
+        let d3 = heading_cosine(irs, from, level, DirectionTerm::ThreeD);
+        assert!((h - 1.0).abs() < 1e-12);
+        assert!((d3 - std::f64::consts::FRAC_1_SQRT_2).abs() < 1e-12);
+        // Pure descent earns nothing horizontally; in 3-D it pays.
+        let down = [50.0, 50.0, 75.0];
+        assert_eq!(
+            heading_cosine(irs, from, down, DirectionTerm::Horizontal),
+            0.0
+        );
+        assert!(heading_cosine(irs, from, down, DirectionTerm::ThreeD) > 0.7);
+        assert_eq!(heading_cosine(irs, from, from, DirectionTerm::ThreeD), 0.0);
+    }
+
+    #[test]
     fn hovering_costs_hover_energy() {
         let mut env = env_with(&[[20.0, 20.0, 80.0], [60.0, 70.0, 90.0]]);
         let mut rewards = vec![0.0; 2];
@@ -501,7 +531,7 @@ mod tests {
         let mut env = env_with(&[[20.0, 20.0, 80.0], [60.0, 70.0, 90.0]]);
         let mut rewards = vec![0.0; 2];
         let mut obs = vec![0.0; env.cfg.state_dim()];
-        let silent = [-1.0, -1.0, -1.0, 0.0].repeat(2);
+        let silent = [-1.0, 0.0, 0.0, 0.0].repeat(2);
         let (m, _) = env.step(&silent, &mut rewards, &mut obs);
         assert_eq!((m.rate_user, m.max_sll), (0.0, 1.0));
     }

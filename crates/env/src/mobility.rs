@@ -4,7 +4,7 @@
 use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};
 
-use crate::config::{GroundConfig, UavConfig};
+use crate::config::{ActionMapping, GroundConfig, UavConfig};
 use crate::math::{V3, norm, sub};
 
 /// One UAV's physical action for a slot.
@@ -21,15 +21,53 @@ pub struct UavAction {
 }
 
 impl UavAction {
-    /// Map a normalised action (I, v, φ, l) ∈ [−1, 1]⁴ (clamped) affinely onto the ranges.
+    /// Map a normalised action (I, h_1, h_2, l) ∈ [−1, 1]⁴ (clamped) onto the physical
+    /// ranges. I and l map affinely; (h_1, h_2) map onto the horizontal velocity by
+    /// `uav.action_mapping` (SPEC §5).
     pub fn from_normalised(a: &[f32], uav: &UavConfig) -> Self {
         let c = |x: f32| f64::from(x).clamp(-1.0, 1.0);
+        let (speed, heading) = match uav.action_mapping {
+            ActionMapping::Cartesian => {
+                let (ux, uy) = (c(a[1]), c(a[2]));
+                let r = ux.hypot(uy);
+                let heading = if r > 0.0 { uy.atan2(ux) } else { 0.0 };
+                (r.min(1.0) * uav.v_max, heading)
+            }
+            ActionMapping::Polar => (
+                0.5 * (c(a[1]) + 1.0) * uav.v_max,
+                (c(a[2]) + 1.0) * std::f64::consts::PI,
+            ),
+        };
         Self {
             weight: 0.5 * (c(a[0]) + 1.0),
-            speed: 0.5 * (c(a[1]) + 1.0) * uav.v_max,
-            heading: (c(a[2]) + 1.0) * std::f64::consts::PI,
+            speed,
+            heading,
             climb: c(a[3]) * uav.l_max,
         }
+    }
+}
+
+/// Rewrite the horizontal coordinates of one normalised action so that it asks for speed `v`
+/// (clamped to [0, v_max]) with the heading it already had. Under the Cartesian mapping an
+/// action with u = 0 has no heading and takes `fallback_heading`; the result lies in [−1, 1].
+pub fn set_speed(a: &mut [f32], v: f64, fallback_heading: f64, uav: &UavConfig) {
+    let frac = if uav.v_max > 0.0 {
+        (v / uav.v_max).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    match uav.action_mapping {
+        ActionMapping::Cartesian => {
+            let current = UavAction::from_normalised(a, uav);
+            let heading = if a[1] == 0.0 && a[2] == 0.0 {
+                fallback_heading
+            } else {
+                current.heading
+            };
+            a[1] = (frac * heading.cos()) as f32;
+            a[2] = (frac * heading.sin()) as f32;
+        }
+        ActionMapping::Polar => a[1] = (2.0 * frac - 1.0) as f32,
     }
 }
 
@@ -196,8 +234,42 @@ mod tests {
     }
 
     #[test]
-    fn normalised_action_maps_onto_ranges() {
+    fn cartesian_mapping_hovers_at_zero_and_saturates_at_v_max() {
         let uav = UavConfig::default();
+        let hover = UavAction::from_normalised(&[1.0, 0.0, 0.0, 0.0], &uav);
+        assert_eq!((hover.weight, hover.speed, hover.climb), (1.0, 0.0, 0.0));
+        let east = UavAction::from_normalised(&[0.0, 0.5, 0.0, 0.0], &uav);
+        assert_eq!((east.speed, east.heading), (10.0, 0.0));
+        let corner = UavAction::from_normalised(&[0.0, -1.0, -1.0, 0.0], &uav);
+        assert_eq!(corner.speed, 20.0);
+        assert!((corner.heading + 0.75 * std::f64::consts::PI).abs() < 1e-12);
+        // Both mappings reach every heading at every speed: the same action set.
+        let north = UavAction::from_normalised(&[0.0, 0.0, 0.25, 0.0], &uav);
+        assert!((north.heading - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
+        assert_eq!(north.speed, 5.0);
+    }
+
+    #[test]
+    fn set_speed_keeps_heading_and_uses_fallback_at_rest() {
+        let uav = UavConfig::default();
+        let mut a = [1.0, 0.3, 0.4, 0.0];
+        set_speed(&mut a, 10.0, 0.0, &uav);
+        let m = UavAction::from_normalised(&a, &uav);
+        assert!((m.speed - 10.0).abs() < 1e-5 && (m.heading - 0.4f64.atan2(0.3)).abs() < 1e-6);
+        let mut rest = [1.0, 0.0, 0.0, 0.0];
+        set_speed(&mut rest, 4.0, std::f64::consts::PI, &uav);
+        let m = UavAction::from_normalised(&rest, &uav);
+        assert!(
+            (m.speed - 4.0).abs() < 1e-5 && (m.heading.abs() - std::f64::consts::PI).abs() < 1e-6
+        );
+    }
+
+    #[test]
+    fn polar_mapping_maps_onto_ranges() {
+        let uav = UavConfig {
+            action_mapping: ActionMapping::Polar,
+            ..UavConfig::default()
+        };
         let a = UavAction::from_normalised(&[-1.0, 1.0, 0.0, -1.0], &uav);
         assert_eq!((a.weight, a.speed, a.climb), (0.0, 20.0, -5.0));
         assert!((a.heading - std::f64::consts::PI).abs() < 1e-12);

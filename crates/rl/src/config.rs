@@ -15,16 +15,19 @@ pub enum Algo {
     Mappo,
     Sal,
     Random,
+    /// The scripted controller (`uavirs_env::Heuristic`): no learning.
+    Heuristic,
 }
 
 impl Algo {
-    pub const ALL: [Algo; 6] = [
+    pub const ALL: [Algo; 7] = [
         Algo::Hmca,
         Algo::Masac,
         Algo::Maddpg,
         Algo::Mappo,
         Algo::Sal,
         Algo::Random,
+        Algo::Heuristic,
     ];
     pub fn name(self) -> &'static str {
         match self {
@@ -34,7 +37,19 @@ impl Algo {
             Algo::Mappo => "mappo",
             Algo::Sal => "sal",
             Algo::Random => "random",
+            Algo::Heuristic => "heuristic",
         }
+    }
+
+    /// Whether the algorithm has anything to learn (`random` and `heuristic` do not: their
+    /// runs only fly and log, and evaluate without a checkpoint).
+    pub fn learns(self) -> bool {
+        !matches!(self, Algo::Random | Algo::Heuristic)
+    }
+
+    /// The off-policy actor-critic family (replay buffer, soft or deterministic actors).
+    pub fn off_policy(self) -> bool {
+        matches!(self, Algo::Hmca | Algo::Masac | Algo::Maddpg | Algo::Sal)
     }
 }
 
@@ -52,10 +67,54 @@ impl std::str::FromStr for Algo {
             .find(|a| a.name() == s.to_ascii_lowercase())
             .ok_or_else(|| {
                 crate::RlError::Config(format!(
-                    "unknown algorithm '{s}' (expected one of hmca, masac, maddpg, mappo, sal, random)"
+                    "unknown algorithm '{s}' (expected one of hmca, masac, maddpg, mappo, sal, random, heuristic)"
                 ))
             })
     }
+}
+
+/// An ablation switch whose default follows the paper for the algorithm at hand.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Switch {
+    /// What the paper does for this algorithm.
+    #[default]
+    Paper,
+    On,
+    Off,
+}
+
+impl Switch {
+    /// On or off, given what the paper does.
+    pub fn resolve(self, paper: bool) -> bool {
+        match self {
+            Switch::Paper => paper,
+            Switch::On => true,
+            Switch::Off => false,
+        }
+    }
+}
+
+/// Where the attention critic's keys and values come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum AttentionInput {
+    /// The other agents' raw actions (the paper's Eq. (28)).
+    #[default]
+    Actions,
+    /// The other agents' embeddings e_n = g_n(s, a_n), which carry state (MAAC).
+    Embeddings,
+}
+
+/// Which actors give the next actions of the soft TD target.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum NextActions {
+    /// The target actors θ̄ (the paper's Eq. (25)).
+    #[default]
+    Target,
+    /// The current actors θ (standard SAC).
+    Current,
 }
 
 /// Hyper-parameters of SPEC §8 (paper §V-A), all overridable from TOML.
@@ -80,8 +139,14 @@ pub struct TrainConfig {
     pub learning_starts: usize,
     /// N_U: updates per inserted joint transition.
     pub replay_ratio: f64,
+    /// Gravity exploration on the speed (Eq. (29)); the paper uses it for HMCA only.
+    pub gravity: Switch,
     /// σ_0 of gravity exploration (m/s).
     pub gravity_sigma: f64,
+    /// HMCA: keys and values of the attention critic.
+    pub attention_input: AttentionInput,
+    /// SAC family: the actors that give the soft target's next actions.
+    pub next_actions: NextActions,
     /// MADDPG Gaussian exploration noise std (in normalised action units).
     pub maddpg_noise: f64,
     /// MADDPG actor pre-activation penalty weight (openai/maddpg's 1e-3; keeps Q from diverging).
@@ -122,7 +187,10 @@ impl Default for TrainConfig {
             replay_capacity: 1_000_000,
             learning_starts: 1000,
             replay_ratio: 1.0,
+            gravity: Switch::Paper,
             gravity_sigma: 2.0,
+            attention_input: AttentionInput::Actions,
+            next_actions: NextActions::Target,
             maddpg_noise: 0.1,
             maddpg_action_reg: 1e-3,
             mappo_rollout: 2000,
@@ -141,6 +209,12 @@ impl Default for TrainConfig {
 }
 
 impl TrainConfig {
+    /// Whether rollouts apply gravity exploration: the paper's HMCA does, and the switch can
+    /// give it to (or take it from) any off-policy algorithm.
+    pub fn uses_gravity(&self) -> bool {
+        self.algo.off_policy() && self.gravity.resolve(self.algo == Algo::Hmca)
+    }
+
     pub fn validate(&self) -> Result<(), crate::RlError> {
         let bad = |m: &str| Err(crate::RlError::Config(m.to_string()));
         if self.episodes == 0 {

@@ -38,7 +38,7 @@ pub fn make_learner(
             Box::new(offpolicy::OffPolicyLearner::new(cfg, layout)?)
         }
         Algo::Mappo => Box::new(mappo::MappoLearner::new(cfg, layout)?),
-        Algo::Random => Box::new(random::RandomLearner::new(cfg, layout)?),
+        Algo::Random | Algo::Heuristic => Box::new(random::NoLearner::new(cfg, layout)?),
     })
 }
 
@@ -47,6 +47,7 @@ pub fn make_policy(cfg: &RunConfig, layout: TransitionLayout) -> Result<Box<dyn 
     cfg.train.validate()?;
     Ok(match cfg.train.algo {
         Algo::Random => Box::new(policy::RandomPolicy::new(cfg, layout)),
+        Algo::Heuristic => Box::new(policy::HeuristicPolicy::new(cfg, layout)),
         _ => Box::new(policy::ActorPolicy::new(cfg, layout)?),
     })
 }

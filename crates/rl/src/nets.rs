@@ -459,6 +459,8 @@ pub fn gaussian_entropy(log_std: &Tensor) -> candle_core::Result<Tensor> {
 /// e_m = ReLU(g_m([s, a_m])); q_m = e_m W_q; k_n = a_n W_k; v_n = a_n W_v (W_q, W_k, W_v shared
 /// by the agents of one twin); x_m = Σ_{n≠m} softmax(q_m·k_n/√d_k) v_n;
 /// Q_m = f_m([e_m, x_m]) with f_m two layers (hidden, ReLU, then 1). d_v = d_k.
+/// With `kv_from_embeddings` the keys and values are k_n = e_n W_k, v_n = e_n W_v instead
+/// (MAAC's choice: e_n carries the state as well as a_n).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct AttentionCriticArch {
     pub agents: usize,
@@ -467,6 +469,7 @@ pub struct AttentionCriticArch {
     pub hidden: usize,
     pub attention_dim: usize,
     pub twins: usize,
+    pub kv_from_embeddings: bool,
 }
 
 impl AttentionCriticArch {
@@ -481,8 +484,13 @@ impl AttentionCriticArch {
             self.hidden,
         );
         s.push(("critic.wq".into(), vec![t, self.hidden, d]));
-        s.push(("critic.wk".into(), vec![t, self.action_dim, d]));
-        s.push(("critic.wv".into(), vec![t, self.action_dim, d]));
+        let kv_in = if self.kv_from_embeddings {
+            self.hidden
+        } else {
+            self.action_dim
+        };
+        s.push(("critic.wk".into(), vec![t, kv_in, d]));
+        s.push(("critic.wv".into(), vec![t, kv_in, d]));
         linear_shapes(&mut s, "critic.f1", n, self.hidden + d, self.hidden);
         linear_shapes(&mut s, "critic.f2", n, self.hidden, 1);
         s
@@ -518,15 +526,19 @@ impl AttentionCriticArch {
             .reshape((t, a, b, d))?
             .transpose(1, 2)?
             .contiguous()?; // [t, b, a, d]
-        let acts = others
-            .transpose(0, 1)?
-            .contiguous()?
-            .reshape((1, b * a, self.action_dim))?;
-        let acts = acts
-            .broadcast_as((t, b * a, self.action_dim))?
-            .contiguous()?;
-        let k = acts.matmul(&p[3])?.reshape((t, b, a, d))?;
-        let v = acts.matmul(&p[4])?.reshape((t, b, a, d))?;
+        let kv_input = if self.kv_from_embeddings {
+            self.embeddings_of_others(p, s, others)?
+        } else {
+            let acts =
+                others
+                    .transpose(0, 1)?
+                    .contiguous()?
+                    .reshape((1, b * a, self.action_dim))?;
+            acts.broadcast_as((t, b * a, self.action_dim))?
+                .contiguous()?
+        };
+        let k = kv_input.matmul(&p[3])?.reshape((t, b, a, d))?;
+        let v = kv_input.matmul(&p[4])?.reshape((t, b, a, d))?;
         let (x_att, w) = if a > 1 {
             let scores = (q.matmul(&k.transpose(2, 3)?)? * (1.0 / (d as f64).sqrt()))?;
             let w = softmax_last(&scores.broadcast_add(&self_mask(a)?)?)?; // [t, b, a, a]
@@ -541,6 +553,33 @@ impl AttentionCriticArch {
         let h = linear(&Tensor::cat(&[&e, &x_att], 2)?, &p[5], &p[6])?.relu()?;
         let q_val = linear(&h, &p[7], &p[8])?.reshape((t, a, b))?;
         Ok((q_val, w))
+    }
+}
+
+impl AttentionCriticArch {
+    /// e_n = ReLU(g_n([s, a_n])) of the `others` actions as `[t, b·a, hidden]` (batch-major,
+    /// the layout of the keys). Recomputed even when `others` is `own`: the values, and the
+    /// gradients summed over both uses, are those of one shared embedding.
+    fn embeddings_of_others(
+        &self,
+        p: &[Tensor],
+        s: &Tensor,
+        others: &Tensor,
+    ) -> candle_core::Result<Tensor> {
+        let (t, a) = (self.twins, self.agents);
+        let b = s.dim(0)?;
+        let s_a = s.unsqueeze(0)?.broadcast_as((a, b, self.state_dim))?;
+        let x = Tensor::cat(&[&s_a, others], 2)?;
+        let x = if t == 1 {
+            x
+        } else {
+            repeat_copies(&x, t)?.reshape((t * a, b, self.state_dim + self.action_dim))?
+        };
+        let e = linear(&x, &p[0], &p[1])?.relu()?;
+        e.reshape((t, a, b, self.hidden))?
+            .transpose(1, 2)?
+            .contiguous()?
+            .reshape((t, b * a, self.hidden))
     }
 }
 

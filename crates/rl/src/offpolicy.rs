@@ -21,7 +21,7 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::RlError;
 use crate::api::{Learner, PolicyWeights, TransitionLayout, UpdateStats};
-use crate::config::{Algo, RunConfig, TrainConfig};
+use crate::config::{Algo, AttentionInput, NextActions, RunConfig, TrainConfig};
 use crate::nets::{self, ActorArch, AttentionCriticArch, MlpCriticArch, ParamSet};
 use crate::optim::{Adam, polyak};
 use crate::replay::{Batch, Replay};
@@ -54,6 +54,7 @@ impl CriticArch {
                 hidden: cfg.hidden,
                 attention_dim: cfg.attention_dim,
                 twins,
+                kv_from_embeddings: cfg.attention_input == AttentionInput::Embeddings,
             })),
             Algo::Masac | Algo::Maddpg => Ok(mlp(true)),
             Algo::Sal => Ok(mlp(false)),
@@ -238,12 +239,16 @@ impl ActorCritic {
         let actor = ParamSet::init(&actor_arch.shapes(), t.seed)?;
         let critic = ParamSet::init(&critic_arch.shapes(), t.seed.wrapping_add(1))?;
         let fused = match critic_arch {
+            // The fused engine implements the paper's critic (keys and values from actions);
+            // the embeddings ablation runs on candle.
             CriticArch::Attention(att)
                 if t.fused_update
                     && t.algo == Algo::Hmca
+                    && !att.kv_from_embeddings
                     && layout.agents <= crate::fused::MAX_AGENTS =>
             {
                 let mut f = crate::fused::FusedHmca::new(actor_arch, att, t.batch)?;
+                f.next_from_current = t.next_actions == NextActions::Current;
                 f.pull(&actor, &actor, &critic, &critic)?;
                 Some(Box::new(f))
             }
@@ -388,7 +393,10 @@ impl ActorCritic {
     pub fn td_target(&mut self, bt: &BatchTensors) -> Result<Tensor, RlError> {
         self.sync()?;
         let b = bt.s.dim(0)?;
-        let pa = self.actor_target.detached();
+        let pa = match self.cfg.next_actions {
+            NextActions::Target => self.actor_target.detached(),
+            NextActions::Current => self.actor.detached(),
+        };
         let pc = self.critic_target.detached();
         let gamma = self.cfg.gamma;
         let next_v = if self.sac() {

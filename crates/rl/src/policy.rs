@@ -14,8 +14,9 @@ use crate::RlError;
 use crate::api::{ActMode, Policy, PolicyWeights, TransitionLayout};
 use crate::config::{Algo, RunConfig};
 use crate::nets::{self, ActorArch, GaussianActorArch, ParamSet};
+use uavirs_env::config::ActionMapping;
 
-/// Gravity exploration (Eq. (29)) on the horizontal speed, action index 1.
+/// Gravity exploration (Eq. (29)) on the horizontal speed.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Gravity {
     pub scenario: uavirs_env::ScenarioConfig,
@@ -24,9 +25,6 @@ pub struct Gravity {
     /// σ_0 (m/s).
     pub sigma: f64,
 }
-
-/// Index of the horizontal speed in an agent's action [I, v, φ, l].
-pub const SPEED_INDEX: usize = 1;
 
 impl Gravity {
     pub fn from_config(cfg: &RunConfig) -> Self {
@@ -37,14 +35,24 @@ impl Gravity {
         }
     }
 
-    /// ṽ = clip(ζ v + (1 − ζ) v_0, 0, v_max), v_0 ~ N(v_me, σ_0²); returns ṽ as an action.
-    pub fn apply(&self, rng: &mut impl Rng, action: f32, progress: f32) -> f32 {
+    /// ṽ = clip(ζ v + (1 − ζ) v_0, 0, v_max), v_0 ~ N(v_me, σ_0²), written back into one
+    /// agent's normalised action. Under the Cartesian mapping the noised speed rescales
+    /// (u_x, u_y); an action at rest (u = 0) takes a uniformly drawn heading.
+    pub fn apply(&self, rng: &mut impl Rng, action: &mut [f32], progress: f32) {
         let zeta = f64::from(progress.clamp(0.0, 1.0));
-        let v = self.scenario.action_to_speed(action);
+        let v = self.scenario.action_speed(action);
         let noise: f64 = rng.sample(rand_distr::StandardNormal);
         let v0 = self.v_me + self.sigma * noise;
         let mixed = (zeta * v + (1.0 - zeta) * v0).clamp(0.0, self.scenario.max_speed());
-        self.scenario.speed_to_action(mixed)
+        let at_rest = self.scenario.uav.action_mapping == ActionMapping::Cartesian
+            && action[1] == 0.0
+            && action[2] == 0.0;
+        let fallback = if at_rest {
+            rng.random_range(0.0..std::f64::consts::TAU)
+        } else {
+            0.0
+        };
+        self.scenario.set_action_speed(action, mixed, fallback);
     }
 }
 
@@ -110,7 +118,7 @@ impl ActorPolicy {
             params,
             version: 0,
             rng: ChaCha8Rng::seed_from_u64(cfg.train.seed ^ 0x5eed_0001),
-            gravity: (algo == Algo::Hmca).then(|| Gravity::from_config(cfg)),
+            gravity: cfg.train.uses_gravity().then(|| Gravity::from_config(cfg)),
             maddpg_noise: cfg.train.maddpg_noise as f32,
             uniform_warmup: algo != Algo::Mappo,
         })
@@ -224,11 +232,8 @@ impl ActorPolicy {
                     let noise: f32 = self.rng.sample(rand_distr::StandardNormal);
                     *x = (*x + self.maddpg_noise * noise).clamp(-1.0, 1.0);
                 }
-            } else if let Some(g) = &self.gravity {
-                for chunk in actions.chunks_exact_mut(d) {
-                    chunk[SPEED_INDEX] = g.apply(&mut self.rng, chunk[SPEED_INDEX], progress);
-                }
             }
+            self.apply_gravity(actions, progress);
         }
     }
 
@@ -259,6 +264,16 @@ impl ActorPolicy {
             }
         }
         Ok(())
+    }
+
+    /// Gravity exploration when configured. The stored action is the noised one; the logp
+    /// stays that of the pre-gravity sample (only MAPPO reads logp, and it has no gravity).
+    fn apply_gravity(&mut self, actions: &mut [f32], progress: f32) {
+        if let Some(g) = &self.gravity {
+            for chunk in actions.chunks_exact_mut(self.arch.action_dim) {
+                g.apply(&mut self.rng, chunk, progress);
+            }
+        }
     }
 
     fn act_uniform(&mut self, actions: &mut [f32], logp: &mut [f32]) {
@@ -313,15 +328,9 @@ impl Policy for ActorPolicy {
                 // logp [agents, n] → [n, agents]
                 let lp = lp.unsqueeze(2)?;
                 self.write_agent_major(&lp, n, logp)?;
-                if let Some(g) = &self.gravity {
-                    // The stored action is the gravity-noised one; the logp stays that of the
-                    // pre-gravity sample (only MAPPO reads logp, and HMCA is off-policy).
-                    for chunk in actions.chunks_exact_mut(a.action_dim) {
-                        chunk[SPEED_INDEX] = g.apply(&mut self.rng, chunk[SPEED_INDEX], progress);
-                    }
-                }
+                self.apply_gravity(actions, progress);
             }
-            ActMode::Explore { .. } => {
+            ActMode::Explore { progress } => {
                 let act = a.deterministic(&self.tensors, &x)?;
                 self.write_agent_major(&act, n, actions)?;
                 for x in actions.iter_mut() {
@@ -329,6 +338,7 @@ impl Policy for ActorPolicy {
                     *x = (*x + self.maddpg_noise * noise).clamp(-1.0, 1.0);
                 }
                 logp.fill(0.0);
+                self.apply_gravity(actions, progress);
             }
         }
         Ok(())
@@ -550,6 +560,71 @@ impl Policy for RandomPolicy {
     fn set_seed(&mut self, seed: u64) {
         self.rng = ChaCha8Rng::seed_from_u64(seed);
     }
+}
+
+/// The scripted controller (`uavirs_env::Heuristic`) as a policy: the same actions when
+/// exploring and when deterministic, logp 0. Accepts only `heuristic` weights.
+pub struct HeuristicPolicy {
+    controller: uavirs_env::Heuristic,
+    layout: TransitionLayout,
+    version: u64,
+}
+
+impl HeuristicPolicy {
+    pub fn new(cfg: &RunConfig, layout: TransitionLayout) -> Self {
+        Self {
+            controller: uavirs_env::Heuristic::new(&cfg.scenario),
+            layout,
+            version: 0,
+        }
+    }
+}
+
+impl Policy for HeuristicPolicy {
+    fn version(&self) -> u64 {
+        self.version
+    }
+
+    fn act(
+        &mut self,
+        obs: &[f32],
+        n: usize,
+        _mode: ActMode,
+        actions: &mut [f32],
+        logp: &mut [f32],
+    ) -> Result<(), RlError> {
+        let l = self.layout;
+        let per_copy = l.agents * l.action_dim;
+        if obs.len() != n * l.state_dim
+            || actions.len() != n * per_copy
+            || logp.len() != n * l.agents
+        {
+            return Err(RlError::Shape(
+                "heuristic policy: buffer sizes do not match n".into(),
+            ));
+        }
+        for (o, a) in obs
+            .chunks_exact(l.state_dim)
+            .zip(actions.chunks_exact_mut(per_copy))
+        {
+            self.controller.act_from_observation(o, a);
+        }
+        logp.fill(0.0);
+        Ok(())
+    }
+
+    fn load(&mut self, weights: &PolicyWeights) -> Result<(), RlError> {
+        if weights.algo != Algo::Heuristic.name() {
+            return Err(RlError::Weights(format!(
+                "weights are for '{}', this policy is 'heuristic'",
+                weights.algo
+            )));
+        }
+        self.version = weights.version;
+        Ok(())
+    }
+
+    fn set_seed(&mut self, _seed: u64) {}
 }
 
 #[cfg(test)]

@@ -1,4 +1,5 @@
-//! The `random` baseline's learner: stores nothing, learns nothing, counts what it is fed.
+//! The learner of the baselines with nothing to learn (`random`, `heuristic`): stores
+//! nothing, updates nothing, counts what it is fed.
 
 use std::path::Path;
 
@@ -6,21 +7,23 @@ use crate::RlError;
 use crate::api::{Learner, PolicyWeights, TransitionLayout, UpdateStats};
 use crate::config::{Algo, RunConfig};
 
-pub struct RandomLearner {
+pub struct NoLearner {
+    algo: Algo,
     layout: TransitionLayout,
     inserted: u64,
 }
 
-impl RandomLearner {
-    pub fn new(_cfg: &RunConfig, layout: TransitionLayout) -> Result<Self, RlError> {
+impl NoLearner {
+    pub fn new(cfg: &RunConfig, layout: TransitionLayout) -> Result<Self, RlError> {
         Ok(Self {
+            algo: cfg.train.algo,
             layout,
             inserted: 0,
         })
     }
 }
 
-impl Learner for RandomLearner {
+impl Learner for NoLearner {
     fn layout(&self) -> TransitionLayout {
         self.layout
     }
@@ -54,20 +57,20 @@ impl Learner for RandomLearner {
     fn export_policy(&self) -> Result<PolicyWeights, RlError> {
         Ok(PolicyWeights {
             version: 0,
-            algo: Algo::Random.name().to_string(),
+            algo: self.algo.name().to_string(),
             bytes: Vec::new(),
         })
     }
     fn save(&self, dir: &Path, _with_replay: bool) -> Result<(), RlError> {
         std::fs::create_dir_all(dir)?;
-        crate::checkpoint::write_counters(dir, Algo::Random, 0, self.inserted)
+        crate::checkpoint::write_counters(dir, self.algo, 0, self.inserted)
     }
     fn load(&mut self, dir: &Path) -> Result<(), RlError> {
         let c = crate::checkpoint::read_counters(dir)?;
-        if c.algo != Algo::Random.name() {
+        if c.algo != self.algo.name() {
             return Err(RlError::Checkpoint {
                 path: dir.display().to_string(),
-                reason: format!("checkpoint is for '{}', not 'random'", c.algo),
+                reason: format!("checkpoint is for '{}', not '{}'", c.algo, self.algo),
             });
         }
         self.inserted = c.inserted;

@@ -111,14 +111,20 @@ fn tanh_gaussian_logp_matches_change_of_variables_and_integrates_to_one() {
 
 #[test]
 fn attention_weights_sum_to_one_and_never_attend_to_self() {
-    let arch = AttentionCriticArch {
-        agents: 4,
-        state_dim: 5,
-        action_dim: 4,
-        hidden: 16,
-        attention_dim: 8,
-        twins: 2,
-    };
+    for kv_from_embeddings in [false, true] {
+        attention_weights_check(AttentionCriticArch {
+            agents: 4,
+            state_dim: 5,
+            action_dim: 4,
+            hidden: 16,
+            attention_dim: 8,
+            twins: 2,
+            kv_from_embeddings,
+        });
+    }
+}
+
+fn attention_weights_check(arch: AttentionCriticArch) {
     let p = ParamSet::init(&arch.shapes(), 3).unwrap().tensors();
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let s = nets::normal_tensor(&mut rng, &[6, 5]).unwrap();
@@ -374,7 +380,7 @@ fn untrained_policy_explores_uniformly_and_gravity_pulls_speed_to_v_me() {
         .unwrap();
     let speeds: Vec<f64> = act
         .chunks_exact(layout.action_dim)
-        .map(|a| cfg.scenario.action_to_speed(a[1]))
+        .map(|a| cfg.scenario.action_speed(a))
         .collect();
     let mean_v = speeds.iter().sum::<f64>() / speeds.len() as f64;
     let v_me = cfg.scenario.min_power_speed();

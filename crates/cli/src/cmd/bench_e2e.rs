@@ -186,7 +186,7 @@ async fn measure(a: &Args, cfg: &RunConfig, n: usize) -> Result<Point> {
         let updates = counter(&m, "uavirs_updates_total")?;
         let received = counter(&m, "uavirs_transitions_received_total")?;
         // The random policy's learner never updates: data flowing is its warm-up.
-        let learning = updates > 0.0 || (cfg.train.algo == Algo::Random && received > 0.0);
+        let learning = updates > 0.0 || (!cfg.train.algo.learns() && received > 0.0);
         if connected >= n && learning {
             break;
         }

@@ -132,7 +132,7 @@ fn median_min(mut times: Vec<f64>) -> (f64, f64) {
 
 fn measure_off_policy(args: &Args, algo: Algo) -> anyhow::Result<BenchOut> {
     anyhow::ensure!(
-        algo != Algo::Random,
+        algo.learns(),
         "bench update measures the learners (hmca, masac, maddpg, sal, mappo)"
     );
     let mut cfg = RunConfig::default();

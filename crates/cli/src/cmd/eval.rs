@@ -14,10 +14,11 @@ pub struct Args {
     /// A checkpoint directory (DIR/checkpoint of a run, or the run directory itself).
     #[arg(long)]
     pub checkpoint: Option<PathBuf>,
-    /// Evaluate this algorithm without a checkpoint (only `random` makes sense).
+    /// Evaluate this algorithm without a checkpoint (`random` or `heuristic`, which learn
+    /// nothing).
     #[arg(long)]
     pub algo: Option<String>,
-    /// Scenario/run config for `--algo random` (default: the embedded one).
+    /// Scenario/run config for `--algo random|heuristic` (default: the embedded one).
     #[arg(long)]
     pub config: Option<PathBuf>,
     #[arg(long, default_value_t = 10)]
@@ -86,15 +87,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         (None, Some(algo)) => {
             let algo: Algo = algo.parse()?;
             anyhow::ensure!(
-                algo == Algo::Random,
-                "--algo {algo} needs --checkpoint (only random evaluates without one)"
+                !algo.learns(),
+                "--algo {algo} needs --checkpoint (only random and heuristic evaluate without one)"
             );
             let cfg =
-                super::train::load_config(args.config.as_deref(), Some("random"), None, None)?;
+                super::train::load_config(args.config.as_deref(), Some(algo.name()), None, None)?;
             let policy = uavirs_rl::make_policy(&cfg, uavirs_rl::layout_of(&cfg.scenario))?;
             (cfg, policy)
         }
-        (None, None) => anyhow::bail!("give --checkpoint DIR, or --algo random"),
+        (None, None) => anyhow::bail!("give --checkpoint DIR, or --algo random|heuristic"),
     };
     // The policy was trained on the fast budget's reward; evaluation reports R_SL (and the
     // reward, which contains it) with the budget asked for, thorough by default (SPEC §2).

@@ -5,7 +5,7 @@ use crate::experiments::context::{Context, Outputs};
 use crate::experiments::plan::{self, Experiment};
 use crate::experiments::preset::{Preset, PresetName};
 use crate::experiments::service::Backend;
-use crate::experiments::{convergence, hyper, irs, scaling, trajectory};
+use crate::experiments::{ablation, convergence, hyper, irs, reward, scaling, trajectory};
 use anyhow::{Context as _, Result};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -13,7 +13,9 @@ use uavirs_rl::config::Algo;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// convergence (Fig. 7), scaling (Fig. 6), irs (Fig. 8), trajectory (Fig. 9), hyper (Fig. 5), or all.
+    /// convergence (Fig. 7), scaling (Fig. 6), irs (Fig. 8), trajectory (Fig. 9), hyper (Fig. 5),
+    /// reward (the reward's ranking of scripted policies), ablation (every switch and a
+    /// learning-rate sweep of every learner), or all (the five figures).
     #[arg(value_enum)]
     pub name: Experiment,
     /// quick: scaled down (900 updates per run; all five in ~3 min on 2 cores); medium: 16× the
@@ -94,18 +96,17 @@ pub fn run_one(ctx: &Context, e: Experiment) -> Result<Outputs> {
         Experiment::Irs => irs::run(ctx),
         Experiment::Trajectory => trajectory::run(ctx),
         Experiment::Hyper => hyper::run(ctx),
+        Experiment::Reward => reward::run(ctx),
+        Experiment::Ablation => ablation::run(ctx),
         Experiment::All => anyhow::bail!("`all` is not a single experiment"),
     }
 }
 
 /// Say how many runs will be trained and, when asked, how long that takes here.
 fn announce(ctx: &Context, configs: &[uavirs_rl::config::RunConfig], estimate: bool) -> Result<()> {
-    let learning = configs
-        .iter()
-        .filter(|c| c.train.algo != Algo::Random)
-        .count();
+    let learning = configs.iter().filter(|c| c.train.algo.learns()).count();
     println!(
-        "{} distinct training runs ({} learning, {} random), cached under {}",
+        "{} distinct training runs ({} learning, {} without learning), cached under {}",
         configs.len(),
         learning,
         configs.len() - learning,

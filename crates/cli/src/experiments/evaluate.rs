@@ -7,7 +7,7 @@ use anyhow::{Context, Result, bail};
 use std::path::Path;
 use uavirs_env::{EpisodeMetrics, ScenarioConfig, StepOut, VecEnv};
 use uavirs_rl::api::{ActMode, Policy};
-use uavirs_rl::config::{Algo, RunConfig};
+use uavirs_rl::config::RunConfig;
 
 /// Seeds of evaluation environments are offset from training seeds so a policy is never
 /// scored on the exact episodes it trained on.
@@ -18,8 +18,8 @@ pub const EVAL_SEED_OFFSET: u64 = 1_000_003;
 pub fn load_policy(cfg: &RunConfig, checkpoint: &Path) -> Result<Box<dyn Policy>> {
     let layout = uavirs_rl::layout_of(&cfg.scenario);
     let mut policy = uavirs_rl::make_policy(cfg, layout)?;
-    if cfg.train.algo == Algo::Random || !checkpoint.is_dir() {
-        if cfg.train.algo != Algo::Random {
+    if !cfg.train.algo.learns() || !checkpoint.is_dir() {
+        if cfg.train.algo.learns() {
             tracing::warn!(dir = %checkpoint.display(), "no checkpoint: evaluating the untrained policy");
         }
         return Ok(policy);

@@ -5,6 +5,7 @@
 //! run config, spawns `learner serve --local-workers N`, waits for it, and reads the run
 //! directory of the shared contract ([`records`]).
 
+pub mod ablation;
 pub mod context;
 pub mod convergence;
 pub mod curves;
@@ -15,6 +16,7 @@ pub mod irs;
 pub mod plan;
 pub mod preset;
 pub mod records;
+pub mod reward;
 pub mod scaling;
 pub mod service;
 pub mod stats;

@@ -3,7 +3,7 @@
 //! estimate from a learner update timed on this machine.
 
 use super::context::Context;
-use super::{hyper, irs};
+use super::{ablation, hyper, irs};
 use anyhow::Result;
 use std::collections::BTreeMap;
 use std::time::Instant;
@@ -17,6 +17,10 @@ pub enum Experiment {
     Irs,
     Trajectory,
     Hyper,
+    /// Does the reward rank scripted policies as the objectives do? (No training.)
+    Reward,
+    /// Every switch against the default, and a learning-rate sweep of every learner.
+    Ablation,
     /// All five, sharing their runs.
     All,
 }
@@ -91,6 +95,11 @@ pub fn runs(ctx: &Context, experiment: Experiment) -> Vec<RunConfig> {
             });
             lrs.chain(gammas).flat_map(seeds).collect()
         }
+        Experiment::Reward => Vec::new(),
+        Experiment::Ablation => ablation::configs(ctx)
+            .into_iter()
+            .flat_map(|(_, c)| seeds(c))
+            .collect(),
         Experiment::All => Experiment::FIVE
             .iter()
             .flat_map(|&e| runs(ctx, e))
@@ -157,7 +166,7 @@ pub fn estimate_hours(ctx: &Context, configs: &[RunConfig], seconds_per_update_n
     let updates = ctx.preset.updates_per_run();
     configs
         .iter()
-        .filter(|c| c.train.algo != Algo::Random)
+        .filter(|c| c.train.algo.learns())
         .map(|c| updates * seconds_per_update_n8 * c.scenario.uav.count as f64 / 8.0)
         .sum::<f64>()
         / 3600.0

@@ -12,6 +12,9 @@ pub enum PresetName {
     /// 40 min for all five experiments on 2 cores with the fused HMCA update.
     Medium,
     Paper,
+    /// The ablation's budget: 200 episodes at replay ratio 0.5 (~9 500 updates per run),
+    /// hidden/batch 64, 3 seeds, 10 evaluation episodes.
+    Ablation,
     #[value(hide = true)]
     Tiny,
 }
@@ -94,6 +97,13 @@ impl Preset {
             PresetName::Medium => Preset {
                 episodes: 300,
                 replay_ratio: 0.5,
+                ..quick
+            },
+            PresetName::Ablation => Preset {
+                episodes: 200,
+                replay_ratio: 0.5,
+                seeds: 3,
+                eval_episodes: 10,
                 ..quick
             },
             PresetName::Tiny => Preset {
@@ -179,6 +189,7 @@ mod tests {
         for name in [
             PresetName::Paper,
             PresetName::Medium,
+            PresetName::Ablation,
             PresetName::Quick,
             PresetName::Tiny,
         ] {

@@ -135,6 +135,8 @@ pub struct FusedHmca {
     cl: CriticLayout,
     pub actor: Vec<f32>,
     pub actor_target: Vec<f32>,
+    /// The soft target's next actions come from the current actor, not the target one.
+    pub next_from_current: bool,
     pub critic: Vec<f32>,
     pub critic_target: Vec<f32>,
     g_actor: Vec<f32>,
@@ -202,6 +204,7 @@ impl FusedHmca {
             critic_off,
             actor: vec![0.0; an],
             actor_target: vec![0.0; an],
+            next_from_current: false,
             critic: vec![0.0; cn],
             critic_target: vec![0.0; cn],
             g_actor: vec![0.0; an],
@@ -362,6 +365,7 @@ impl FusedHmca {
             dlogp,
             actor_off,
             critic_off,
+            next_from_current,
             ..
         } = self;
         let batch = &*batch;
@@ -369,6 +373,11 @@ impl FusedHmca {
         // With one agent the attention is not in the graph: wq, wk, wv get no gradient.
         let attention_used = ad.agents > 1;
         let has_grad = move |i: usize| attention_used || !(2..=4).contains(&i);
+        let next_actor: &[f32] = if *next_from_current {
+            actor
+        } else {
+            actor_target
+        };
 
         // 1. TD target (target nets) and the critic's forward pass.
         let crit_fwd = |cw: &mut CriticAct, par| {
@@ -379,7 +388,7 @@ impl FusedHmca {
                 || {
                     td_target(
                         serial,
-                        actor_target,
+                        next_actor,
                         critic_target,
                         batch,
                         eps_t,
@@ -396,7 +405,7 @@ impl FusedHmca {
         } else {
             td_target(
                 cx,
-                actor_target,
+                next_actor,
                 critic_target,
                 batch,
                 eps_t,

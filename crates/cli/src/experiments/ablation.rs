@@ -1,0 +1,239 @@
+//! `ablation`: each switch of docs/model.md §8 against the default, and every learner at its
+//! default and at the neighbouring learning rates, at one budget, on the same seeds; every
+//! final policy evaluated deterministically on the same evaluation episodes, beside the
+//! `random` and `heuristic` baselines.
+//!
+//! One table (episode reward, secrecy rate, SLL, energy, % of UAV-slots in violation, each
+//! mean ± std over seeds, a seed's value being the mean over its evaluation episodes) and a
+//! PNG of secrecy rate against energy, one point per variant with its seed spread.
+
+use super::context::{Context, Outputs};
+use super::draw::{Corner, Figure, Mark, Panel, Series};
+use super::evaluate::summarise;
+use super::stats::mean_std;
+use super::table::{Table, num, pm};
+use anyhow::Result;
+use uavirs_env::EpisodeMetrics;
+use uavirs_env::config::{ActionMapping, DirectionTerm};
+use uavirs_rl::config::{Algo, AttentionInput, NextActions, RunConfig, Switch};
+
+/// One configuration of the ablation: a name, an algorithm, and what it changes.
+pub struct Variant {
+    pub name: &'static str,
+    pub algo: Algo,
+    pub tweak: fn(&mut RunConfig),
+}
+
+const fn v(name: &'static str, algo: Algo, tweak: fn(&mut RunConfig)) -> Variant {
+    Variant { name, algo, tweak }
+}
+
+/// The switches, each against the default (`hmca` as the paper defines it), then the other
+/// learners at their defaults.
+pub const SWITCHES: &[Variant] = &[
+    v("random", Algo::Random, |_| {}),
+    v("heuristic", Algo::Heuristic, |_| {}),
+    v("hmca", Algo::Hmca, |_| {}),
+    v("hmca, gravity off", Algo::Hmca, |c| {
+        c.train.gravity = Switch::Off
+    }),
+    v("hmca, keys/values from embeddings", Algo::Hmca, |c| {
+        c.train.attention_input = AttentionInput::Embeddings
+    }),
+    v("hmca, next actions from current actors", Algo::Hmca, |c| {
+        c.train.next_actions = NextActions::Current
+    }),
+    v("hmca, automatic α", Algo::Hmca, |c| {
+        c.train.auto_alpha = true
+    }),
+    v("hmca, publish every update", Algo::Hmca, |c| {
+        c.train.publish_every = 1
+    }),
+    v("hmca, polar action mapping", Algo::Hmca, |c| {
+        c.scenario.uav.action_mapping = ActionMapping::Polar
+    }),
+    v("hmca, 3-D direction term", Algo::Hmca, |c| {
+        c.scenario.reward.direction_term = DirectionTerm::ThreeD
+    }),
+    v("hmca, ε₁ = 10, ζ₂ = 0", Algo::Hmca, |c| {
+        c.scenario.reward.secrecy_weight = 10.0;
+        c.scenario.reward.centre_weight = 0.0;
+    }),
+    v("masac", Algo::Masac, |_| {}),
+    v("masac, gravity on", Algo::Masac, |c| {
+        c.train.gravity = Switch::On
+    }),
+    v("sal", Algo::Sal, |_| {}),
+    v("maddpg", Algo::Maddpg, |_| {}),
+    v("mappo", Algo::Mappo, |_| {}),
+];
+
+/// The learners of the learning-rate sweep, and the rates beside the default 3e-4.
+pub const LR_LEARNERS: [Algo; 5] = [
+    Algo::Hmca,
+    Algo::Masac,
+    Algo::Sal,
+    Algo::Maddpg,
+    Algo::Mappo,
+];
+pub const LR_SWEEP: [f64; 2] = [1e-4, 1e-3];
+
+/// Every (name, config) the ablation trains, seed 0 (the caller varies the seed).
+pub fn configs(ctx: &Context) -> Vec<(String, RunConfig)> {
+    let mut out: Vec<(String, RunConfig)> = SWITCHES
+        .iter()
+        .map(|var| {
+            let mut c = ctx.config(var.algo, 0);
+            (var.tweak)(&mut c);
+            (var.name.to_string(), c)
+        })
+        .collect();
+    for algo in LR_LEARNERS {
+        for lr in LR_SWEEP {
+            let mut c = ctx.config(algo, 0);
+            c.train.lr = lr;
+            out.push((format!("{algo}, lr {lr:e}"), c));
+        }
+    }
+    out
+}
+
+/// A variant's evaluation, per seed.
+struct Row {
+    name: String,
+    /// Per seed: (reward, secrecy Mbit/s, SLL dB, energy kJ, % violations).
+    seeds: Vec<[f64; 5]>,
+}
+
+const COLUMNS: [&str; 5] = [
+    "reward",
+    "secrecy_mbps",
+    "max_sll_db",
+    "energy_kj",
+    "violations_pct",
+];
+
+pub fn run(ctx: &Context) -> Result<Outputs> {
+    let mut rows = Vec::new();
+    for (name, cfg) in configs(ctx) {
+        let mut seeds = Vec::new();
+        for run in ctx.train_seeds(&cfg)? {
+            let mut policy = ctx.policy(&run)?;
+            let (eps, _) = ctx.evaluate(&run, policy.as_mut(), &run.config.scenario, false)?;
+            seeds.push(figures(&run.config, &eps));
+        }
+        println!("  {name}: {}", cells(&seeds).join(" | "));
+        rows.push(Row { name, seeds });
+    }
+    let mut raw = Table::new(&[
+        "variant",
+        "seed",
+        "reward",
+        "secrecy_mbps",
+        "max_sll_db",
+        "energy_kj",
+        "violations_pct",
+    ]);
+    let mut summary_header = vec!["variant".to_string()];
+    for c in COLUMNS {
+        summary_header.push(format!("{c}_mean"));
+        summary_header.push(format!("{c}_std"));
+    }
+    let header: Vec<&str> = summary_header.iter().map(String::as_str).collect();
+    let mut summary = Table::new(&header);
+    let mut printed = Table::new(&[
+        "variant",
+        "reward",
+        "secrecy (Mbit/s)",
+        "max SLL (dB)",
+        "energy (kJ)",
+        "% UAV-slots in violation",
+    ]);
+    for r in &rows {
+        for (seed, f) in r.seeds.iter().enumerate() {
+            let mut line = vec![r.name.clone(), seed.to_string()];
+            line.extend(f.iter().map(|&x| num(x)));
+            raw.push(line)?;
+        }
+        let mut line = vec![r.name.clone()];
+        for i in 0..COLUMNS.len() {
+            let (m, s) = mean_std(r.seeds.iter().map(|f| f[i]));
+            line.push(num(m));
+            line.push(num(s));
+        }
+        summary.push(line)?;
+        let mut shown = vec![r.name.clone()];
+        shown.extend(cells(&r.seeds));
+        printed.push(shown)?;
+    }
+    let csv = ctx.out.join("ablation.csv");
+    let csv_summary = ctx.out.join("ablation_summary.csv");
+    let png = ctx.out.join("ablation.png");
+    raw.write_csv(&csv)?;
+    summary.write_csv(&csv_summary)?;
+    figure(ctx, &rows).save(&png)?;
+    println!("{}", printed.to_text());
+    Ok(Outputs {
+        csv: vec![csv, csv_summary],
+        png: vec![png],
+    })
+}
+
+/// The five figures of one seed's evaluation episodes.
+fn figures(cfg: &RunConfig, eps: &[EpisodeMetrics]) -> [f64; 5] {
+    let m = |f: fn(&EpisodeMetrics) -> f64| summarise(eps, f).0;
+    let uav_slots = (cfg.scenario.num_uavs() * cfg.scenario.episode.slots) as f64;
+    [
+        m(|e| e.mean_reward),
+        m(|e| e.secrecy_rate) / 1e6,
+        m(|e| e.max_sll_db),
+        m(|e| e.energy_j) / 1e3,
+        100.0 * m(|e| f64::from(e.violations)) / uav_slots,
+    ]
+}
+
+fn cells(seeds: &[[f64; 5]]) -> Vec<String> {
+    let digits = [3, 2, 2, 1, 1];
+    (0..COLUMNS.len())
+        .map(|i| {
+            let (m, s) = mean_std(seeds.iter().map(|f| f[i]));
+            pm(m, s, digits[i])
+        })
+        .collect()
+}
+
+/// Secrecy rate against energy, one point (with its seed spread in secrecy) per variant.
+fn figure(ctx: &Context, rows: &[Row]) -> Figure {
+    let series = rows
+        .iter()
+        .enumerate()
+        .map(|(i, r)| {
+            let (sec, sec_sd) = mean_std(r.seeds.iter().map(|f| f[1]));
+            let (energy, _) = mean_std(r.seeds.iter().map(|f| f[3]));
+            Series {
+                name: r.name.clone(),
+                points: vec![(energy, sec)],
+                band: vec![(energy, sec - sec_sd, sec + sec_sd)],
+                style: Mark::Dots,
+                color: i,
+                ..Default::default()
+            }
+        })
+        .collect();
+    Figure {
+        title: format!(
+            "Ablation: deterministic evaluation of the final policies ({} seed(s), {:?} preset)",
+            ctx.seeds, ctx.preset.name
+        ),
+        rows: 1,
+        cols: 1,
+        panel_size: (1100, 700),
+        panels: vec![Panel {
+            title: "secrecy rate vs energy (up and left is better)".into(),
+            x_desc: "energy per episode (kJ)".into(),
+            y_desc: "mean secrecy rate (Mbit/s)".into(),
+            series,
+            legend: Some(Corner::UpperRight),
+        }],
+    }
+}

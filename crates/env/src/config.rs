@@ -20,6 +20,18 @@ pub struct ScenarioConfig {
     pub reward: RewardConfig,
     pub propulsion: PropulsionConfig,
     pub sll: SllConfig,
+    pub observation: ObservationConfig,
+}
+
+/// What the state holds beyond the paper's positions (Eq. (20)).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ObservationConfig {
+    /// Append each UAV's velocity over the last slot, (v_x, v_y) / v_max and v_z / l_max.
+    /// The slot energy depends on the previous slot's speed (the kinetic term of Eq. (19)),
+    /// so without it the state is not Markov; and a deterministic policy cannot keep cruising
+    /// along a wall without knowing which way it was flying **[choice]**.
+    pub velocity: bool,
 }
 
 /// UAV swarm: count, flyable box, separation, power and speed limits (SPEC §1, §5).
@@ -680,9 +692,14 @@ impl ScenarioConfig {
         self.ground.eavesdroppers.len()
     }
 
-    /// 3 N_M + 2 + 2 N_E (SPEC §7).
+    /// 3 N_M + 2 + 2 N_E (docs/model.md §7), plus 3 N_M with `observation.velocity`.
     pub fn state_dim(&self) -> usize {
-        3 * self.num_uavs() + 2 + 2 * self.num_eavesdroppers()
+        let velocity = if self.observation.velocity {
+            3 * self.num_uavs()
+        } else {
+            0
+        };
+        3 * self.num_uavs() + 2 + 2 * self.num_eavesdroppers() + velocity
     }
 
     pub fn slots_per_episode(&self) -> usize {

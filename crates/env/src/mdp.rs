@@ -94,6 +94,8 @@ pub struct Env {
     rng: ChaCha8Rng,
     uavs: Vec<V3>,
     prev_speed: Vec<f64>,
+    /// Each UAV's displacement over the last slot / Δt (zero at the start of an episode).
+    velocity: Vec<V3>,
     weights: Vec<f64>,
     user: GroundNode,
     eaves: Vec<GroundNode>,
@@ -135,6 +137,7 @@ impl Env {
             rng: copy_rng(seed, copy),
             uavs: Vec::with_capacity(cfg.num_uavs()),
             prev_speed: vec![0.0; cfg.num_uavs()],
+            velocity: vec![[0.0; 3]; cfg.num_uavs()],
             weights: vec![1.0; cfg.num_uavs()],
             user: GroundNode::default(),
             eaves: Vec::with_capacity(cfg.num_eavesdroppers()),
@@ -155,6 +158,7 @@ impl Env {
     pub fn reset(&mut self) {
         sample_start(&self.cfg.uav, &mut self.rng, &mut self.uavs);
         self.prev_speed.iter_mut().for_each(|v| *v = 0.0);
+        self.velocity.iter_mut().for_each(|v| *v = [0.0; 3]);
         self.weights.iter_mut().for_each(|w| *w = 1.0);
         let g = &self.cfg.ground;
         self.user = GroundNode::start(g.user_start, g, &mut self.rng);
@@ -201,6 +205,21 @@ impl Env {
             out[i + 1] = norm01(n.y, g.y_min, g.y_max);
             i += 2;
         }
+        if self.cfg.observation.velocity {
+            let scaled = |v: f64, max: f64| {
+                if max > 0.0 {
+                    (v / max).clamp(-1.0, 1.0) as f32
+                } else {
+                    0.0
+                }
+            };
+            for v in &self.velocity {
+                out[i] = scaled(v[0], u.v_max);
+                out[i + 1] = scaled(v[1], u.v_max);
+                out[i + 2] = scaled(v[2], u.l_max);
+                i += 3;
+            }
+        }
     }
 
     /// Play one slot. `actions` holds agents × 4 normalised values, `rewards` one per agent,
@@ -245,7 +264,9 @@ impl Env {
                 &self.cfg.uav,
             );
             let (p, clipped) = move_uav(self.uavs[m], &a, &self.cfg.uav, dt);
-            let v_bar = norm(sub(p, s.old[m])) / dt;
+            let moved = sub(p, s.old[m]);
+            self.velocity[m] = [moved[0] / dt, moved[1] / dt, moved[2] / dt];
+            let v_bar = norm(moved) / dt;
             energy += self
                 .power
                 .slot_energy(v_bar, self.prev_speed[m], p[2] - s.old[m][2], dt);
@@ -514,6 +535,25 @@ mod tests {
         );
         assert!(heading_cosine(irs, from, down, DirectionTerm::ThreeD) > 0.7);
         assert_eq!(heading_cosine(irs, from, from, DirectionTerm::ThreeD), 0.0);
+    }
+
+    #[test]
+    fn velocity_observation_appends_the_last_displacement() {
+        let mut cfg = ScenarioConfig::default();
+        cfg.uav.count = 2;
+        cfg.observation.velocity = true;
+        let mut env = Env::new(&cfg, 3, 0);
+        env.uavs
+            .copy_from_slice(&[[20.0, 20.0, 80.0], [60.0, 70.0, 90.0]]);
+        assert_eq!(cfg.state_dim(), 3 * 2 + 2 + 2 + 3 * 2);
+        let mut obs = vec![9.0; cfg.state_dim()];
+        env.observe(&mut obs);
+        assert!(obs[10..].iter().all(|&v| v == 0.0), "at rest after reset");
+        // UAV 0 flies east at 10 m/s and climbs at 2.5 m/s; UAV 1 hovers.
+        let actions = [1.0, 0.5, 0.0, 0.5, 1.0, 0.0, 0.0, 0.0];
+        let mut rewards = vec![0.0; 2];
+        env.step(&actions, &mut rewards, &mut obs);
+        assert_eq!(&obs[10..], &[0.5, 0.0, 0.5, 0.0, 0.0, 0.0]);
     }
 
     #[test]

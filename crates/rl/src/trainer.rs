@@ -32,6 +32,10 @@ pub struct EpisodeRecord {
     pub updates: u64,
     #[serde(default)]
     pub wall_s: f64,
+    /// Learner updates between the weights the latest inserted transitions were acted with
+    /// and the learner's version when the episode was logged (behaviour lag).
+    #[serde(default)]
+    pub policy_lag: u64,
 }
 
 impl std::ops::Deref for EpisodeRecord {
@@ -324,6 +328,7 @@ impl Trainer {
             algo: self.cfg.train.algo.name().to_string(),
             updates: self.learner.updates(),
             wall_s: self.wall_s(),
+            policy_lag: self.learner.updates().saturating_sub(self.policy.version()),
         }
     }
 

@@ -13,7 +13,7 @@ use tokio::net::TcpListener;
 /// Renders every metric in the Prometheus text format.
 pub fn render(s: &Stats) -> String {
     let g = |c: &std::sync::atomic::AtomicU64| c.load(Ordering::Relaxed) as f64;
-    let rows: [(&str, &str, &str, f64); 20] = [
+    let rows: [(&str, &str, &str, f64); 21] = [
         (
             "uavirs_policy_version",
             "gauge",
@@ -121,6 +121,12 @@ pub fn render(s: &Stats) -> String {
             "gauge",
             "Mean reward of the latest episode",
             s.last_mean_reward.get(),
+        ),
+        (
+            "uavirs_policy_lag",
+            "gauge",
+            "Updates between the weights the latest batch was acted with and the learner's",
+            g(&s.policy_lag),
         ),
         (
             "uavirs_run_done",

@@ -44,6 +44,8 @@ pub struct Stats {
     pub last_max_sll_db: GaugeF64,
     pub last_energy_j: GaugeF64,
     pub last_mean_reward: GaugeF64,
+    /// Learner updates between the weights the latest batch was acted with and the learner.
+    pub policy_lag: AtomicU64,
     pub done: AtomicBool,
 }
 

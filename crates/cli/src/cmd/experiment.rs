@@ -37,6 +37,10 @@ pub struct Args {
     /// Stop a training run that takes longer than this many minutes.
     #[arg(long, default_value_t = 600)]
     pub run_timeout_min: u64,
+    /// `ablation` only: run just these variants (comma-separated ids, e.g.
+    /// `hmca,hmca-no-gravity,sal`; default: all). Runs are cached, so a later full run reuses them.
+    #[arg(long, value_delimiter = ',')]
+    pub variants: Vec<String>,
     /// Fake the training (plumbing tests only).
     #[arg(long, hide = true)]
     pub synthetic: bool,
@@ -59,7 +63,17 @@ pub fn run(args: Args) -> Result<()> {
         runs: args.out.join("runs"),
         backend,
         preset,
+        variants: args.variants.clone(),
     };
+    if args.name == Experiment::Ablation {
+        let known = crate::experiments::ablation::names(&ctx);
+        if let Some(bad) = ctx.variants.iter().find(|v| !known.contains(v)) {
+            anyhow::bail!(
+                "unknown ablation variant '{bad}' (known: {})",
+                known.join(", ")
+            );
+        }
+    }
     println!("{}", ctx.preset.describe());
     let configs = plan::distinct(plan::runs(&ctx, args.name));
     announce(

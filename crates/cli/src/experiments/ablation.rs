@@ -28,58 +28,82 @@ const fn v(name: &'static str, algo: Algo, tweak: fn(&mut RunConfig)) -> Variant
     Variant { name, algo, tweak }
 }
 
-/// The switches, each against the default (`hmca` as the paper defines it), then the other
-/// learners at their defaults.
+/// The switches, each against the default (`hmca` as the paper defines it), and the other
+/// learners at their defaults; in the order they are trained (most informative first).
 pub const SWITCHES: &[Variant] = &[
     v("random", Algo::Random, |_| {}),
     v("heuristic", Algo::Heuristic, |_| {}),
     v("hmca", Algo::Hmca, |_| {}),
-    v("hmca, gravity off", Algo::Hmca, |c| {
-        c.train.gravity = Switch::Off
+    v("hmca-velocity", Algo::Hmca, |c| {
+        c.scenario.observation.velocity = true
     }),
-    v("hmca, keys/values from embeddings", Algo::Hmca, |c| {
-        c.train.attention_input = AttentionInput::Embeddings
+    v("sal-velocity", Algo::Sal, |c| {
+        c.scenario.observation.velocity = true
     }),
-    v("hmca, next actions from current actors", Algo::Hmca, |c| {
-        c.train.next_actions = NextActions::Current
-    }),
-    v("hmca, automatic α", Algo::Hmca, |c| {
-        c.train.auto_alpha = true
-    }),
-    v("hmca, publish every update", Algo::Hmca, |c| {
-        c.train.publish_every = 1
-    }),
-    v("hmca, polar action mapping", Algo::Hmca, |c| {
-        c.scenario.uav.action_mapping = ActionMapping::Polar
-    }),
-    v("hmca, 3-D direction term", Algo::Hmca, |c| {
-        c.scenario.reward.direction_term = DirectionTerm::ThreeD
-    }),
-    v("hmca, ε₁ = 10, ζ₂ = 0", Algo::Hmca, |c| {
+    v("hmca-secrecy10", Algo::Hmca, |c| {
         c.scenario.reward.secrecy_weight = 10.0;
         c.scenario.reward.centre_weight = 0.0;
     }),
-    v("masac", Algo::Masac, |_| {}),
-    v("masac, gravity on", Algo::Masac, |c| {
-        c.train.gravity = Switch::On
-    }),
     v("sal", Algo::Sal, |_| {}),
+    v("masac", Algo::Masac, |_| {}),
     v("maddpg", Algo::Maddpg, |_| {}),
     v("mappo", Algo::Mappo, |_| {}),
+    v("hmca-no-gravity", Algo::Hmca, |c| {
+        c.train.gravity = Switch::Off
+    }),
+    v("masac-gravity", Algo::Masac, |c| {
+        c.train.gravity = Switch::On
+    }),
+    v("hmca-next-current", Algo::Hmca, |c| {
+        c.train.next_actions = NextActions::Current
+    }),
+    v("hmca-kv-embeddings", Algo::Hmca, |c| {
+        c.train.attention_input = AttentionInput::Embeddings
+    }),
+    v("hmca-auto-alpha", Algo::Hmca, |c| c.train.auto_alpha = true),
+    v("hmca-polar", Algo::Hmca, |c| {
+        c.scenario.uav.action_mapping = ActionMapping::Polar
+    }),
+    v("hmca-3d-direction", Algo::Hmca, |c| {
+        c.scenario.reward.direction_term = DirectionTerm::ThreeD
+    }),
+    v("hmca-publish-1", Algo::Hmca, |c| c.train.publish_every = 1),
 ];
+
+/// What each variant id changes, for `--help` and the notes.
+pub const LEGEND: &str = "*-velocity: the state also holds each UAV's last velocity; \
+hmca-secrecy10: reward ε₁ = 10, ζ₂ = 0; *-no-gravity / *-gravity: \
+gravity exploration off / on; hmca-next-current: soft-target next actions from the current \
+actors; hmca-kv-embeddings: attention keys/values from the embeddings e_n (MAAC); \
+hmca-auto-alpha: automatic entropy tuning; hmca-polar: polar action mapping; \
+hmca-3d-direction: 3-D heading incentive; hmca-publish-1: workers get weights after every \
+update; ALGO-lrX: learning rate X";
 
 /// The learners of the learning-rate sweep, and the rates beside the default 3e-4.
 pub const LR_LEARNERS: [Algo; 5] = [
     Algo::Hmca,
-    Algo::Masac,
     Algo::Sal,
+    Algo::Masac,
     Algo::Maddpg,
     Algo::Mappo,
 ];
-pub const LR_SWEEP: [f64; 2] = [1e-4, 1e-3];
+pub const LR_SWEEP: [f64; 2] = [1e-3, 1e-4];
 
-/// Every (name, config) the ablation trains, seed 0 (the caller varies the seed).
+/// Every (name, config) the ablation trains, seed 0 (the caller varies the seed), keeping
+/// only the variants named in `ctx.variants` when it is not empty.
 pub fn configs(ctx: &Context) -> Vec<(String, RunConfig)> {
+    all_configs(ctx)
+        .into_iter()
+        .filter(|(name, _)| ctx.variants.is_empty() || ctx.variants.iter().any(|v| v == name))
+        .collect()
+}
+
+/// The names of every variant (for error messages).
+pub fn names(ctx: &Context) -> Vec<String> {
+    all_configs(ctx).into_iter().map(|(n, _)| n).collect()
+}
+
+fn all_configs(ctx: &Context) -> Vec<(String, RunConfig)> {
     let mut out: Vec<(String, RunConfig)> = SWITCHES
         .iter()
         .map(|var| {
@@ -92,7 +116,7 @@ pub fn configs(ctx: &Context) -> Vec<(String, RunConfig)> {
         for lr in LR_SWEEP {
             let mut c = ctx.config(algo, 0);
             c.train.lr = lr;
-            out.push((format!("{algo}, lr {lr:e}"), c));
+            out.push((format!("{algo}-lr{lr:e}"), c));
         }
     }
     out
@@ -173,6 +197,7 @@ pub fn run(ctx: &Context) -> Result<Outputs> {
     summary.write_csv(&csv_summary)?;
     figure(ctx, &rows).save(&png)?;
     println!("{}", printed.to_text());
+    println!("{LEGEND}");
     Ok(Outputs {
         csv: vec![csv, csv_summary],
         png: vec![png],

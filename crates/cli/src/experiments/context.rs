@@ -20,6 +20,8 @@ pub struct Context {
     /// Shared run cache (see [`service`]).
     pub runs: PathBuf,
     pub backend: Backend,
+    /// `ablation` only: the variants to run (empty: all).
+    pub variants: Vec<String>,
 }
 
 /// Files an experiment wrote (the test checks each of them).

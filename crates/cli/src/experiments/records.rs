@@ -75,6 +75,7 @@ pub fn tail_mean(records: &[EpisodeRecord], fraction: f64) -> Option<EpisodeReco
         algo: last.algo.clone(),
         updates: last.updates,
         wall_s: last.wall_s,
+        policy_lag: last.policy_lag,
     })
 }
 

@@ -50,5 +50,6 @@ fn fake_episode(cfg: &RunConfig, episode: u64) -> EpisodeRecord {
         algo: cfg.train.algo.name().into(),
         updates: episode * 10,
         wall_s: episode as f64,
+        policy_lag: 0,
     }
 }

@@ -226,6 +226,7 @@ pub async fn start(
         save_replay: opts.save_replay,
         started: Instant::now(),
         scratch: Vec::new(),
+        policy_lag: 0,
     };
     let service = Arc::new(LearnerService {
         cfg_toml: cfg.to_toml_string(),

@@ -39,12 +39,14 @@ impl EpisodeLog {
         m: &EpisodeMetrics,
         updates: u64,
         wall_s: f64,
+        policy_lag: u64,
     ) -> Result<(), ServiceError> {
         let record = EpisodeRecord {
             metrics: EpisodeMetrics { episode, ..*m },
             algo: algo.to_string(),
             updates,
             wall_s,
+            policy_lag,
         };
         write_record(&mut self.file, &record).map_err(|e| ServiceError::io(&self.path, e))
     }
@@ -125,7 +127,7 @@ mod tests {
                 mean_reward: n as f64,
                 ..EpisodeMetrics::default()
             };
-            log.append(n, "hmca", &m, n, 0.0).unwrap();
+            log.append(n, "hmca", &m, n, 0.0, 0).unwrap();
         }
         drop(log);
         EpisodeLog::open(&dir, 15).unwrap();
@@ -150,7 +152,7 @@ mod tests {
             violations: 3,
             ..EpisodeMetrics::default()
         };
-        log.append(7, "masac", &m, 5, 1.5).unwrap();
+        log.append(7, "masac", &m, 5, 1.5, 3).unwrap();
         drop(log);
         let text = std::fs::read_to_string(dir.join("metrics.jsonl")).unwrap();
         let v: serde_json::Value = serde_json::from_str(text.trim()).unwrap();

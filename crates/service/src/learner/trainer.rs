@@ -95,6 +95,8 @@ pub struct Trainer {
     pub save_replay: bool,
     pub started: Instant,
     pub scratch: Vec<f32>,
+    /// Behaviour lag of the latest inserted batch (see `Stats::policy_lag`).
+    pub policy_lag: u64,
 }
 
 enum Next {
@@ -223,6 +225,9 @@ impl Trainer {
 
     fn insert(&mut self, b: &TransitionBatch) -> Result<usize, ServiceError> {
         wire::decode_f32(&b.payload, &mut self.scratch);
+        let lag = self.learner.updates().saturating_sub(b.policy_version);
+        self.policy_lag = lag;
+        self.stats.policy_lag.store(lag, Ordering::Relaxed);
         let kept = self.learner.insert(&self.scratch, b.policy_version)?;
         let stale = (b.rows as usize).saturating_sub(kept) as u64;
         self.counters.transitions_inserted += kept as u64;
@@ -254,6 +259,7 @@ impl Trainer {
             m,
             self.learner.updates(),
             wall,
+            self.policy_lag,
         )?;
         self.counters.episodes += 1;
         let s = &self.stats;

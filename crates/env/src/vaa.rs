@@ -35,6 +35,9 @@ pub struct Vaa {
     qz: Vec<f64>,
     /// k · D_max over radiating UAVs.
     k_dmax: f64,
+    /// Weighted covariance of the q_m (xx, xy, xz, yy, yz, zz): near u_0,
+    /// |AF(u)|² ≈ AF(u_0)² (1 − t² eᵀCe) along the cut towards e (see [`MainLobe`]).
+    cov: [f64; 6],
 }
 
 /// Outcome of the max-SLL estimator.
@@ -120,6 +123,25 @@ impl Vaa {
             for b in a + 1..self.q.len() {
                 self.k_dmax = self.k_dmax.max(norm(sub(self.q[a], self.q[b])));
             }
+        }
+        let mean = scale(
+            self.q
+                .iter()
+                .zip(&self.w)
+                .fold([0.0; 3], |acc, (q, &w)| add(acc, scale(*q, w))),
+            1.0 / self.peak,
+        );
+        self.cov = [0.0; 6];
+        for (q, &w) in self.q.iter().zip(&self.w) {
+            let d = sub(*q, mean);
+            let c = &mut self.cov;
+            let w = w / self.peak;
+            c[0] += w * d[0] * d[0];
+            c[1] += w * d[0] * d[1];
+            c[2] += w * d[0] * d[2];
+            c[3] += w * d[1] * d[1];
+            c[4] += w * d[1] * d[2];
+            c[5] += w * d[2] * d[2];
         }
         Ok(())
     }
@@ -250,10 +272,27 @@ impl Vaa {
         self.af_abs2_batch(&b, out);
     }
 
+    /// eᵀCe: the curvature of |AF|² / AF(u_0)² at u_0 along the cut towards the tangent e.
+    fn curvature(&self, e: V3) -> f64 {
+        let c = &self.cov;
+        c[0] * e[0] * e[0]
+            + c[3] * e[1] * e[1]
+            + c[5] * e[2] * e[2]
+            + 2.0 * (c[1] * e[0] * e[1] + c[2] * e[0] * e[2] + c[4] * e[1] * e[2])
+    }
+
     /// Walk outward from `t0` (value `f0`) in steps of `h`, a batch of steps at a time, until
     /// |AF|² stops decreasing (`rising` = false) or rising (`rising` = true). Returns the last
-    /// point of the monotone run, or `None` past π.
-    fn walk(&self, e: V3, t0: f64, f0: f64, h: f64, rising: bool) -> Option<(f64, f64)> {
+    /// point of the monotone run, or `None` once a step passes `limit` (at most π).
+    fn walk(
+        &self,
+        e: V3,
+        t0: f64,
+        f0: f64,
+        h: f64,
+        rising: bool,
+        limit: f64,
+    ) -> Option<(f64, f64)> {
         let (mut t, mut ft) = (t0, f0);
         let mut ts = [0.0; BATCH];
         let mut fs = [0.0; BATCH];
@@ -263,7 +302,7 @@ impl Vaa {
             }
             self.cut_batch(e, &ts, &mut fs);
             for j in 0..BATCH {
-                if ts[j] > std::f64::consts::PI {
+                if ts[j] > limit {
                     return None;
                 }
                 let turned = if rising { fs[j] <= ft } else { fs[j] >= ft };
@@ -316,10 +355,30 @@ impl Vaa {
     pub fn cut_first_minimum(&self, e: V3, refine_rounds: usize) -> (f64, f64) {
         let h = self.cut_step();
         let f0 = self.peak * self.peak;
-        match self.walk(e, 0.0, f0, h, false) {
+        match self.walk(e, 0.0, f0, h, false, std::f64::consts::PI) {
             Some((t, ft)) => self.refine(e, (t - h).max(0.0), t + h, (t, ft), refine_rounds, false),
             None => (std::f64::consts::PI, self.af_abs2(scale(self.u0, -1.0))),
         }
+    }
+
+    /// Whether the cut towards `e` has passed its first minimum at angle `t`, i.e.
+    /// `t > cut_first_minimum(e, refine_rounds).0`, the main-lobe rule of SPEC §2. Walks no
+    /// further than `t` plus two steps, so a point just past a narrow cut's minimum is cheap.
+    pub fn cut_passed_minimum(&self, e: V3, t: f64, refine_rounds: usize) -> bool {
+        let h = self.cut_step();
+        let f0 = self.peak * self.peak;
+        // Still decreasing at every step up to t + 2h: the run ends at t' > t + h and the
+        // refined minimum lies in [t' − h, t' + h], beyond t.
+        let limit = (t + 2.0 * h).min(std::f64::consts::PI);
+        let Some((tk, fk)) = self.walk(e, 0.0, f0, h, false, limit) else {
+            return false;
+        };
+        if t > tk + h {
+            return true; // the refined minimum lies in [tk − h, tk + h]
+        }
+        t > self
+            .refine(e, (tk - h).max(0.0), tk + h, (tk, fk), refine_rounds, false)
+            .0
     }
 
     /// The first side lobe along the cut towards `e`: past the first minimum, walk while |AF|
@@ -327,7 +386,7 @@ impl Vaa {
     pub fn cut_first_sidelobe(&self, e: V3, refine_rounds: usize) -> Option<(f64, f64)> {
         let h = self.cut_step();
         let (t_min, f_min) = self.cut_first_minimum(e, refine_rounds);
-        let (t, ft) = self.walk(e, t_min, f_min, h, true)?;
+        let (t, ft) = self.walk(e, t_min, f_min, h, true, std::f64::consts::PI)?;
         let (tm, fm) = self.refine(e, (t - h).max(t_min), t + h, (t, ft), refine_rounds, true);
         Some((tm, fm.sqrt() / self.peak))
     }
@@ -349,18 +408,15 @@ impl Vaa {
         if self.q.len() <= 1 || self.k_dmax == 0.0 {
             return 0.0;
         }
-        let (e1, e2) = self.cut_basis();
-        let mut widest: f64 = 0.0;
-        for i in 0..cuts {
-            let a = 2.0 * std::f64::consts::PI * i as f64 / cuts as f64;
-            let e = add(scale(e1, a.cos()), scale(e2, a.sin()));
-            widest = widest.max(self.cut_first_minimum(e, refine_iterations).0);
-        }
-        widest
+        MainLobe::new(self, cuts, refine_iterations, LobeRule::Star).widest
     }
 
     /// R_SL with the given budget (SPEC §2). `ws` holds reusable buffers.
     pub fn max_sll(&self, budget: &SllBudget, ws: &mut SllWorkspace) -> SllResult {
+        self.max_sll_with(budget, ws, LobeRule::Star)
+    }
+
+    fn max_sll_with(&self, budget: &SllBudget, ws: &mut SllWorkspace, rule: LobeRule) -> SllResult {
         if self.q.len() <= 1 || self.k_dmax == 0.0 {
             // One radiating UAV (or all at one point): the pattern is constant.
             return SllResult {
@@ -369,8 +425,8 @@ impl Vaa {
                 mainlobe_halfwidth: 0.0,
             };
         }
-        let halfwidth = self.mainlobe_halfwidth(budget.cuts, budget.refine_iterations);
-        let search = SideLobeSearch::new(self, halfwidth);
+        let lobe = MainLobe::new(self, budget.cuts, budget.refine_iterations, rule);
+        let search = SideLobeSearch::new(self, &lobe);
         let (exact, seeds) = self.symmetry_images(&search);
         let best = if exact {
             self.peak * self.peak
@@ -384,7 +440,7 @@ impl Vaa {
         SllResult {
             max_sll: ratio,
             max_sll_db: amplitude_db(ratio),
-            mainlobe_halfwidth: halfwidth,
+            mainlobe_halfwidth: lobe.widest,
         }
     }
 
@@ -404,7 +460,7 @@ impl Vaa {
         // axes sorted by decreasing spread: axes[2] is the plane normal, axes[0] the line.
         let planar = spread[2] < DEGENERATE_PHASE_TOL;
         let collinear = planar && spread[1] < DEGENERATE_PHASE_TOL;
-        let outside = |u: V3| search.outside(u);
+        let outside = |u: V3| search.lobe.outside(self, u);
         let exact = (planar && outside(seeds[4])) || (collinear && outside(seeds[1]));
         (exact, seeds)
     }
@@ -483,38 +539,185 @@ unsafe fn batch_avx2(v: &Vaa, d: &Batch, out: &mut [f64; BATCH]) {
     batch_kernel(v, d, out)
 }
 
-/// Where the main lobe ends and how wide the side lobes are, for one evaluation.
+/// Which directions count as the main lobe.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum LobeRule {
+    /// SPEC §2: u is in the main lobe iff its own cut from u_0 has not yet passed its first
+    /// minimum when it reaches u.
+    Star,
+    /// The cap of radius `widest` around u_0: the rule before 2026-12-15, kept so that tests
+    /// can show what it throws away.
+    #[cfg_attr(not(test), allow(dead_code))]
+    Cone,
+}
+
+/// The main lobe of one evaluation and its membership test.
+///
+/// The star-shaped rule needs a walk along the candidate's own cut. Most candidates are
+/// decided without one: the cut walks of the budget give the narrowest (t_lo) and widest
+/// (t_hi) first-minimum angles, and near u_0 the first minimum along the tangent e scales as
+/// r / sqrt(eᵀCe) (|AF|² ≈ AF(u_0)² (1 − t² eᵀCe), C the weighted covariance of the q_m),
+/// with r calibrated on the cuts (r_i = t_i sqrt(e_iᵀCe_i)). A candidate at angle t from
+/// u_0 is
+/// - inside when t ≤ 0.9 t_lo (no cut is much narrower than the narrowest sampled one:
+///   with ≥ 8 cuts the quadratic model puts the true minimum within 8 % of it);
+/// - outside when t > t_hi and t sqrt(eᵀCe) > 1.5 max_i r_i (well beyond the first minimum
+///   the model predicts for its direction; never inside the old cone, so the test is at
+///   least as strict as it was);
+/// - otherwise decided by [`Vaa::cut_passed_minimum`], which stops at the cut's first
+///   minimum or at t, whichever comes first.
+///
+/// On spread swarms the main lobe is a tiny fraction of the sphere and almost no candidate
+/// needs a walk. Near-collinear swarms (a main lobe long across the line, narrow along it)
+/// are where the walks happen and where the rule matters.
+struct MainLobe {
+    rule: LobeRule,
+    /// Largest first-minimum angle over the cuts: the reported half-width.
+    widest: f64,
+    e1: V3,
+    e2: V3,
+    /// Chord² of 0.9 t_lo: inside at or below.
+    chord2_in: f64,
+    /// Chord² of t_hi.
+    chord2_widest: f64,
+    /// Chord² beyond which every direction is outside by the model test.
+    chord2_out: f64,
+    /// (1.5 max_i r_i)².
+    model_out2: f64,
+    /// Tangent curvature form [[k11, k12], [k12, k22]] in the basis (e1, e2).
+    k11: f64,
+    k12: f64,
+    k22: f64,
+    refine_rounds: usize,
+}
+
+/// Fast "inside" below this fraction of the narrowest cut's first minimum.
+const INSIDE_MARGIN: f64 = 0.9;
+/// Fast "outside" beyond this multiple of the model's first minimum.
+const OUTSIDE_MARGIN: f64 = 2.0;
+
+/// Squared chord of an angle t: 4 sin²(t/2), exact also for tiny angles; 4 at t ≥ π.
+fn chord2(t: f64) -> f64 {
+    let h = (0.5 * t.min(std::f64::consts::PI)).sin();
+    4.0 * h * h
+}
+
+impl MainLobe {
+    fn new(vaa: &Vaa, cuts: usize, refine_rounds: usize, rule: LobeRule) -> Self {
+        let (e1, e2) = vaa.cut_basis();
+        let (mut lo, mut hi, mut r_hi) = (f64::INFINITY, 0.0f64, 0.0f64);
+        for i in 0..cuts {
+            let a = 2.0 * std::f64::consts::PI * i as f64 / cuts as f64;
+            let e = add(scale(e1, a.cos()), scale(e2, a.sin()));
+            let t = vaa.cut_first_minimum(e, refine_rounds).0;
+            lo = lo.min(t);
+            hi = hi.max(t);
+            r_hi = r_hi.max(t * vaa.curvature(e).max(0.0).sqrt());
+        }
+        let (k11, k22) = (vaa.curvature(e1), vaa.curvature(e2));
+        let k12 = 0.5 * (vaa.curvature(add(e1, e2)) - k11 - k22);
+        // Smallest curvature over tangent directions: the model's widest first minimum.
+        let mean = 0.5 * (k11 + k22);
+        let kmin = mean - (0.25 * (k11 - k22).powi(2) + k12 * k12).sqrt();
+        let model_out = OUTSIDE_MARGIN * r_hi;
+        let far = if kmin > 0.0 {
+            (model_out / kmin.sqrt()).max(hi)
+        } else {
+            std::f64::consts::PI
+        };
+        Self {
+            rule,
+            widest: hi,
+            e1,
+            e2,
+            chord2_in: chord2(INSIDE_MARGIN * lo),
+            chord2_widest: chord2(hi),
+            chord2_out: if far >= std::f64::consts::PI {
+                f64::INFINITY
+            } else {
+                chord2(far)
+            },
+            model_out2: model_out * model_out,
+            k11,
+            k12,
+            k22,
+            refine_rounds,
+        }
+    }
+
+    /// Cheap test: inside without a walk.
+    #[inline]
+    fn surely_inside(&self, vaa: &Vaa, u: V3) -> bool {
+        let d = sub(u, vaa.u0);
+        let c2 = dot(d, d);
+        match self.rule {
+            LobeRule::Star => c2 <= self.chord2_in,
+            LobeRule::Cone => c2 <= self.chord2_widest,
+        }
+    }
+
+    /// Whether the unit direction u lies outside the main lobe.
+    #[inline]
+    fn outside(&self, vaa: &Vaa, u: V3) -> bool {
+        let d = sub(u, vaa.u0);
+        let c2 = dot(d, d);
+        if self.rule == LobeRule::Cone {
+            return c2 > self.chord2_widest;
+        }
+        if c2 > self.chord2_out {
+            return true;
+        }
+        if c2 <= self.chord2_in {
+            return false;
+        }
+        self.outside_slow(vaa, c2, d)
+    }
+
+    #[cold]
+    fn outside_slow(&self, vaa: &Vaa, c2: f64, d: V3) -> bool {
+        // e1, e2 ⟂ u_0, so these are the tangent components of u − u_0.
+        let (x, y) = (dot(d, self.e1), dot(d, self.e2));
+        let s2 = x * x + y * y;
+        if s2 == 0.0 {
+            return c2 > self.chord2_widest; // the antipode: no cut singled out
+        }
+        let t = 2.0 * (0.5 * c2.sqrt()).min(1.0).asin();
+        let curv = (self.k11 * x * x + 2.0 * self.k12 * x * y + self.k22 * y * y) / s2;
+        if c2 > self.chord2_widest && t * t * curv > self.model_out2 {
+            return true;
+        }
+        let inv = 1.0 / s2.sqrt();
+        let e = add(scale(self.e1, x * inv), scale(self.e2, y * inv));
+        vaa.cut_passed_minimum(e, t, self.refine_rounds)
+    }
+}
+
+/// The sphere sample and local ascent of one evaluation.
 struct SideLobeSearch<'a> {
     vaa: &'a Vaa,
-    /// Squared chord length 4 sin²(halfwidth / 2): exact also for tiny angles.
-    chord2: f64,
+    lobe: &'a MainLobe,
     /// Trust radius of one ascent step: about half a lobe width.
     trust: f64,
 }
 
 impl<'a> SideLobeSearch<'a> {
-    fn new(vaa: &'a Vaa, halfwidth: f64) -> Self {
+    fn new(vaa: &'a Vaa, lobe: &'a MainLobe) -> Self {
         let trust = (std::f64::consts::PI / vaa.k_dmax).min(0.2);
-        let half = (0.5 * halfwidth).sin();
-        Self {
-            vaa,
-            chord2: 4.0 * half * half,
-            trust,
-        }
+        Self { vaa, lobe, trust }
     }
 
     #[inline]
     fn outside(&self, u: V3) -> bool {
-        let d = sub(u, self.vaa.u0);
-        dot(d, d) > self.chord2
+        self.lobe.outside(self.vaa, u)
     }
 
     /// Sample the sphere, keep the best `ascents` samples outside the main lobe, climb each.
     /// Returns the largest |AF|² actually evaluated at a point outside the main lobe.
     fn run(&self, budget: &SllBudget, ws: &mut SllWorkspace, seeds: &[V3]) -> f64 {
+        let SllWorkspace { top, path } = ws;
         let n = budget.samples;
         let keep = budget.ascents.max(1);
-        ws.top.reset(keep);
+        top.reset(keep);
         let mut best: f64 = 0.0;
         let mut dirs = Batch::default();
         let mut vals = [0.0; BATCH];
@@ -526,32 +729,39 @@ impl<'a> SideLobeSearch<'a> {
             }
             self.vaa.af_abs2_batch(&dirs, &mut vals);
             for j in 0..BATCH.min(n - start) {
-                if self.outside(dirs.get(j)) {
+                // Only a sample that would enter the top list (whose threshold never
+                // exceeds `best`) needs its membership decided, which may cost a cut walk.
+                if vals[j] > top.threshold && self.outside(dirs.get(j)) {
                     best = best.max(vals[j]);
-                    ws.top.offer(vals[j], (start + j) as u32);
+                    top.offer(vals[j], (start + j) as u32);
                 }
             }
         }
         for &s in seeds {
             if self.outside(s) {
-                best = best.max(self.climb(s, budget.ascent_iterations));
+                best = best.max(self.climb(s, budget.ascent_iterations, path));
             }
         }
         if budget.ascents == 0 {
             return best;
         }
-        for &(_, i) in ws.top.finish() {
+        for &(_, i) in top.finish() {
             let u = fibonacci_point(i as usize, n);
-            best = best.max(self.climb(u, budget.ascent_iterations));
+            best = best.max(self.climb(u, budget.ascent_iterations, path));
         }
         best
     }
 
-    /// Newton ascent of |AF|² on the sphere from `u`, with a trust region and backtracking.
-    /// Returns the best value seen outside the main lobe (0 if the climb entered it at once).
-    fn climb(&self, mut u: V3, iterations: usize) -> f64 {
+    /// Newton ascent of |AF|² on the sphere from `u` (outside the main lobe), with a trust
+    /// region and backtracking. Returns the best value seen outside the main lobe.
+    ///
+    /// |AF|² rises along the path, so the best value outside is at the last point outside:
+    /// membership is decided once at the end (walking back if needed) instead of at every
+    /// step, and the climb stops early only on entering the main lobe's sure core.
+    fn climb(&self, mut u: V3, iterations: usize, path: &mut Vec<(V3, f64)>) -> f64 {
         let mut f = self.vaa.af_abs2(u);
-        let mut best = if self.outside(u) { f } else { 0.0 };
+        path.clear();
+        path.push((u, f));
         for _ in 0..iterations {
             let (t1, t2) = tangent_basis(u);
             let (g, h) = self.local_model(u, t1, t2);
@@ -569,15 +779,18 @@ impl<'a> SideLobeSearch<'a> {
                 }
                 s = [0.5 * s[0], 0.5 * s[1]];
             }
-            if !accepted || !self.outside(u) {
+            if !accepted || self.lobe.surely_inside(self.vaa, u) {
                 break; // converged, or climbed back into the main lobe: discard the rest.
             }
-            best = best.max(f);
+            path.push((u, f));
             if (s[0] * s[0] + s[1] * s[1]).sqrt() < 1e-7 * self.trust {
                 break;
             }
         }
-        best
+        path.iter()
+            .rev()
+            .find(|&&(p, _)| self.outside(p))
+            .map_or(0.0, |&(_, fp)| fp)
     }
 
     /// Gradient and Hessian of |AF|² in the chart u(α, β) = unit(u + α t1 + β t2) at 0.
@@ -654,6 +867,8 @@ pub fn fibonacci_point(i: usize, n: usize) -> V3 {
 #[derive(Debug, Default, Clone)]
 pub struct SllWorkspace {
     top: TopK,
+    /// The points of one ascent.
+    path: Vec<(V3, f64)>,
 }
 
 /// The k largest (value, index) pairs of a stream, with O(1) amortised cost per offer.
@@ -794,6 +1009,7 @@ fn check_swarm(positions: &[V3], weights: &[f64]) -> Result<(), EnvError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::math::angle_between;
     use rand::{Rng, SeedableRng};
 
     const LAMBDA: f64 = 299_792_458.0 / 2.4e9;
@@ -932,6 +1148,149 @@ mod tests {
         let a = v.max_sll(&small, &mut ws).max_sll;
         let b = v.max_sll(&no_ascent, &mut ws).max_sll;
         assert!(a >= b && a <= 1.0 && b > 0.0, "{a} {b}");
+    }
+
+    /// 8 UAVs on a line along ŷ, 2 m apart with ±10 cm errors, and ±7 cm lateral jitter:
+    /// the main lobe is narrow along the line and wide across it, and the first grating lobe
+    /// (a·u ≈ λ / 2 m, 0.06 rad from u_0) nearly repeats the main lobe.
+    fn near_collinear_swarm() -> Vec<V3> {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        (0..8)
+            .map(|i| {
+                [
+                    50.0 + rng.random_range(-0.07..0.07),
+                    40.0 + 2.0 * i as f64 + rng.random_range(-0.1..0.1),
+                    85.0 + rng.random_range(-0.07..0.07),
+                ]
+            })
+            .collect()
+    }
+
+    /// Dense search near u_0 with the main lobe decided by the definition itself (the full
+    /// walk of each point's own cut), and, on the same points, by the old cone. Points lie on
+    /// a grid in the tangent plane: fine along the line's projection `a`, coarser across.
+    /// Returns (star max, cone max, angle of the star max), amplitudes relative to AF(u_0).
+    fn brute_force_near_u0(v: &Vaa, line: V3, radius: f64, cone: f64) -> (f64, f64, f64) {
+        let u0 = v.steering();
+        let a = unit(sub(line, scale(u0, dot(line, u0)))).unwrap();
+        let b = cross(u0, a);
+        let (mut star, mut cone_best, mut at) = (0.0f64, 0.0f64, 0.0);
+        let (na, nb) = (1200, 60);
+        for i in 0..=2 * na {
+            let alpha = radius * (i as f64 / na as f64 - 1.0);
+            for j in 0..=2 * nb {
+                let beta = radius * (j as f64 / nb as f64 - 1.0);
+                let u = unit(add(u0, add(scale(a, alpha), scale(b, beta)))).unwrap();
+                let t = angle_between(u0, u);
+                if t == 0.0 {
+                    continue;
+                }
+                let f = v.af_abs2(u).sqrt() / v.peak();
+                if t > cone {
+                    cone_best = cone_best.max(f);
+                }
+                if f > star {
+                    let e = unit(sub(u, scale(u0, dot(u, u0)))).unwrap();
+                    if t > v.cut_first_minimum(e, 8).0 {
+                        star = f;
+                        at = t;
+                    }
+                }
+            }
+        }
+        (star, cone_best, at)
+    }
+
+    #[test]
+    fn star_shaped_main_lobe_keeps_near_grating_lobes() {
+        let v = Vaa::new(&near_collinear_swarm(), &[1.0; 8], [110.0, 50.0, 20.0], k()).unwrap();
+        let budget = SllBudget {
+            samples: 1 << 16,
+            ascents: 256,
+            ascent_iterations: 12,
+            cuts: 16,
+            refine_iterations: 8,
+        };
+        let mut ws = SllWorkspace::default();
+        let star = v.max_sll(&budget, &mut ws);
+        let cone = v.max_sll_with(&budget, &mut ws, LobeRule::Cone);
+        let widest = star.mainlobe_halfwidth;
+        let (reference, cone_reference, at) =
+            brute_force_near_u0(&v, [0.0, 1.0, 0.0], 1.2 * widest, widest);
+        let reference_db = amplitude_db(reference);
+        // The highest lobe is a near-grating lobe inside the widest cut's angle.
+        assert!(
+            at < 0.5 * widest,
+            "lobe at {at} rad, widest cut {widest} rad"
+        );
+        assert!(reference_db > -0.2, "reference {reference_db} dB");
+        // The estimator finds it (ascent may top the grid's value a little) ...
+        assert!(
+            (star.max_sll_db - reference_db).abs() < 0.05,
+            "star {} dB vs reference {reference_db} dB",
+            star.max_sll_db
+        );
+        // ... and the cone, which discards every direction nearer than the widest cut's first
+        // minimum, reports more than 1 dB less, here and on the dense grid alike.
+        assert!(
+            cone.max_sll_db < reference_db - 1.0,
+            "cone {} dB vs reference {reference_db} dB",
+            cone.max_sll_db
+        );
+        assert!(amplitude_db(cone_reference) < reference_db - 1.0);
+    }
+
+    /// The fast paths of [`MainLobe::outside`] against the definition (a full walk of every
+    /// point's own cut) on a grid around u_0: where they disagree, |AF| is far below any side
+    /// lobe that could matter (the disagreements sit near the first minimum).
+    #[test]
+    fn fast_membership_agrees_with_the_definition() {
+        let mut swarms = vec![(near_collinear_swarm(), [0.0, 1.0, 0.0])];
+        for (seed, side) in [(0u64, 100.0f64), (2, 100.0), (1, 2.0)] {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+            let p: Vec<V3> = (0..8)
+                .map(|_| {
+                    [
+                        rng.random_range(0.0..side),
+                        rng.random_range(0.0..side),
+                        75.0 + rng.random_range(0.0..side.min(20.0)),
+                    ]
+                })
+                .collect();
+            swarms.push((p, [1.0, 0.0, 0.0]));
+        }
+        for (p, line) in swarms {
+            let v = Vaa::new(&p, &[1.0; 8], [110.0, 50.0, 20.0], k()).unwrap();
+            for (cuts, rounds) in [(16, 8), (8, 2)] {
+                let lobe = MainLobe::new(&v, cuts, rounds, LobeRule::Star);
+                let u0 = v.steering();
+                let a = unit(sub(line, scale(u0, dot(line, u0)))).unwrap();
+                let b = cross(u0, a);
+                let radius = 2.5 * lobe.widest;
+                let (mut disagree, mut worst) = (0, 0.0f64);
+                let n = 60;
+                for i in 0..=2 * n {
+                    for j in 0..=2 * n {
+                        let alpha = radius * (i as f64 / n as f64 - 1.0);
+                        let beta = radius * (j as f64 / n as f64 - 1.0);
+                        let u = unit(add(u0, add(scale(a, alpha), scale(b, beta)))).unwrap();
+                        let t = angle_between(u0, u);
+                        let Some(e) = unit(sub(u, scale(u0, dot(u, u0)))) else {
+                            continue;
+                        };
+                        let exact = t > v.cut_first_minimum(e, rounds).0;
+                        if lobe.outside(&v, u) != exact {
+                            disagree += 1;
+                            worst = worst.max(v.af_abs2(u).sqrt() / v.peak());
+                        }
+                    }
+                }
+                assert!(
+                    worst < 0.3,
+                    "{cuts} cuts: {disagree} disagreements, |AF| up to {worst:.3} AF(u_0)"
+                );
+            }
+        }
     }
 
     #[test]

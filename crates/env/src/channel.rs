@@ -179,6 +179,11 @@ impl Channels {
         self.direct[g]
     }
 
+    /// Remove every node's direct UAV→ground path (h_Ag = 0): the IRS-only link.
+    pub fn block_direct(&mut self) {
+        self.direct.fill(Complex64::new(0.0, 0.0));
+    }
+
     /// The received amplitude Σ_s cascade_s e^{j w_s} + direct.
     pub fn combined(&self, g: usize, phases: &[f64]) -> Complex64 {
         let mut sum = self.direct[g];
@@ -196,7 +201,7 @@ impl Channels {
 }
 
 /// CN(0, 1): real and imaginary parts N(0, 1/2).
-fn complex_normal<R: Rng + ?Sized>(rng: &mut R) -> Complex64 {
+pub(crate) fn complex_normal<R: Rng + ?Sized>(rng: &mut R) -> Complex64 {
     let re: f64 = StandardNormal.sample(rng);
     let im: f64 = StandardNormal.sample(rng);
     Complex64::new(re, im) * std::f64::consts::FRAC_1_SQRT_2

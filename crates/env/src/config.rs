@@ -74,6 +74,17 @@ pub enum FadingMode {
     Mean,
 }
 
+/// Whether the direct UAV→ground links exist.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DirectLink {
+    /// h_Ag as SPEC §3 defines it.
+    #[default]
+    On,
+    /// h_Ag = 0 for every ground node: the IRS-only link (beyond SPEC, for the IRS tests).
+    Blocked,
+}
+
 /// Carrier, bandwidth, noise, path loss (SPEC §1, §3).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -94,6 +105,8 @@ pub struct RadioConfig {
     /// Array efficiency η.
     pub efficiency: f64,
     pub fading: FadingMode,
+    /// `on` (default) or `blocked` (no direct UAV→ground path for anyone).
+    pub direct_link: DirectLink,
 }
 
 impl Default for RadioConfig {
@@ -109,6 +122,7 @@ impl Default for RadioConfig {
             rician_k: 10.0,
             efficiency: 1.0,
             fading: FadingMode::Rician,
+            direct_link: DirectLink::On,
         }
     }
 }
@@ -168,6 +182,13 @@ pub struct IrsConfig {
     pub secrecy_sweeps: usize,
     /// For `secrecy`: candidate phases tried per element and sweep.
     pub secrecy_levels: usize,
+    /// For `csi`: the IRS sees ĥ = h + e, e ~ CN(0, σ_e² · mean |h|²) per coefficient (the
+    /// mean over the user's cascade coefficients for those, |h_AU|² for the direct one);
+    /// this is σ_e². 0 = perfect estimates. Rates always use the true channel.
+    pub csi_error_variance: f64,
+    /// For `csi`: the IRS uses the channel of this many slots ago (the first slot's within
+    /// the first slots of an episode). 0 = the current one. Must be below `episode.slots`.
+    pub csi_delay_slots: usize,
 }
 
 impl Default for IrsConfig {
@@ -181,6 +202,8 @@ impl Default for IrsConfig {
             phase_bits: 0,
             secrecy_sweeps: 3,
             secrecy_levels: 16,
+            csi_error_variance: 0.0,
+            csi_delay_slots: 0,
         }
     }
 }
@@ -498,6 +521,22 @@ impl IrsConfig {
         if self.secrecy_levels < 2 {
             return bad("irs.secrecy_levels must be at least 2".into());
         }
+        non_negative("irs.csi_error_variance", self.csi_error_variance)
+    }
+}
+
+impl EpisodeConfig {
+    fn validate(&self, irs: &IrsConfig) -> Result<(), EnvError> {
+        if self.slots == 0 {
+            return bad("episode.slots (T) must be at least 1".into());
+        }
+        positive("episode.dt", self.dt)?;
+        if irs.csi_delay_slots >= self.slots {
+            return bad(format!(
+                "irs.csi_delay_slots = {} must be below episode.slots = {}",
+                irs.csi_delay_slots, self.slots
+            ));
+        }
         Ok(())
     }
 }
@@ -601,10 +640,7 @@ impl ScenarioConfig {
         self.radio.validate()?;
         self.irs.validate()?;
         self.ground.validate()?;
-        if self.episode.slots == 0 {
-            return bad("episode.slots (T) must be at least 1".into());
-        }
-        positive("episode.dt", self.episode.dt)?;
+        self.episode.validate(&self.irs)?;
         self.reward.validate()?;
         self.propulsion.validate()?;
         self.sll.fast.validate("fast")?;
@@ -721,6 +757,37 @@ mod tests {
         assert!(e.to_string().contains("radio.carrier_hz"), "{e}");
         let e = ScenarioConfig::from_toml_str("[uav]\nbogus = 1\n").unwrap_err();
         assert!(e.to_string().contains("bogus"), "{e}");
+    }
+
+    #[test]
+    fn imperfect_csi_and_blocked_link_options() {
+        let cfg = ScenarioConfig::from_toml_str(
+            "[radio]\ndirect_link = \"blocked\"\n[irs]\npolicy = \"csi\"\ncsi_error_variance = 0.5\ncsi_delay_slots = 5\n",
+        )
+        .unwrap();
+        assert_eq!(cfg.radio.direct_link, DirectLink::Blocked);
+        assert_eq!(
+            (cfg.irs.csi_error_variance, cfg.irs.csi_delay_slots),
+            (0.5, 5)
+        );
+        let d = ScenarioConfig::default();
+        assert_eq!(d.radio.direct_link, DirectLink::On);
+        assert_eq!((d.irs.csi_error_variance, d.irs.csi_delay_slots), (0.0, 0));
+        for (text, field) in [
+            ("[radio]\ndirect_link = \"sometimes\"\n", "direct_link"),
+            (
+                "[irs]\ncsi_error_variance = -0.1\n",
+                "irs.csi_error_variance",
+            ),
+            (
+                "[irs]\ncsi_error_variance = inf\n",
+                "irs.csi_error_variance",
+            ),
+            ("[irs]\ncsi_delay_slots = 100\n", "irs.csi_delay_slots"),
+        ] {
+            let e = ScenarioConfig::from_toml_str(text).unwrap_err();
+            assert!(e.to_string().contains(field), "{text}: {e}");
+        }
     }
 
     #[test]

@@ -1,11 +1,14 @@
 //! IRS phase-control policies (SPEC §4): geometric (the paper's Eq. (21)), Wu & Zhang's CSI
 //! alignment (continuous and b-bit by element-wise alternating optimisation), random, and a
-//! secrecy-aware coordinate ascent on R_U − max_e R_E.
+//! secrecy-aware coordinate ascent on R_U − max_e R_E. Beyond SPEC, [`CsiEstimator`] gives
+//! the CSI policy an imperfect view of the channel: estimation error and delay.
 
 use num_complex::Complex64;
-use rand::Rng;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 
-use crate::channel::{Channels, IrsGeometry, LinkParams};
+use crate::channel::{Channels, IrsGeometry, LinkParams, complex_normal};
+use crate::config::IrsConfig;
 use crate::math::{V3, cis};
 
 const TWO_PI: f64 = 2.0 * std::f64::consts::PI;
@@ -30,8 +33,13 @@ pub fn geometric(irs: &IrsGeometry, k: f64, u_a: V3, u_u: V3, out: &mut [f64]) {
 
 /// Continuous CSI alignment: w_s = arg(h_AU) − arg(h_AR,s h_RU,s).
 pub fn csi_continuous(ch: &Channels, node: usize, out: &mut [f64]) {
-    let direct = ch.direct(node).arg();
-    for (w, h) in out.iter_mut().zip(ch.cascade(node)) {
+    csi_continuous_for(ch.direct(node), ch.cascade(node), out);
+}
+
+/// [`csi_continuous`] on given (e.g. estimated) direct and cascade coefficients.
+pub fn csi_continuous_for(direct: Complex64, cascade: &[Complex64], out: &mut [f64]) {
+    let direct = direct.arg();
+    for (w, h) in out.iter_mut().zip(cascade) {
         *w = wrap_phase(direct - h.arg());
     }
 }
@@ -39,14 +47,18 @@ pub fn csi_continuous(ch: &Channels, node: usize, out: &mut [f64]) {
 /// b-bit CSI: round the continuous solution to the 2^b levels {2πi/2^b}, then set each
 /// element in turn to its best level with the others fixed, until a sweep changes nothing.
 pub fn csi_discrete(ch: &Channels, node: usize, bits: u32, out: &mut [f64]) {
-    csi_continuous(ch, node, out);
+    csi_discrete_for(ch.direct(node), ch.cascade(node), bits, out);
+}
+
+/// [`csi_discrete`] on given (e.g. estimated) direct and cascade coefficients.
+pub fn csi_discrete_for(direct: Complex64, cascade: &[Complex64], bits: u32, out: &mut [f64]) {
+    csi_continuous_for(direct, cascade, out);
     if bits == 0 {
         return;
     }
     let levels = 1usize << bits;
     let step = TWO_PI / levels as f64;
-    let mut total = ch.direct(node);
-    let cascade = ch.cascade(node);
+    let mut total = direct;
     for (w, h) in out.iter_mut().zip(cascade) {
         let i = ((*w / step).round() as usize) % levels;
         *w = i as f64 * step;
@@ -138,6 +150,94 @@ pub fn secrecy_ascent(
         if !improved {
             break;
         }
+    }
+}
+
+/// What the `csi` policy knows of one node's channel (config `irs.csi_error_variance`,
+/// `irs.csi_delay_slots`): the true channel of `delay` slots ago plus estimation error
+/// e ~ CN(0, σ_e² · mean |h|²) per coefficient, the mean taken over the node's cascade
+/// coefficients for those and |h_Ag|² for the direct one.
+///
+/// The error draws come from their own stream of the copy's seed, so a copy's flights,
+/// ground mobility and fading are the same with and without estimation error: conditions
+/// compare on identical channels. With σ_e² = 0 nothing is drawn. The history restarts with
+/// every episode; until `delay` slots are stored the oldest one stands in.
+#[derive(Debug, Clone)]
+pub struct CsiEstimator {
+    variance: f64,
+    delay: usize,
+    rng: ChaCha8Rng,
+    /// Ring of `delay + 1` channels, each `stride` = N_S cascade coefficients then the direct.
+    ring: Vec<Complex64>,
+    stride: usize,
+    /// Next slot written.
+    head: usize,
+    /// Channels stored since the episode began (at most `delay + 1`).
+    stored: usize,
+    episode: Option<u64>,
+    estimate: Vec<Complex64>,
+}
+
+impl CsiEstimator {
+    /// Stream of the estimation errors: above every copy's own stream (copies use 0, 1, ...).
+    const ERROR_STREAM: u64 = 1 << 63;
+
+    /// For copy `copy` of run `seed`, an IRS of `n_s` elements.
+    pub fn new(cfg: &IrsConfig, n_s: usize, seed: u64, copy: u64) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        rng.set_stream(Self::ERROR_STREAM | copy);
+        let stride = n_s + 1;
+        let zero = Complex64::new(0.0, 0.0);
+        Self {
+            variance: cfg.csi_error_variance,
+            delay: cfg.csi_delay_slots,
+            rng,
+            ring: vec![zero; (cfg.csi_delay_slots + 1) * stride],
+            stride,
+            head: 0,
+            stored: 0,
+            episode: None,
+            estimate: vec![zero; stride],
+        }
+    }
+
+    /// Store this slot's true channel of `node` (slot `slot` of episode `episode`) and return
+    /// the IRS's estimate as (direct, cascade). No allocation.
+    pub fn observe(
+        &mut self,
+        ch: &Channels,
+        node: usize,
+        episode: u64,
+        slot: usize,
+    ) -> (Complex64, &[Complex64]) {
+        let n_s = self.stride - 1;
+        debug_assert_eq!(ch.elements(), n_s);
+        if slot == 0 || self.episode != Some(episode) {
+            self.episode = Some(episode);
+            self.head = 0;
+            self.stored = 0;
+        }
+        let len = self.delay + 1;
+        let row = &mut self.ring[self.head * self.stride..(self.head + 1) * self.stride];
+        row[..n_s].copy_from_slice(ch.cascade(node));
+        row[n_s] = ch.direct(node);
+        self.head = (self.head + 1) % len;
+        self.stored = (self.stored + 1).min(len);
+        // The oldest stored channel: `delay` slots ago once the ring is full.
+        let oldest = (self.head + len - self.stored) % len;
+        self.estimate
+            .copy_from_slice(&self.ring[oldest * self.stride..(oldest + 1) * self.stride]);
+        if self.variance > 0.0 {
+            let (cascade, direct) = self.estimate.split_at_mut(n_s);
+            let mean = cascade.iter().map(|h| h.norm_sqr()).sum::<f64>() / n_s.max(1) as f64;
+            let sd = (self.variance * mean).sqrt();
+            for h in cascade.iter_mut() {
+                *h += complex_normal(&mut self.rng) * sd;
+            }
+            let sd = (self.variance * direct[0].norm_sqr()).sqrt();
+            direct[0] += complex_normal(&mut self.rng) * sd;
+        }
+        (self.estimate[n_s], &self.estimate[..n_s])
     }
 }
 

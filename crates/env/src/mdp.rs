@@ -7,7 +7,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::channel::{Channels, IrsGeometry, LinkParams, SecrecyRates};
-use crate::config::{IrsPolicyKind, ScenarioConfig};
+use crate::config::{DirectLink, IrsPolicyKind, ScenarioConfig};
 use crate::irs;
 use crate::math::{V3, dot, norm, sub};
 use crate::mobility::{GroundNode, UavAction, collision_pairs, move_uav, sample_start};
@@ -101,6 +101,8 @@ pub struct Env {
     episode: u64,
     sums: EpisodeSums,
     scratch: Scratch,
+    /// The `csi` IRS policy's view of the user's channel.
+    csi: irs::CsiEstimator,
 }
 
 #[derive(Debug, Clone, Default)]
@@ -142,6 +144,7 @@ impl Env {
             episode: 0,
             sums: EpisodeSums::default(),
             scratch: Scratch::default(),
+            csi: irs::CsiEstimator::new(&cfg.irs, cfg.irs.rows * cfg.irs.cols, seed, copy),
         };
         let n_s = env.irs.elements();
         env.scratch.phases = vec![0.0; n_s];
@@ -318,6 +321,9 @@ impl Env {
             fading,
             Some(&mut self.rng),
         );
+        if self.cfg.radio.direct_link == DirectLink::Blocked {
+            s.channels.block_direct();
+        }
         let d_int = s.vaa.directivity_integral();
         let irs_cfg = &self.cfg.irs;
         match irs_cfg.policy {
@@ -329,7 +335,9 @@ impl Env {
                 &mut s.phases,
             ),
             IrsPolicyKind::Csi => {
-                irs::csi_discrete(&s.channels, 0, irs_cfg.phase_bits, &mut s.phases)
+                // The IRS decides on its estimate; the rates below use the true channel.
+                let (direct, cascade) = self.csi.observe(&s.channels, 0, self.episode, self.slot);
+                irs::csi_discrete_for(direct, cascade, irs_cfg.phase_bits, &mut s.phases)
             }
             IrsPolicyKind::Random => irs::random(&mut self.rng, &mut s.phases),
             IrsPolicyKind::Secrecy => {
@@ -450,6 +458,7 @@ impl UniformActions {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::config::FadingMode;
 
     fn env_with(positions: &[V3]) -> Env {
         let mut cfg = ScenarioConfig::default();
@@ -494,6 +503,147 @@ mod tests {
         let (m, _) = env.step(&HOVER.repeat(2), &mut rewards, &mut obs);
         assert!((m.energy_j - 2.0 * env.hover_power).abs() < 1e-9);
         assert_eq!((m.boundary_violations, m.collisions), (0, 0));
+    }
+
+    /// An Env over `positions` with `edit` applied to its scenario, fading draws included.
+    fn env_for(positions: &[V3], edit: impl FnOnce(&mut ScenarioConfig)) -> Env {
+        let mut cfg = ScenarioConfig::default();
+        cfg.uav.count = positions.len();
+        edit(&mut cfg);
+        let mut env = Env::new(&cfg, 3, 0);
+        env.uavs.copy_from_slice(positions);
+        env
+    }
+
+    /// One slot's rates for the current positions (no motion, so no action mapping involved).
+    fn rates_now(env: &mut Env) -> SecrecyRates {
+        let (uavs, weights, target, k) = (&env.uavs, &env.weights, env.irs.position, env.params.k);
+        env.scratch.vaa.update(uavs, weights, target, k).unwrap();
+        env.link_rates()
+    }
+
+    const SWARM: [V3; 4] = [
+        [20.0, 20.0, 80.0],
+        [60.0, 70.0, 90.0],
+        [40.0, 55.0, 85.0],
+        [75.0, 30.0, 78.0],
+    ];
+
+    #[test]
+    fn blocked_direct_link_leaves_the_cascade_only() {
+        // One UAV, a 1 x 2 IRS, mean fading, geometric phases: every cascaded path arrives in
+        // phase, so G_U = (N_S sqrt(ρ d_AR^−α_AR) sqrt(ρ d_RU^−α_r) sqrt(β/(1+β)))² / 1 (D_int
+        // = 4π for one radiator cancels the 4π of Eq. (9)).
+        let p = [[30.0, 40.0, 85.0]];
+        let tiny = |c: &mut ScenarioConfig| {
+            c.irs.rows = 1;
+            c.irs.cols = 2;
+            c.radio.fading = FadingMode::Mean;
+        };
+        let mut env = env_for(&p, |c| {
+            tiny(c);
+            c.radio.direct_link = DirectLink::Blocked;
+        });
+        let r = rates_now(&mut env);
+        let pr = &env.params;
+        let (d_ar, d_ru) = (
+            norm(sub(p[0], env.irs.position)),
+            norm(sub(env.user.position(), env.irs.position)),
+        );
+        let amp = 2.0
+            * (pr.rho * d_ar.powf(-pr.alpha_ar)).sqrt()
+            * (pr.rho * d_ru.powf(-pr.alpha_r)).sqrt()
+            * (pr.beta / (1.0 + pr.beta)).sqrt();
+        let expected = pr.rate(amp * amp);
+        assert!(
+            (r.rate_user - expected).abs() < 1e-9 * expected,
+            "{} vs {expected}",
+            r.rate_user
+        );
+        // With the direct path the rate differs; csi on the blocked link matches geometric
+        // (no direct path to align to, no scatter in the mean mode).
+        let mut open = env_for(&p, tiny);
+        assert!((rates_now(&mut open).rate_user - expected).abs() > 1e-6 * expected);
+        let mut csi = env_for(&p, |c| {
+            tiny(c);
+            c.radio.direct_link = DirectLink::Blocked;
+            c.irs.policy = IrsPolicyKind::Csi;
+        });
+        let rc = rates_now(&mut csi).rate_user;
+        assert!(
+            (rc - expected).abs() < 1e-9 * expected,
+            "{rc} vs {expected}"
+        );
+    }
+
+    #[test]
+    fn perfect_csi_estimate_reproduces_full_csi_bit_for_bit() {
+        for bits in [0, 2] {
+            let mut env = env_for(&SWARM, |c| {
+                c.irs.policy = IrsPolicyKind::Csi;
+                c.irs.phase_bits = bits;
+            });
+            for slot in 0..5 {
+                env.slot = slot;
+                let r = rates_now(&mut env);
+                let s = &env.scratch;
+                let mut phases = vec![0.0; s.phases.len()];
+                irs::csi_discrete(&s.channels, 0, bits, &mut phases);
+                assert_eq!(phases, s.phases);
+                let p = &env.params;
+                let d_int = s.vaa.directivity_integral();
+                let user = p.rate(s.channels.gain(0, &phases, p.eta, d_int));
+                assert_eq!(user.to_bits(), r.rate_user.to_bits());
+            }
+        }
+    }
+
+    #[test]
+    fn csi_estimation_error_lowers_the_rate() {
+        let mut perfect = env_for(&SWARM, |c| c.irs.policy = IrsPolicyKind::Csi);
+        let mut noisy = env_for(&SWARM, |c| {
+            c.irs.policy = IrsPolicyKind::Csi;
+            c.irs.csi_error_variance = 1.0;
+        });
+        let (mut sum_p, mut sum_n) = (0.0, 0.0);
+        for slot in 0..100 {
+            perfect.slot = slot;
+            noisy.slot = slot;
+            let (rp, rn) = (rates_now(&mut perfect), rates_now(&mut noisy));
+            // Same fading draws (the errors have their own stream); co-phasing with the true
+            // channel is optimal, so the noisy estimate can only lose.
+            assert_eq!(
+                perfect.scratch.channels.direct(0),
+                noisy.scratch.channels.direct(0)
+            );
+            assert!(rn.rate_user <= rp.rate_user * (1.0 + 1e-12));
+            sum_p += rp.rate_user;
+            sum_n += rn.rate_user;
+        }
+        assert!(sum_n < 0.95 * sum_p, "noisy {sum_n} vs perfect {sum_p}");
+    }
+
+    #[test]
+    fn delayed_csi_uses_the_channel_of_d_slots_ago() {
+        let mut env = env_for(&SWARM, |c| {
+            c.irs.policy = IrsPolicyKind::Csi;
+            c.irs.csi_delay_slots = 2;
+        });
+        let mut seen: Vec<Channels> = Vec::new();
+        for episode in 0..2u64 {
+            env.episode = episode;
+            seen.clear();
+            for slot in 0..6 {
+                env.slot = slot;
+                rates_now(&mut env);
+                seen.push(env.scratch.channels.clone());
+                // Slots 0 and 1 have no channel two slots back: the episode's first stands in.
+                let source = &seen[slot.saturating_sub(2)];
+                let mut phases = vec![0.0; env.scratch.phases.len()];
+                irs::csi_continuous(source, 0, &mut phases);
+                assert_eq!(phases, env.scratch.phases, "episode {episode} slot {slot}");
+            }
+        }
     }
 
     #[test]

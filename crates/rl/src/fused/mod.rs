@@ -16,6 +16,7 @@
 
 pub mod actor;
 pub mod adam;
+pub mod bf16;
 pub mod critic;
 pub mod gemm;
 pub mod simd;

@@ -1,0 +1,1025 @@
+//! bf16 × bf16 → f32 GEMM on AMX matrix tiles, for the fused engine's mixed precision.
+//!
+//! `C (f32) [+]= A · B` with both operands rounded to bf16 (round to nearest even) and the
+//! products accumulated in f32. The f32 operands are packed into reusable tile buffers
+//! ([`PackedA`], [`PackedB`]); transposed operands are absorbed by the packing, so the
+//! kernel only ever sees the two tile layouts:
+//!
+//! - A: tiles of 16 rows × 32 k-values (64 bytes a row), row-major; K padded to 32s.
+//! - B: VNNI tiles of 16 k-pairs × 16 columns, each 32-bit cell holding the bf16 pair
+//!   `(B[2p][n], B[2p + 1][n])` (low half first), which is what `tdpbf16ps` multiplies
+//!   against an A row's pair `(A[m][2p], A[m][2p + 1])`.
+//!
+//! Both are stored as one 1 KiB block per tile (64-byte aligned), tile rows contiguous, so
+//! every tile load has a 64-byte stride and walks memory linearly along K. Tile counts are
+//! padded to even numbers with zero tiles: the kernel always computes 2 × 2 C tiles (4
+//! accumulators, 2 A and 2 B tiles: all 8 tile registers); C tiles that stick out of the
+//! matrix go through a scratch tile and only their valid part is copied.
+//!
+//! Two kernels run the same driver over the same packed buffers: the AMX one (`asm!`, taken
+//! only after CPUID and the Linux permission request succeeded: see [`backend`]) and a
+//! portable one that computes exactly the tile semantics in Rust. The portable kernel is no
+//! faster than f32 GEMM; it exists so the packing, the edge handling and the engine's bf16
+//! routing are tested on every machine.
+
+#![allow(clippy::needless_range_loop)]
+
+use std::sync::OnceLock;
+
+use super::gemm::Op;
+
+/// f32 values along K in one tile row (64 bytes of bf16).
+pub const TK: usize = 32;
+/// Rows (A, C) or columns (B, C) of one tile.
+pub const TM: usize = 16;
+
+/// What the CPU and OS offer for bf16 GEMM, best first.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Backend {
+    /// AMX-TILE + AMX-BF16, and Linux granted the tile data permission.
+    Amx,
+    /// AVX-512-BF16 (`vdpbf16ps`) but no usable AMX. No kernel for it yet: the engine keeps
+    /// f32 GEMMs there.
+    Avx512Bf16,
+    /// Neither.
+    None,
+}
+
+impl Backend {
+    pub fn name(self) -> &'static str {
+        match self {
+            Backend::Amx => "amx",
+            Backend::Avx512Bf16 => "avx512-bf16",
+            Backend::None => "none",
+        }
+    }
+}
+
+/// The bf16 backend of this machine, detected once per process.
+pub fn backend() -> Backend {
+    static B: OnceLock<Backend> = OnceLock::new();
+    *B.get_or_init(detect)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[allow(unused_unsafe)] // CPUID is a safe intrinsic on newer toolchains only
+fn detect() -> Backend {
+    use std::arch::x86_64::__cpuid_count;
+    // SAFETY: CPUID exists on every x86_64 CPU; leaf 7 is only read when the max leaf has it.
+    let max_leaf = unsafe { __cpuid_count(0, 0) }.eax;
+    let (amx_bf16, amx_tile) = if max_leaf >= 7 {
+        let l7 = unsafe { __cpuid_count(7, 0) };
+        (l7.edx & (1 << 22) != 0, l7.edx & (1 << 24) != 0)
+    } else {
+        (false, false)
+    };
+    if amx_bf16 && amx_tile && request_tile_permission() {
+        return Backend::Amx;
+    }
+    if std::is_x86_feature_detected!("avx512bf16") {
+        return Backend::Avx512Bf16;
+    }
+    Backend::None
+}
+
+#[cfg(not(target_arch = "x86_64"))]
+fn detect() -> Backend {
+    Backend::None
+}
+
+/// Linux hands out the 8 KiB tile register state per process on request
+/// (`arch_prctl(ARCH_REQ_XCOMP_PERM, XFEATURE_XTILEDATA)`); without it the first tile
+/// instruction faults. True when the permission is granted (and confirmed).
+#[cfg(all(target_arch = "x86_64", target_os = "linux"))]
+fn request_tile_permission() -> bool {
+    const SYS_ARCH_PRCTL: i64 = 158;
+    const ARCH_GET_XCOMP_PERM: u64 = 0x1022;
+    const ARCH_REQ_XCOMP_PERM: u64 = 0x1023;
+    const XFEATURE_XTILEDATA: u64 = 18;
+    // SAFETY: arch_prctl with these codes only reads its integer argument or writes one u64
+    // through the pointer we pass; syscall clobbers rcx and r11, declared below.
+    unsafe fn arch_prctl(code: u64, arg: u64) -> i64 {
+        let ret: i64;
+        unsafe {
+            std::arch::asm!(
+                "syscall",
+                inlateout("rax") SYS_ARCH_PRCTL => ret,
+                in("rdi") code,
+                in("rsi") arg,
+                lateout("rcx") _,
+                lateout("r11") _,
+                options(nostack),
+            );
+        }
+        ret
+    }
+    let mut perm: u64 = 0;
+    unsafe {
+        if arch_prctl(ARCH_REQ_XCOMP_PERM, XFEATURE_XTILEDATA) != 0 {
+            return false;
+        }
+        if arch_prctl(ARCH_GET_XCOMP_PERM, &mut perm as *mut u64 as u64) != 0 {
+            return false;
+        }
+    }
+    perm & (1 << XFEATURE_XTILEDATA) != 0
+}
+
+#[cfg(all(target_arch = "x86_64", not(target_os = "linux")))]
+fn request_tile_permission() -> bool {
+    false
+}
+
+/// f32 → bf16 bits, round to nearest even; NaN stays a (quiet) NaN.
+#[inline(always)]
+pub fn to_bf16(x: f32) -> u16 {
+    let b = x.to_bits();
+    let rounded = b.wrapping_add(0x7fff + ((b >> 16) & 1)) >> 16;
+    let nan = (b >> 16) | 0x40;
+    (if b & 0x7fff_ffff > 0x7f80_0000 {
+        nan
+    } else {
+        rounded
+    }) as u16
+}
+
+/// bf16 bits → f32 (exact).
+#[inline(always)]
+pub fn from_bf16(h: u16) -> f32 {
+    f32::from_bits((h as u32) << 16)
+}
+
+/// x rounded to bf16 and back (what the GEMM multiplies).
+#[inline(always)]
+pub fn round_bf16(x: f32) -> f32 {
+    from_bf16(to_bf16(x))
+}
+
+/// Two f32 → one 32-bit cell `(lo, hi)` of bf16.
+#[inline(always)]
+fn pair(lo: f32, hi: f32) -> u32 {
+    to_bf16(lo) as u32 | (to_bf16(hi) as u32) << 16
+}
+
+/// One tile row: 64 bytes, cache-line aligned.
+#[derive(Clone, Copy, Default)]
+#[repr(C, align(64))]
+struct Line([u32; 16]);
+
+/// A buffer of whole tiles (16 lines each) that only grows.
+#[derive(Default)]
+struct Tiles(Vec<Line>);
+
+impl Tiles {
+    fn ensure(&mut self, tiles: usize) {
+        if self.0.len() < tiles * TM {
+            self.0.resize(tiles * TM, Line::default());
+        }
+    }
+    fn tile(&self, t: usize) -> &[Line] {
+        &self.0[t * TM..(t + 1) * TM]
+    }
+    fn tile_mut(&mut self, t: usize) -> &mut [Line] {
+        &mut self.0[t * TM..(t + 1) * TM]
+    }
+    fn ptr(&self, t: usize) -> *const u8 {
+        self.0[t * TM..].as_ptr() as *const u8
+    }
+}
+
+fn tiles_for(len: usize, per: usize) -> usize {
+    len.div_ceil(per)
+}
+
+fn even(n: usize) -> usize {
+    n + (n & 1)
+}
+
+/// The left operand (`m × k`) in A tiles: `mt` row tiles (even) × `kt` K tiles, tile
+/// `(i, p)` at `i · kt + p`.
+#[derive(Default)]
+pub struct PackedA {
+    m: usize,
+    k: usize,
+    mt: usize,
+    kt: usize,
+    buf: Tiles,
+}
+
+/// The right operand (`k × n`) in VNNI B tiles: `nt` column tiles (even) × `kt` K tiles,
+/// tile `(j, p)` at `j · kt + p`.
+#[derive(Default)]
+pub struct PackedB {
+    k: usize,
+    n: usize,
+    nt: usize,
+    kt: usize,
+    buf: Tiles,
+}
+
+/// Value `(r, c)` of the operand `op`.
+#[inline(always)]
+fn at(op: &Op<'_>, r: usize, c: usize) -> f32 {
+    if op.trans {
+        op.data[c * op.ld + r]
+    } else {
+        op.data[r * op.ld + c]
+    }
+}
+
+/// Panics unless the `rows × cols` operand fits in its slice (as `gemm::mm` checks).
+fn check(op: &Op<'_>, rows: usize, cols: usize) {
+    let (r, c) = if op.trans { (cols, rows) } else { (rows, cols) };
+    assert!(c <= op.ld, "bf16 gemm: leading dimension {} < {c}", op.ld);
+    if r > 0 && c > 0 {
+        assert!(
+            (r - 1) * op.ld + c <= op.data.len(),
+            "bf16 gemm: operand {r}×{c} (ld {}) exceeds {} values",
+            op.ld,
+            op.data.len()
+        );
+    }
+}
+
+impl PackedA {
+    pub fn new() -> Self {
+        Self::default()
+    }
+    pub fn rows(&self) -> usize {
+        self.m
+    }
+    pub fn depth(&self) -> usize {
+        self.k
+    }
+
+    /// Pack the `m × k` operand `a` (reusing the buffer).
+    pub fn pack(&mut self, m: usize, k: usize, a: Op<'_>) {
+        check(&a, m, k);
+        self.m = m;
+        self.k = k;
+        self.mt = even(tiles_for(m, TM));
+        self.kt = tiles_for(k, TK);
+        self.buf.ensure(self.mt * self.kt);
+        pack_a_dispatch(self, &a);
+    }
+}
+
+impl PackedB {
+    pub fn new() -> Self {
+        Self::default()
+    }
+    pub fn cols(&self) -> usize {
+        self.n
+    }
+    pub fn depth(&self) -> usize {
+        self.k
+    }
+
+    /// Pack the `k × n` operand `b` (reusing the buffer).
+    pub fn pack(&mut self, k: usize, n: usize, b: Op<'_>) {
+        check(&b, k, n);
+        self.k = k;
+        self.n = n;
+        self.nt = even(tiles_for(n, TM));
+        self.kt = tiles_for(k, TK);
+        self.buf.ensure(self.nt * self.kt);
+        pack_b_dispatch(self, &b);
+    }
+}
+
+/// The packing loops, inlined into a baseline and an AVX2 copy (the latter is what AMX
+/// machines run; the loops are written so the row-contiguous cases vectorise).
+macro_rules! with_avx2 {
+    ($name:ident, $imp:ident, $t:ty) => {
+        fn $name(p: &mut $t, op: &Op<'_>) {
+            #[cfg(target_arch = "x86_64")]
+            {
+                #[target_feature(enable = "avx2,fma")]
+                unsafe fn wide(p: &mut $t, op: &Op<'_>) {
+                    $imp(p, op)
+                }
+                if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+                    // SAFETY: the CPU has the features `wide` is compiled for.
+                    return unsafe { wide(p, op) };
+                }
+            }
+            $imp(p, op)
+        }
+    };
+}
+
+with_avx2!(pack_a_dispatch, pack_a_imp, PackedA);
+with_avx2!(pack_b_dispatch, pack_b_imp, PackedB);
+
+#[inline(always)]
+fn pack_a_imp(p: &mut PackedA, a: &Op<'_>) {
+    let (m, k, kt) = (p.m, p.k, p.kt);
+    for i in 0..p.mt {
+        for q in 0..kt {
+            let (r0, k0) = (i * TM, q * TK);
+            let tile = p.buf.tile_mut(i * kt + q);
+            let full = r0 + TM <= m && k0 + TK <= k;
+            if full && !a.trans {
+                // Rows are contiguous along K: 32 values → 16 pairs per row.
+                for r in 0..TM {
+                    let src = &a.data[(r0 + r) * a.ld + k0..][..TK];
+                    let line = &mut tile[r].0;
+                    for c in 0..16 {
+                        line[c] = pair(src[2 * c], src[2 * c + 1]);
+                    }
+                }
+            } else if full {
+                // Stored Kᵀ × M: two stored rows give one pair column of the tile.
+                for c in 0..16 {
+                    let s0 = &a.data[(k0 + 2 * c) * a.ld + r0..][..TM];
+                    let s1 = &a.data[(k0 + 2 * c + 1) * a.ld + r0..][..TM];
+                    let mut col = [0u32; TM];
+                    for r in 0..TM {
+                        col[r] = pair(s0[r], s1[r]);
+                    }
+                    for r in 0..TM {
+                        tile[r].0[c] = col[r];
+                    }
+                }
+            } else {
+                for r in 0..TM {
+                    for c in 0..16 {
+                        let (row, kk) = (r0 + r, k0 + 2 * c);
+                        let v = |kk: usize| {
+                            if row < m && kk < k {
+                                at(a, row, kk)
+                            } else {
+                                0.0
+                            }
+                        };
+                        tile[r].0[c] = pair(v(kk), v(kk + 1));
+                    }
+                }
+            }
+        }
+    }
+}
+
+#[inline(always)]
+fn pack_b_imp(p: &mut PackedB, b: &Op<'_>) {
+    let (k, n, kt) = (p.k, p.n, p.kt);
+    for j in 0..p.nt {
+        for q in 0..kt {
+            let (c0, k0) = (j * TM, q * TK);
+            let tile = p.buf.tile_mut(j * kt + q);
+            let full = c0 + TM <= n && k0 + TK <= k;
+            if full && !b.trans {
+                // Stored K × N: rows 2p and 2p + 1 interleave into tile row p.
+                for r in 0..16 {
+                    let s0 = &b.data[(k0 + 2 * r) * b.ld + c0..][..TM];
+                    let s1 = &b.data[(k0 + 2 * r + 1) * b.ld + c0..][..TM];
+                    let line = &mut tile[r].0;
+                    for c in 0..TM {
+                        line[c] = pair(s0[c], s1[c]);
+                    }
+                }
+            } else if full {
+                // Stored N × K: a stored row holds column c's pairs for all 16 tile rows.
+                for c in 0..TM {
+                    let src = &b.data[(c0 + c) * b.ld + k0..][..TK];
+                    let mut col = [0u32; 16];
+                    for r in 0..16 {
+                        col[r] = pair(src[2 * r], src[2 * r + 1]);
+                    }
+                    for r in 0..16 {
+                        tile[r].0[c] = col[r];
+                    }
+                }
+            } else {
+                for r in 0..16 {
+                    for c in 0..TM {
+                        let (col, kk) = (c0 + c, k0 + 2 * r);
+                        let v = |kk: usize| {
+                            if col < n && kk < k {
+                                at(b, kk, col)
+                            } else {
+                                0.0
+                            }
+                        };
+                        tile[r].0[c] = pair(v(kk), v(kk + 1));
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Which tile kernel runs the GEMM. The AMX kernel can only be obtained on a machine where
+/// [`backend`] found it usable, so the safe API never executes a tile instruction elsewhere.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Kernel(Kind);
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Kind {
+    Amx,
+    Portable,
+}
+
+impl Kernel {
+    /// AMX if usable here, else none.
+    pub fn amx() -> Option<Kernel> {
+        (backend() == Backend::Amx).then_some(Kernel(Kind::Amx))
+    }
+    /// The tile semantics in plain Rust (every machine; slow).
+    pub fn portable() -> Kernel {
+        Kernel(Kind::Portable)
+    }
+    /// The fastest kernel of this machine.
+    pub fn best() -> Kernel {
+        Self::amx().unwrap_or_else(Self::portable)
+    }
+    pub fn is_amx(self) -> bool {
+        self.0 == Kind::Amx
+    }
+}
+
+/// Where the kernel reads and writes one C tile: a pointer and a row stride in bytes.
+#[derive(Clone, Copy)]
+#[repr(C)]
+struct CTiles {
+    ptr: [*mut u8; 4],
+    stride: [usize; 4],
+}
+
+/// One C tile's worth of f32, aligned like a tile row.
+#[derive(Clone, Copy)]
+#[repr(C, align(64))]
+struct Scratch([f32; TM * TM]);
+
+/// `dst (m × n, leading dim ldd) [+]= A · B` from packed operands (`acc` adds).
+/// Panics if the shapes disagree or `dst` is too small.
+pub fn mm_packed(kern: Kernel, dst: &mut [f32], ldd: usize, acc: bool, a: &PackedA, b: &PackedB) {
+    let (m, n) = (a.m, b.n);
+    assert_eq!(a.k, b.k, "bf16 gemm: inner dimensions differ");
+    if m == 0 || n == 0 {
+        return;
+    }
+    assert!(
+        n <= ldd && (m - 1) * ldd + n <= dst.len(),
+        "bf16 gemm: dst too small"
+    );
+    if a.k == 0 {
+        if !acc {
+            for r in 0..m {
+                dst[r * ldd..r * ldd + n].fill(0.0);
+            }
+        }
+        return;
+    }
+    let kt = a.kt;
+    let mut scratch = [Scratch([0.0; TM * TM]); 4];
+    // Every access to dst below goes through this pointer: rows r < m, columns c < n, at
+    // r · ldd + c, inside dst by the assertion above.
+    let base = dst.as_mut_ptr();
+    #[cfg(target_arch = "x86_64")]
+    if kern.is_amx() {
+        // SAFETY: `Kernel::amx` exists only where CPUID reports AMX and Linux granted the
+        // tile permission.
+        unsafe { amx::load_config() };
+    }
+    for i in (0..a.mt).step_by(2) {
+        for j in (0..b.nt).step_by(2) {
+            let mut ct = CTiles {
+                ptr: [std::ptr::null_mut(); 4],
+                stride: [0; 4],
+            };
+            // C tile t = 2·di + dj: rows (i + di)·16.., columns (j + dj)·16...
+            for t in 0..4 {
+                let (r0, c0) = ((i + t / 2) * TM, (j + t % 2) * TM);
+                if r0 + TM <= m && c0 + TM <= n {
+                    // SAFETY: the whole 16 × 16 tile lies inside dst.
+                    ct.ptr[t] = unsafe { base.add(r0 * ldd + c0) } as *mut u8;
+                    ct.stride[t] = ldd * 4;
+                } else {
+                    let s = &mut scratch[t].0;
+                    s.fill(0.0);
+                    if acc {
+                        for r in r0..m.min(r0 + TM) {
+                            for c in c0..n.min(c0 + TM) {
+                                s[(r - r0) * TM + c - c0] = unsafe { *base.add(r * ldd + c) };
+                            }
+                        }
+                    }
+                    ct.ptr[t] = s.as_mut_ptr() as *mut u8;
+                    ct.stride[t] = TM * 4;
+                }
+            }
+            match kern.0 {
+                #[cfg(target_arch = "x86_64")]
+                // SAFETY: AMX is usable (see above) and configured; the A/B pointers start
+                // `kt` consecutive tiles inside their buffers; each C pointer addresses 16
+                // rows of 64 bytes at its stride, inside dst (interior tiles) or a scratch
+                // tile.
+                Kind::Amx => unsafe {
+                    amx::kernel_2x2(
+                        &ct,
+                        [a.buf.ptr(i * kt), a.buf.ptr((i + 1) * kt)],
+                        [b.buf.ptr(j * kt), b.buf.ptr((j + 1) * kt)],
+                        kt,
+                        acc,
+                    )
+                },
+                #[cfg(not(target_arch = "x86_64"))]
+                Kind::Amx => unreachable!("AMX kernel on a non-x86 build"),
+                Kind::Portable => portable_2x2(&ct, a, b, i, j, acc),
+            }
+            for t in 0..4 {
+                let (r0, c0) = ((i + t / 2) * TM, (j + t % 2) * TM);
+                if !(r0 + TM <= m && c0 + TM <= n) {
+                    let s = &scratch[t].0;
+                    for r in r0..m.min(r0 + TM) {
+                        for c in c0..n.min(c0 + TM) {
+                            unsafe { *base.add(r * ldd + c) = s[(r - r0) * TM + c - c0] };
+                        }
+                    }
+                }
+            }
+        }
+    }
+    #[cfg(target_arch = "x86_64")]
+    if kern.is_amx() {
+        // SAFETY: as above; returns the tile state to its initial (unused) state.
+        unsafe { amx::release() };
+    }
+}
+
+/// The 2 × 2 block of C tiles at A row tiles `i, i+1` and B column tiles `j, j+1` in plain
+/// Rust: each product of a bf16 pair is added in f32, pair by pair, as `tdpbf16ps` does.
+fn portable_2x2(ct: &CTiles, a: &PackedA, b: &PackedB, i: usize, j: usize, acc: bool) {
+    let kt = a.kt;
+    for t in 0..4 {
+        let (ii, jj) = (i + t / 2, j + t % 2);
+        let mut c = [[0.0f32; TM]; TM];
+        // SAFETY (reads/writes below): `ct` holds 16 rows of 16 f32 at the given stride,
+        // set up by `mm_packed` inside `dst` or a scratch tile, not aliased by `a` or `b`.
+        let row = |r: usize| unsafe { ct.ptr[t].add(r * ct.stride[t]) as *mut f32 };
+        if acc {
+            for r in 0..TM {
+                for n in 0..TM {
+                    c[r][n] = unsafe { *row(r).add(n) };
+                }
+            }
+        }
+        for q in 0..kt {
+            let at = a.buf.tile(ii * kt + q);
+            let bt = b.buf.tile(jj * kt + q);
+            for r in 0..TM {
+                for p in 0..16 {
+                    let cell = at[r].0[p];
+                    let (lo, hi) = (from_bf16(cell as u16), from_bf16((cell >> 16) as u16));
+                    let brow = &bt[p].0;
+                    for n in 0..TM {
+                        let bc = brow[n];
+                        c[r][n] += lo * from_bf16(bc as u16);
+                        c[r][n] += hi * from_bf16((bc >> 16) as u16);
+                    }
+                }
+            }
+        }
+        for r in 0..TM {
+            for n in 0..TM {
+                unsafe { *row(r).add(n) = c[r][n] };
+            }
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod amx {
+    use super::CTiles;
+
+    /// Palette 1, tiles 0–7 all 16 rows × 64 bytes.
+    #[repr(C, align(64))]
+    struct Config([u8; 64]);
+
+    static CONFIG: Config = {
+        let mut c = [0u8; 64];
+        c[0] = 1;
+        let mut t = 0;
+        while t < 8 {
+            c[16 + 2 * t] = 64; // colsb, u16 little-endian
+            c[48 + t] = 16; // rows
+            t += 1;
+        }
+        Config(c)
+    };
+
+    /// # Safety
+    /// AMX must be usable (CPUID + OS permission).
+    pub unsafe fn load_config() {
+        unsafe {
+            std::arch::asm!("ldtilecfg [{0}]", in(reg) CONFIG.0.as_ptr(), options(nostack, readonly));
+        }
+    }
+
+    /// # Safety
+    /// AMX must be usable.
+    pub unsafe fn release() {
+        unsafe {
+            std::arch::asm!("tilerelease", options(nostack, nomem));
+        }
+    }
+
+    /// tmm0..3 = C tiles (0,0) (0,1) (1,0) (1,1), loaded from `ct` (or zeroed), then
+    /// `kt` steps of: tmm4/5 ← A tiles, tmm6/7 ← B tiles, 4 × tdpbf16ps; stored back.
+    ///
+    /// # Safety
+    /// AMX usable and configured by [`load_config`]; `a[i]`, `b[i]` point at `kt`
+    /// consecutive 1 KiB tiles; every `ct.ptr[t]` at 16 rows of 64 writable bytes at
+    /// `ct.stride[t]`.
+    pub unsafe fn kernel_2x2(
+        ct: &CTiles,
+        a: [*const u8; 2],
+        b: [*const u8; 2],
+        kt: usize,
+        acc: bool,
+    ) {
+        let ctp = ct as *const CTiles;
+        unsafe {
+            std::arch::asm!(
+                // C tiles: load (accumulate) or zero.
+                "test {acc:e}, {acc:e}",
+                "jz 2f",
+                "mov {p}, [{ct}]",
+                "mov {s}, [{ct} + 32]",
+                "tileloadd tmm0, [{p} + {s}*1]",
+                "mov {p}, [{ct} + 8]",
+                "mov {s}, [{ct} + 40]",
+                "tileloadd tmm1, [{p} + {s}*1]",
+                "mov {p}, [{ct} + 16]",
+                "mov {s}, [{ct} + 48]",
+                "tileloadd tmm2, [{p} + {s}*1]",
+                "mov {p}, [{ct} + 24]",
+                "mov {s}, [{ct} + 56]",
+                "tileloadd tmm3, [{p} + {s}*1]",
+                "jmp 3f",
+                "2:",
+                "tilezero tmm0",
+                "tilezero tmm1",
+                "tilezero tmm2",
+                "tilezero tmm3",
+                "3:",
+                "mov {s}, 64",
+                "4:",
+                "tileloadd tmm4, [{a0} + {s}*1]",
+                "tileloadd tmm6, [{b0} + {s}*1]",
+                "tdpbf16ps tmm0, tmm4, tmm6",
+                "tileloadd tmm7, [{b1} + {s}*1]",
+                "tdpbf16ps tmm1, tmm4, tmm7",
+                "tileloadd tmm5, [{a1} + {s}*1]",
+                "tdpbf16ps tmm2, tmm5, tmm6",
+                "tdpbf16ps tmm3, tmm5, tmm7",
+                "add {a0}, 1024",
+                "add {a1}, 1024",
+                "add {b0}, 1024",
+                "add {b1}, 1024",
+                "dec {kt}",
+                "jnz 4b",
+                // Store the C tiles.
+                "mov {p}, [{ct}]",
+                "mov {s}, [{ct} + 32]",
+                "tilestored [{p} + {s}*1], tmm0",
+                "mov {p}, [{ct} + 8]",
+                "mov {s}, [{ct} + 40]",
+                "tilestored [{p} + {s}*1], tmm1",
+                "mov {p}, [{ct} + 16]",
+                "mov {s}, [{ct} + 48]",
+                "tilestored [{p} + {s}*1], tmm2",
+                "mov {p}, [{ct} + 24]",
+                "mov {s}, [{ct} + 56]",
+                "tilestored [{p} + {s}*1], tmm3",
+                ct = in(reg) ctp,
+                acc = in(reg) acc as u32,
+                a0 = inout(reg) a[0] => _,
+                a1 = inout(reg) a[1] => _,
+                b0 = inout(reg) b[0] => _,
+                b1 = inout(reg) b[1] => _,
+                kt = inout(reg) kt => _,
+                p = out(reg) _,
+                s = out(reg) _,
+                options(nostack),
+            );
+        }
+    }
+}
+
+/// Packed operands reused across calls, for GEMMs whose operands are both f32 slices.
+#[derive(Default)]
+pub struct Bf16Gemm {
+    pub a: PackedA,
+    pub b: PackedB,
+}
+
+impl Bf16Gemm {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// `dst (m×n, ld ldd) = [dst +] lhs (m×k) · rhs (k×n)` in bf16 × bf16 → f32, both
+    /// operands packed into this workspace (no allocation once it has grown).
+    #[allow(clippy::too_many_arguments)]
+    pub fn mm(
+        &mut self,
+        kern: Kernel,
+        m: usize,
+        n: usize,
+        k: usize,
+        dst: &mut [f32],
+        ldd: usize,
+        acc: bool,
+        lhs: Op<'_>,
+        rhs: Op<'_>,
+    ) {
+        self.a.pack(m, k, lhs);
+        self.b.pack(k, n, rhs);
+        mm_packed(kern, dst, ldd, acc, &self.a, &self.b);
+    }
+
+    /// `dst = [dst +] lhs · B` with `B` already packed (e.g. weights packed once per update).
+    #[allow(clippy::too_many_arguments)]
+    pub fn mm_b(
+        &mut self,
+        kern: Kernel,
+        m: usize,
+        dst: &mut [f32],
+        ldd: usize,
+        acc: bool,
+        lhs: Op<'_>,
+        b: &PackedB,
+    ) {
+        self.a.pack(m, b.k, lhs);
+        mm_packed(kern, dst, ldd, acc, &self.a, b);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::fused::gemm::{n as opn, t as opt};
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    #[test]
+    fn bf16_rounds_to_nearest_even() {
+        assert_eq!(to_bf16(1.0), 0x3f80);
+        assert_eq!(to_bf16(-2.0), 0xc000);
+        // 1 + 2⁻⁸ is halfway between 1 and 1 + 2⁻⁷: ties go to the even mantissa (1).
+        assert_eq!(to_bf16(1.0 + 2f32.powi(-8)), 0x3f80);
+        // 1 + 3·2⁻⁸ is halfway between 1 + 2⁻⁷ (odd) and 1 + 2⁻⁶: rounds up to even.
+        assert_eq!(to_bf16(1.0 + 3.0 * 2f32.powi(-8)), 0x3f82);
+        // Just above halfway rounds up.
+        assert_eq!(to_bf16(1.0 + 2f32.powi(-8) + 2f32.powi(-20)), 0x3f81);
+        assert_eq!(to_bf16(f32::INFINITY), 0x7f80);
+        assert_eq!(to_bf16(f32::MAX), 0x7f80, "overflows to infinity");
+        assert!(from_bf16(to_bf16(f32::NAN)).is_nan());
+        // A NaN whose payload sits in the low bits must not round into infinity.
+        assert!(from_bf16(to_bf16(f32::from_bits(0x7f80_0001))).is_nan());
+        assert_eq!(from_bf16(to_bf16(0.0)), 0.0);
+        for x in [0.1f32, -3.7, 1e-20, 6.02e23] {
+            let r = round_bf16(x);
+            assert!(((r - x) / x).abs() <= 2f32.powi(-9), "{x} → {r}");
+        }
+    }
+
+    /// An `rows × cols` operand stored plain or transposed with a padded leading dimension,
+    /// and the operand's values for the reference.
+    struct Operand {
+        data: Vec<f32>,
+        ld: usize,
+        trans: bool,
+        vals: Vec<f32>, // row-major rows × cols
+    }
+
+    impl Operand {
+        fn random(rng: &mut ChaCha8Rng, rows: usize, cols: usize, trans: bool) -> Self {
+            let vals: Vec<f32> = (0..rows * cols)
+                .map(|_| rng.random_range(-1.0f32..1.0))
+                .collect();
+            let (sr, sc) = if trans { (cols, rows) } else { (rows, cols) };
+            let ld = sc + 3;
+            let mut data = vec![f32::NAN; sr * ld];
+            for r in 0..rows {
+                for c in 0..cols {
+                    let (i, j) = if trans { (c, r) } else { (r, c) };
+                    data[i * ld + j] = vals[r * cols + c];
+                }
+            }
+            Self {
+                data,
+                ld,
+                trans,
+                vals,
+            }
+        }
+        fn op(&self) -> Op<'_> {
+            if self.trans {
+                opt(&self.data, self.ld)
+            } else {
+                opn(&self.data, self.ld)
+            }
+        }
+    }
+
+    /// Checks `got` (ld `ldd`) against C0 + A·B in f64: within bf16 input rounding of the
+    /// row's Σ|a||b| (1e-2), and within f32 accumulation error (1e-5) of the product of the
+    /// bf16-rounded inputs, which pins the layout exactly.
+    #[allow(clippy::too_many_arguments)]
+    fn assert_close(
+        m: usize,
+        n: usize,
+        k: usize,
+        a: &Operand,
+        b: &Operand,
+        c0: &[f32],
+        got: &[f32],
+        ldd: usize,
+    ) {
+        for i in 0..m {
+            for j in 0..n {
+                let (mut exact, mut rounded, mut mag) = (0.0f64, 0.0f64, 0.0f64);
+                for p in 0..k {
+                    let (x, y) = (a.vals[i * k + p], b.vals[p * n + j]);
+                    exact += x as f64 * y as f64;
+                    rounded += round_bf16(x) as f64 * round_bf16(y) as f64;
+                    mag += (x as f64 * y as f64).abs();
+                }
+                let base = c0[i * ldd + j] as f64;
+                let g = got[i * ldd + j] as f64;
+                let tol = 1e-2 * mag + 1e-6;
+                assert!(
+                    (g - base - exact).abs() <= tol,
+                    "({i},{j}) of {m}×{n}×{k}: {g} vs {} (tol {tol})",
+                    base + exact
+                );
+                assert!(
+                    (g - base - rounded).abs() <= 1e-5 * (mag + base.abs()) + 1e-6,
+                    "({i},{j}) of {m}×{n}×{k}: {g} vs bf16-exact {}",
+                    base + rounded
+                );
+            }
+        }
+        // Nothing outside the m × n block was written.
+        for i in 0..m {
+            for j in n..ldd {
+                if i * ldd + j < got.len() {
+                    assert_eq!(got[i * ldd + j].to_bits(), c0[i * ldd + j].to_bits());
+                }
+            }
+        }
+    }
+
+    const SHAPES: [(usize, usize, usize); 14] = [
+        (1, 1, 1),
+        (16, 16, 32),
+        (32, 32, 64),
+        (17, 33, 36),
+        (64, 8, 64),
+        (40, 1, 70),
+        (5, 70, 100),
+        (48, 20, 260),
+        (33, 17, 1),
+        (31, 64, 32),
+        (64, 64, 28),
+        (3, 48, 4),
+        (80, 96, 48),
+        (96, 40, 33),
+    ];
+
+    fn check_kernel(kern: Kernel) {
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let mut g = Bf16Gemm::new();
+        for &(m, n, k) in &SHAPES {
+            for (ta, tb) in [(false, false), (true, false), (false, true), (true, true)] {
+                let a = Operand::random(&mut rng, m, k, ta);
+                let b = Operand::random(&mut rng, k, n, tb);
+                let ldd = n + 2;
+                let c0: Vec<f32> = (0..m * ldd)
+                    .map(|_| rng.random_range(-1.0f32..1.0))
+                    .collect();
+                for acc in [false, true] {
+                    let mut c = c0.clone();
+                    g.mm(kern, m, n, k, &mut c, ldd, acc, a.op(), b.op());
+                    let base = if acc {
+                        c0.clone()
+                    } else {
+                        let mut z = c0.clone();
+                        for i in 0..m {
+                            z[i * ldd..i * ldd + n].fill(0.0);
+                        }
+                        z
+                    };
+                    assert_close(m, n, k, &a, &b, &base, &c, ldd);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn portable_kernel_matches_f64_reference_on_ragged_shapes_and_transposes() {
+        check_kernel(Kernel::portable());
+    }
+
+    /// Runs the AMX kernel where the machine has it (says so and passes elsewhere).
+    #[test]
+    fn amx_kernel_matches_f64_reference_on_ragged_shapes_and_transposes() {
+        match Kernel::amx() {
+            Some(k) => check_kernel(k),
+            None => eprintln!(
+                "no usable AMX here ({}): AMX kernel not run",
+                backend().name()
+            ),
+        }
+    }
+
+    #[test]
+    fn amx_and_portable_kernels_agree_at_paper_shapes() {
+        let Some(amx) = Kernel::amx() else {
+            eprintln!(
+                "no usable AMX here ({}): comparison not run",
+                backend().name()
+            );
+            return;
+        };
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        for (m, n, k) in [(256, 256, 256), (256, 8, 256), (256, 256, 32)] {
+            let a = Operand::random(&mut rng, m, k, false);
+            let b = Operand::random(&mut rng, k, n, true);
+            let (mut c1, mut c2) = (vec![0.0; m * n], vec![0.0; m * n]);
+            let mut g = Bf16Gemm::new();
+            g.mm(amx, m, n, k, &mut c1, n, false, a.op(), b.op());
+            g.mm(
+                Kernel::portable(),
+                m,
+                n,
+                k,
+                &mut c2,
+                n,
+                false,
+                a.op(),
+                b.op(),
+            );
+            for (x, y) in c1.iter().zip(&c2) {
+                assert!((x - y).abs() <= 1e-4 * (1.0 + y.abs()), "{x} vs {y}");
+            }
+        }
+    }
+
+    #[test]
+    fn packing_reuses_its_buffers() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let a = Operand::random(&mut rng, 64, 64, false);
+        let mut p = PackedA::new();
+        p.pack(64, 64, a.op());
+        let (ptr, cap) = (p.buf.0.as_ptr(), p.buf.0.capacity());
+        p.pack(40, 60, a.op());
+        p.pack(64, 64, a.op());
+        assert_eq!((p.buf.0.as_ptr(), p.buf.0.capacity()), (ptr, cap));
+        // Tile rows are cache-line aligned.
+        assert_eq!(ptr as usize % 64, 0);
+    }
+
+    #[test]
+    fn zero_depth_clears_or_keeps() {
+        let mut g = Bf16Gemm::new();
+        let (a, b) = (vec![0.0f32; 4], vec![0.0f32; 4]);
+        let mut c = vec![5.0f32; 6];
+        g.mm(
+            Kernel::portable(),
+            2,
+            3,
+            0,
+            &mut c,
+            3,
+            true,
+            opn(&a, 1),
+            opn(&b, 3),
+        );
+        assert_eq!(c, vec![5.0; 6]);
+        g.mm(
+            Kernel::portable(),
+            2,
+            3,
+            0,
+            &mut c,
+            3,
+            false,
+            opn(&a, 1),
+            opn(&b, 3),
+        );
+        assert_eq!(c, vec![0.0; 6]);
+    }
+
+    #[test]
+    fn backend_is_detected_once_and_consistently() {
+        let b = backend();
+        assert_eq!(b, backend());
+        assert_eq!(Kernel::amx().is_some(), b == Backend::Amx);
+        assert_eq!(Kernel::best().is_amx(), b == Backend::Amx);
+    }
+}

@@ -114,6 +114,175 @@ pub fn sync_ms(cfg: &RunConfig, layout: TransitionLayout) -> Result<f64, crate::
     Ok(best)
 }
 
+/// One GEMM shape of the update: `count` independent `m × k · k × n` products (e.g. one per
+/// agent), operands stored transposed or not as the engine has them.
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+pub struct GemmShape {
+    pub name: &'static str,
+    pub count: usize,
+    pub m: usize,
+    pub k: usize,
+    pub n: usize,
+    pub trans_a: bool,
+    pub trans_b: bool,
+}
+
+/// The update's GEMM shapes at the paper's sizes (8 agents, hidden 256, batch 256; the
+/// critic's first layer has K = 28 + 4, its f1 layer K = 256 + 64).
+pub fn paper_gemm_shapes() -> Vec<GemmShape> {
+    let s = |name, count, m, k, n, trans_a, trans_b| GemmShape {
+        name,
+        count,
+        m,
+        k,
+        n,
+        trans_a,
+        trans_b,
+    };
+    vec![
+        s("hidden fwd X·W", 8, 256, 256, 256, false, false),
+        s("hidden dX = dY·Wᵀ", 8, 256, 256, 256, false, true),
+        s("hidden dW = Xᵀ·dY", 8, 256, 256, 256, true, false),
+        s("critic f1 [e, x]·W", 8, 256, 320, 256, false, false),
+        s("actor layer 1", 8, 256, 28, 256, false, false),
+        s("critic layer 1", 8, 256, 32, 256, false, false),
+        s("actor head", 8, 256, 256, 8, false, false),
+        s("critic head", 8, 256, 256, 1, false, false),
+    ]
+}
+
+/// GFLOP/s of one shape on one thread, best of several runs (the machine may be shared).
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct GemmRate {
+    pub shape: GemmShape,
+    /// f32 `gemm` crate.
+    pub f32_gflops: f64,
+    /// bf16 with both operands packed per call.
+    pub bf16_gflops: f64,
+    /// bf16 with B (the weights) packed beforehand: what the engine pays per activation.
+    pub bf16_prepacked_b_gflops: f64,
+    /// bf16 tile kernel alone, both operands packed beforehand.
+    pub bf16_kernel_gflops: f64,
+    /// `amx` or `portable` (the tile semantics in plain Rust: no speed-up expected).
+    pub bf16_kernel: &'static str,
+}
+
+/// Best-of-`runs` GFLOP/s of the f32 and bf16 GEMMs at `shapes`, one thread; each run
+/// repeats the `count` products until ~`run_ms` milliseconds have passed.
+pub fn gemm_rates(shapes: &[GemmShape], runs: usize, run_ms: f64) -> Vec<GemmRate> {
+    use crate::fused::bf16::{Bf16Gemm, Kernel, PackedA, PackedB, mm_packed};
+    use crate::fused::gemm::{Op, Parallelism, mm};
+    let kern = Kernel::best();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    shapes
+        .iter()
+        .map(|sh| {
+            let (m, k, n, cnt) = (sh.m, sh.k, sh.n, sh.count);
+            let fill = |len: usize, rng: &mut rand_chacha::ChaCha8Rng| -> Vec<f32> {
+                (0..len).map(|_| rng.random_range(-1.0f32..1.0)).collect()
+            };
+            let a: Vec<Vec<f32>> = (0..cnt).map(|_| fill(m * k, &mut rng)).collect();
+            let b: Vec<Vec<f32>> = (0..cnt).map(|_| fill(k * n, &mut rng)).collect();
+            let mut c: Vec<Vec<f32>> = (0..cnt).map(|_| vec![0.0; m * n]).collect();
+            fn op(d: &[f32], rows: usize, cols: usize, tr: bool) -> Op<'_> {
+                if tr {
+                    crate::fused::gemm::t(d, rows)
+                } else {
+                    crate::fused::gemm::n(d, cols)
+                }
+            }
+            let flop = 2.0 * (m * n * k * cnt) as f64;
+            // Best rate over runs; a run repeats `f` (all `count` products) for ~run_ms.
+            let best = |f: &mut dyn FnMut()| -> f64 {
+                f();
+                let mut rate = 0.0f64;
+                for _ in 0..runs.max(1) {
+                    let t0 = std::time::Instant::now();
+                    let mut reps = 0usize;
+                    while reps == 0 || t0.elapsed().as_secs_f64() * 1e3 < run_ms {
+                        f();
+                        reps += 1;
+                    }
+                    let s = t0.elapsed().as_secs_f64();
+                    rate = rate.max(flop * reps as f64 / s / 1e9);
+                }
+                rate
+            };
+            let f32_gflops = best(&mut || {
+                for i in 0..cnt {
+                    mm(
+                        m,
+                        n,
+                        k,
+                        &mut c[i],
+                        n,
+                        false,
+                        op(&a[i], m, k, sh.trans_a),
+                        op(&b[i], k, n, sh.trans_b),
+                        Parallelism::None,
+                    );
+                }
+            });
+            let mut g = Bf16Gemm::new();
+            let bf16_gflops = best(&mut || {
+                for i in 0..cnt {
+                    g.mm(
+                        kern,
+                        m,
+                        n,
+                        k,
+                        &mut c[i],
+                        n,
+                        false,
+                        op(&a[i], m, k, sh.trans_a),
+                        op(&b[i], k, n, sh.trans_b),
+                    );
+                }
+            });
+            let packed_b: Vec<PackedB> = (0..cnt)
+                .map(|i| {
+                    let mut p = PackedB::new();
+                    p.pack(k, n, op(&b[i], k, n, sh.trans_b));
+                    p
+                })
+                .collect();
+            let bf16_prepacked_b_gflops = best(&mut || {
+                for i in 0..cnt {
+                    g.mm_b(
+                        kern,
+                        m,
+                        &mut c[i],
+                        n,
+                        false,
+                        op(&a[i], m, k, sh.trans_a),
+                        &packed_b[i],
+                    );
+                }
+            });
+            let packed_a: Vec<PackedA> = (0..cnt)
+                .map(|i| {
+                    let mut p = PackedA::new();
+                    p.pack(m, k, op(&a[i], m, k, sh.trans_a));
+                    p
+                })
+                .collect();
+            let bf16_kernel_gflops = best(&mut || {
+                for i in 0..cnt {
+                    mm_packed(kern, &mut c[i], n, false, &packed_a[i], &packed_b[i]);
+                }
+            });
+            GemmRate {
+                shape: *sh,
+                f32_gflops,
+                bf16_gflops,
+                bf16_prepacked_b_gflops,
+                bf16_kernel_gflops,
+                bf16_kernel: if kern.is_amx() { "amx" } else { "portable" },
+            }
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -142,6 +311,24 @@ mod tests {
             "full flat → ParamSet sync: {:.2} ms",
             sync_ms(&cfg, layout).unwrap()
         );
+    }
+
+    #[test]
+    fn gemm_rates_cover_every_shape_with_positive_rates() {
+        let shapes = [GemmShape {
+            name: "tiny",
+            count: 2,
+            m: 17,
+            k: 9,
+            n: 5,
+            trans_a: true,
+            trans_b: true,
+        }];
+        let r = gemm_rates(&shapes, 1, 0.0);
+        assert_eq!(r.len(), 1);
+        assert!(r[0].f32_gflops > 0.0 && r[0].bf16_gflops > 0.0);
+        assert!(r[0].bf16_prepacked_b_gflops > 0.0 && r[0].bf16_kernel_gflops > 0.0);
+        assert_eq!(paper_gemm_shapes().len(), 8);
     }
 
     #[test]

@@ -44,6 +44,8 @@ enum BenchCommand {
     Env(cmd::bench_env::Args),
     /// Milliseconds per learner update of all agents.
     Update(cmd::bench_update::Args),
+    /// GFLOP/s of the update's GEMM shapes: f32 against bf16 (AMX tiles).
+    Gemm(cmd::bench_gemm::Args),
     /// Transitions per second ingested by a learner over loopback gRPC.
     Ingest(cmd::bench_net::IngestArgs),
     /// Weight broadcast latency from publish to applied in every worker.
@@ -63,6 +65,7 @@ fn main() {
         Command::Eval(a) => cmd::eval::run(a),
         Command::Bench(BenchCommand::Env(a)) => cmd::bench_env::run(a),
         Command::Bench(BenchCommand::Update(a)) => cmd::bench_update::run(a),
+        Command::Bench(BenchCommand::Gemm(a)) => cmd::bench_gemm::run(a),
         Command::Bench(BenchCommand::Ingest(a)) => cmd::bench_net::run_ingest(a),
         Command::Bench(BenchCommand::Broadcast(a)) => cmd::bench_net::run_broadcast(a),
         Command::Bench(BenchCommand::E2e(a)) => cmd::bench_e2e::run(a),

@@ -168,7 +168,41 @@ pub struct TrainConfig {
     /// (`crate::fused`) instead of candle's autograd. Same maths, same random numbers; the
     /// candle path stays as the reference the fused one is tested against.
     pub fused_update: bool,
+    /// Fused engine GEMMs: `fp32`, or `bf16` (bf16 inputs, f32 accumulation on AMX tiles;
+    /// weights, gradients and Adam stay f32). Without AMX, bf16 falls back to fp32 GEMMs.
+    pub precision: Precision,
     pub seed: u64,
+}
+
+/// Arithmetic of the fused engine's large GEMMs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Precision {
+    #[default]
+    Fp32,
+    Bf16,
+}
+
+impl Precision {
+    pub fn name(self) -> &'static str {
+        match self {
+            Precision::Fp32 => "fp32",
+            Precision::Bf16 => "bf16",
+        }
+    }
+}
+
+impl std::str::FromStr for Precision {
+    type Err = crate::RlError;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "fp32" => Ok(Precision::Fp32),
+            "bf16" => Ok(Precision::Bf16),
+            _ => Err(crate::RlError::Config(format!(
+                "unknown precision {s:?} (fp32 or bf16)"
+            ))),
+        }
+    }
 }
 
 impl Default for TrainConfig {
@@ -203,6 +237,7 @@ impl Default for TrainConfig {
             publish_every: 100,
             checkpoint_every: 50,
             fused_update: true,
+            precision: Precision::Fp32,
             seed: 0,
         }
     }

@@ -250,6 +250,7 @@ impl ActorCritic {
                 let mut f = crate::fused::FusedHmca::new(actor_arch, att, t.batch)?;
                 f.next_from_current = t.next_actions == NextActions::Current;
                 f.pull(&actor, &actor, &critic, &critic)?;
+                f.set_precision(t.precision);
                 Some(Box::new(f))
             }
             _ => None,

@@ -39,6 +39,10 @@ pub struct Args {
     /// `candle` (autograd; the reference implementation).
     #[arg(long, default_value = "fused", value_parser = ["fused", "candle"])]
     pub engine: String,
+    /// Fused engine GEMMs: `fp32` or `bf16` (AMX tiles; without AMX the engine stays f32,
+    /// reported in `gemm`).
+    #[arg(long, default_value = "fp32", value_parser = ["fp32", "bf16"])]
+    pub precision: String,
     /// Timed updates, after 3 warm-up updates (MAPPO: 1). Default 20 (MAPPO: 5, as one
     /// paper-size MAPPO update takes seconds).
     #[arg(long)]
@@ -51,6 +55,10 @@ pub struct Args {
 struct BenchOut {
     algo: String,
     engine: String,
+    /// The precision asked for.
+    precision: String,
+    /// What the large GEMMs ran as: `bf16-amx` or `fp32`.
+    gemm: &'static str,
     uavs: usize,
     batch: usize,
     hidden: usize,
@@ -108,8 +116,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         );
     } else {
         println!(
-            "{} update, {} agents, batch {}, hidden {}, {} thread(s): {:.1} ms median ({:.1} min) = {:.1} updates/s; {:.2} GFLOP/update, {:.1} GFLOP/s",
+            "{} update ({} GEMMs), {} agents, batch {}, hidden {}, {} thread(s): {:.1} ms median ({:.1} min) = {:.1} updates/s; {:.2} GFLOP/update, {:.1} GFLOP/s",
             out.algo,
+            out.gemm,
             out.uavs,
             out.batch,
             out.hidden,
@@ -143,6 +152,7 @@ fn measure_off_policy(args: &Args, algo: Algo) -> anyhow::Result<BenchOut> {
     cfg.train.learning_starts = args.batch;
     cfg.train.replay_capacity = 4 * args.batch;
     cfg.train.fused_update = args.engine == "fused";
+    cfg.train.precision = args.precision.parse()?;
     cfg.validate()?;
     let layout = uavirs_rl::layout_of(&cfg.scenario);
     let mut learner = uavirs_rl::make_learner(&cfg, layout)?;
@@ -167,6 +177,16 @@ fn measure_off_policy(args: &Args, algo: Algo) -> anyhow::Result<BenchOut> {
             args.engine.clone()
         } else {
             "candle".into()
+        },
+        precision: args.precision.clone(),
+        gemm: if algo == Algo::Hmca
+            && cfg.train.fused_update
+            && cfg.train.precision == uavirs_rl::config::Precision::Bf16
+            && uavirs_rl::fused::bf16::backend() == uavirs_rl::fused::bf16::Backend::Amx
+        {
+            "bf16-amx"
+        } else {
+            "fp32"
         },
         uavs: args.uavs,
         batch: args.batch,
@@ -228,6 +248,8 @@ fn measure_mappo(args: &Args) -> anyhow::Result<BenchOut> {
     Ok(BenchOut {
         algo: Algo::Mappo.name().into(),
         engine: "candle".into(),
+        precision: "fp32".into(),
+        gemm: "fp32",
         uavs: args.uavs,
         batch: minibatch,
         hidden: args.hidden,
@@ -279,6 +301,7 @@ mod tests {
             hidden: 8,
             threads: 1,
             engine: "fused".into(),
+            precision: "fp32".into(),
             iters: Some(2),
             json: true,
         }

@@ -1,8 +1,8 @@
 //! One module per `uavirs` subcommand; each exposes `Args` (clap) and `run`.
 
 pub mod bench_e2e;
-pub mod bench_gemm;
 pub mod bench_env;
+pub mod bench_gemm;
 pub mod bench_net;
 pub mod bench_update;
 pub mod config;

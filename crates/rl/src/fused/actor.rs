@@ -1,7 +1,7 @@
 //! The tanh-Gaussian actors (all agents) by hand: forward with stored activations, backward
 //! to the flat weight gradients.
 
-use super::gemm::{Parallelism, mm, n, t};
+use super::gemm::{Bf16Ws, Parallelism, n, t};
 use super::simd::{bias_add, bias_relu, col_sums, relu_mask};
 use crate::nets::{LOG_STD_MAX, LOG_STD_MIN};
 
@@ -56,6 +56,8 @@ pub struct ActorAct {
     pub dout: Vec<f32>,
     pub dh2: Vec<f32>,
     pub dh1: Vec<f32>,
+    /// GEMM precision switch and bf16 packing buffers of this workspace.
+    pub bf: Bf16Ws,
 }
 
 impl ActorAct {
@@ -72,6 +74,7 @@ impl ActorAct {
             dout: vec![0.0; a * batch * 2 * k],
             dh2: vec![0.0; a * batch * h],
             dh1: vec![0.0; a * batch * h],
+            bf: Bf16Ws::default(),
         }
     }
 }
@@ -122,7 +125,7 @@ pub fn forward(
     let ln2x2 = (2.0 * std::f64::consts::LN_2) as f32;
     for m in 0..d.agents {
         let h1 = &mut w.h1[m * b * h..(m + 1) * b * h];
-        mm(
+        w.bf.mm(
             b,
             h,
             s,
@@ -135,7 +138,7 @@ pub fn forward(
         );
         bias_relu(h1, &p[l.b1 + m * h..l.b1 + (m + 1) * h]);
         let h2 = &mut w.h2[m * b * h..(m + 1) * b * h];
-        mm(
+        w.bf.mm(
             b,
             h,
             h,
@@ -148,7 +151,7 @@ pub fn forward(
         );
         bias_relu(h2, &p[l.b2 + m * h..l.b2 + (m + 1) * h]);
         let out = &mut w.out[m * b * o2..(m + 1) * b * o2];
-        mm(
+        w.bf.mm(
             b,
             o2,
             h,
@@ -217,7 +220,7 @@ pub fn backward(
         let h2 = &w.h2[m * b * h..(m + 1) * b * h];
         let h1 = &w.h1[m * b * h..(m + 1) * b * h];
         // out layer
-        mm(
+        w.bf.mm(
             h,
             o2,
             b,
@@ -230,7 +233,7 @@ pub fn backward(
         );
         col_sums(&mut g[l.b3 + m * o2..l.b3 + (m + 1) * o2], dout);
         let dh2 = &mut w.dh2[m * b * h..(m + 1) * b * h];
-        mm(
+        w.bf.mm(
             b,
             h,
             o2,
@@ -242,7 +245,7 @@ pub fn backward(
             par,
         );
         relu_mask(dh2, h2);
-        mm(
+        w.bf.mm(
             h,
             h,
             b,
@@ -255,7 +258,7 @@ pub fn backward(
         );
         col_sums(&mut g[l.b2 + m * h..l.b2 + (m + 1) * h], dh2);
         let dh1 = &mut w.dh1[m * b * h..(m + 1) * b * h];
-        mm(
+        w.bf.mm(
             b,
             h,
             h,
@@ -267,7 +270,7 @@ pub fn backward(
             par,
         );
         relu_mask(dh1, h1);
-        mm(
+        w.bf.mm(
             s,
             h,
             b,

@@ -4,7 +4,7 @@
 //!
 //! Copy `c = j·A + m` is agent m of twin j, as in [`crate::nets::AttentionCriticArch`].
 
-use super::gemm::{Parallelism, mm, n, t};
+use super::gemm::{Bf16Ws, Parallelism, n, t};
 use super::simd::{self, Att, AttGrads, bias_relu, col_sums, relu_mask};
 
 #[derive(Debug, Clone, Copy)]
@@ -83,6 +83,8 @@ pub struct CriticAct {
     pub dk: Vec<f32>,
     pub dv: Vec<f32>,
     pub de: Vec<f32>,
+    /// GEMM precision switch and bf16 packing buffers of this workspace.
+    pub bf: Bf16Ws,
 }
 
 impl CriticAct {
@@ -106,6 +108,7 @@ impl CriticAct {
             dk: vec![0.0; ta * batch * k],
             dv: vec![0.0; ta * batch * k],
             de: vec![0.0; nc * batch * h],
+            bf: Bf16Ws::default(),
         }
     }
 }
@@ -137,7 +140,7 @@ pub fn forward(
             let c = j * na + m;
             let e = &mut w.e[c * b * h..(c + 1) * b * h];
             let xm = &w.x_in[m * b * inp..(m + 1) * b * inp];
-            mm(
+            w.bf.mm(
                 b,
                 h,
                 inp,
@@ -157,7 +160,7 @@ pub fn forward(
         for j in 0..d.twins {
             let ej = &w.e[j * ab * h..(j + 1) * ab * h];
             let qj = &mut w.q[j * ab * kd..(j + 1) * ab * kd];
-            mm(
+            w.bf.mm(
                 ab,
                 kd,
                 h,
@@ -169,7 +172,7 @@ pub fn forward(
                 par,
             );
             let kj = &mut w.k[j * ab * kd..(j + 1) * ab * kd];
-            mm(
+            w.bf.mm(
                 ab,
                 kd,
                 ad,
@@ -181,7 +184,7 @@ pub fn forward(
                 par,
             );
             let vj = &mut w.v[j * ab * kd..(j + 1) * ab * kd];
-            mm(
+            w.bf.mm(
                 ab,
                 kd,
                 ad,
@@ -209,10 +212,10 @@ pub fn forward(
         let hc = &mut w.h[c * b * h..(c + 1) * b * h];
         let f1 = l.f1w + c * (h + kd) * h;
         let ec = &w.e[c * b * h..(c + 1) * b * h];
-        mm(b, h, h, hc, h, false, n(ec, h), n(&p[f1..], h), par);
+        w.bf.mm(b, h, h, hc, h, false, n(ec, h), n(&p[f1..], h), par);
         if na > 1 {
             let xc = &w.x[c * b * kd..(c + 1) * b * kd];
-            mm(
+            w.bf.mm(
                 b,
                 h,
                 kd,
@@ -262,9 +265,9 @@ fn backward_to_e(
         let f1 = l.f1w + c * (h + kd) * h;
         if let Some(g) = g.as_deref_mut() {
             let ec = &w.e[c * b * h..(c + 1) * b * h];
-            mm(h, h, b, &mut g[f1..], h, false, t(ec, h), n(dz, h), par);
+            w.bf.mm(h, h, b, &mut g[f1..], h, false, t(ec, h), n(dz, h), par);
             let xc = &w.x[c * b * kd..(c + 1) * b * kd];
-            mm(
+            w.bf.mm(
                 kd,
                 h,
                 b,
@@ -278,10 +281,10 @@ fn backward_to_e(
             col_sums(&mut g[l.f1b + c * h..l.f1b + (c + 1) * h], dz);
         }
         let de = &mut w.de[c * b * h..(c + 1) * b * h];
-        mm(b, h, h, de, h, false, n(dz, h), t(&p[f1..], h), par);
+        w.bf.mm(b, h, h, de, h, false, n(dz, h), t(&p[f1..], h), par);
         if na > 1 {
             let dx = &mut w.dx[c * b * kd..(c + 1) * b * kd];
-            mm(
+            w.bf.mm(
                 b,
                 kd,
                 h,
@@ -318,7 +321,7 @@ fn backward_to_e(
         let dqj = &w.dq[j * ab * kd..(j + 1) * ab * kd];
         if let Some(g) = g.as_deref_mut() {
             let ej = &w.e[j * ab * h..(j + 1) * ab * h];
-            mm(
+            w.bf.mm(
                 h,
                 kd,
                 ab,
@@ -330,7 +333,7 @@ fn backward_to_e(
                 par,
             );
             let dkj = &w.dk[j * ab * kd..(j + 1) * ab * kd];
-            mm(
+            w.bf.mm(
                 ad,
                 kd,
                 ab,
@@ -342,7 +345,7 @@ fn backward_to_e(
                 par,
             );
             let dvj = &w.dv[j * ab * kd..(j + 1) * ab * kd];
-            mm(
+            w.bf.mm(
                 ad,
                 kd,
                 ab,
@@ -355,7 +358,7 @@ fn backward_to_e(
             );
         }
         let dej = &mut w.de[j * ab * h..(j + 1) * ab * h];
-        mm(
+        w.bf.mm(
             ab,
             h,
             kd,
@@ -391,7 +394,7 @@ pub fn backward(
             let c = j * na + m;
             let dze = &w.de[c * b * h..(c + 1) * b * h];
             let xm = &w.x_in[m * b * inp..(m + 1) * b * inp];
-            mm(
+            w.bf.mm(
                 inp,
                 h,
                 b,
@@ -431,7 +434,7 @@ pub fn backward_to_own(
             let dze = &w.de[c * b * h..(c + 1) * b * h];
             // rows S..S+D of g.w_c, read transposed: [H, D] → operand D... (k = H).
             let wa = &p[l.gw + c * inp * h + sd * h..];
-            mm(b, ad, h, dm, ad, j > 0, n(dze, h), t(wa, h), par);
+            w.bf.mm(b, ad, h, dm, ad, j > 0, n(dze, h), t(wa, h), par);
         }
     }
 }

@@ -120,6 +120,47 @@ pub fn mm(
     }
 }
 
+/// A workspace's GEMM switch: with a bf16 kernel, shapes where bf16 tiles pay off run as
+/// bf16 × bf16 → f32 (operands packed into `g`, single-threaded); all others, and everything
+/// without a kernel, run [`mm`] in f32.
+#[derive(Default)]
+pub struct Bf16Ws {
+    pub kern: Option<super::bf16::Kernel>,
+    pub g: super::bf16::Bf16Gemm,
+}
+
+/// Where bf16 tiles are used: K padded to 32 and N, M to 16 waste most of a tile below
+/// these sizes, so the action-sized products (K or N or M = action dim) and the Q head
+/// (N = 1) stay f32. From oneDNN's figures on Sapphire Rapids (bf16 ahead from K = 32 and
+/// N = 8 on); re-tune with `uavirs bench gemm` on an AMX machine.
+pub fn bf16_worth(m: usize, n: usize, k: usize) -> bool {
+    m >= 8 && n >= 8 && k >= 16
+}
+
+impl Bf16Ws {
+    /// As [`mm`]; `par` only applies to the f32 path.
+    #[allow(clippy::too_many_arguments)]
+    pub fn mm(
+        &mut self,
+        m: usize,
+        n: usize,
+        k: usize,
+        dst: &mut [f32],
+        ldd: usize,
+        acc: bool,
+        lhs: Op<'_>,
+        rhs: Op<'_>,
+        par: Parallelism,
+    ) {
+        match self.kern {
+            Some(kern) if bf16_worth(m, n, k) => {
+                self.g.mm(kern, m, n, k, dst, ldd, acc, lhs, rhs);
+            }
+            _ => mm(m, n, k, dst, ldd, acc, lhs, rhs, par),
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

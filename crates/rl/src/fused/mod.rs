@@ -156,6 +156,8 @@ pub struct FusedHmca {
     dlogp: Vec<f32>,
     pub par: Parallelism,
     pub times: PhaseTimes,
+    /// The bf16 tile kernel of the large GEMMs, if any (else all GEMMs are f32).
+    bf16: Option<bf16::Kernel>,
 }
 
 impl FusedHmca {
@@ -233,7 +235,42 @@ impl FusedHmca {
                 Parallelism::None
             },
             times: PhaseTimes::default(),
+            bf16: None,
         })
+    }
+
+    /// Choose the GEMM precision. `Bf16` takes the AMX kernel where the machine has it and
+    /// otherwise stays on f32 GEMMs (logged); see [`Self::bf16_kernel`] for what runs.
+    pub fn set_precision(&mut self, p: crate::config::Precision) {
+        let kern = match p {
+            crate::config::Precision::Fp32 => None,
+            crate::config::Precision::Bf16 => {
+                let k = bf16::Kernel::amx();
+                if k.is_none() {
+                    tracing::warn!(
+                        backend = bf16::backend().name(),
+                        "precision bf16 asked for but no usable AMX: the fused engine keeps f32 GEMMs"
+                    );
+                }
+                k
+            }
+        };
+        self.set_bf16_kernel(kern);
+    }
+
+    /// Route the large GEMMs through this bf16 kernel (`None`: f32). Tests force the
+    /// portable kernel here to check the bf16 path on machines without AMX.
+    pub fn set_bf16_kernel(&mut self, kern: Option<bf16::Kernel>) {
+        self.bf16 = kern;
+        self.aw.bf.kern = kern;
+        self.cw.bf.kern = kern;
+        self.aw_t.bf.kern = kern;
+        self.cw_t.bf.kern = kern;
+    }
+
+    /// The bf16 kernel in use (`None`: every GEMM is f32).
+    pub fn bf16_kernel(&self) -> Option<bf16::Kernel> {
+        self.bf16
     }
 
     /// Reallocate the workspace for another batch size (parameters kept).
@@ -256,6 +293,7 @@ impl FusedHmca {
         self.y = vec![0.0; na * batch];
         self.dqv = vec![0.0; self.cd.copies() * batch];
         self.dact = vec![0.0; na * batch * nd];
+        self.set_bf16_kernel(self.bf16);
     }
 
     /// Fill the batch from the replay's batch-major [`crate::replay::Batch`].

@@ -95,13 +95,58 @@ fn close(what: &str, got: &[f32], want: &[f32], tol: f32) {
     }
 }
 
+/// Tolerances of one precision: values (relative), gradients (of the tensor's largest entry
+/// and of the entry itself).
+#[derive(Clone, Copy)]
+struct Tol {
+    val: f32,
+    grad_scale: f32,
+    grad_rel: f32,
+    /// Compare whole tensors by relative L2 error instead (bf16).
+    grad_l2: Option<f64>,
+}
+
+const FP32: Tol = Tol {
+    val: 1e-5,
+    grad_scale: 1e-4,
+    grad_rel: 1e-3,
+    grad_l2: None,
+};
+
+/// bf16 GEMM inputs (8 mantissa bits, relative rounding ≤ 2⁻⁹ per operand) through up to
+/// ~6 chained products, f32 accumulation: errors of a few 10⁻³ of the magnitudes involved,
+/// amplified where a difference cancels (the TD error Q − y, batch sums of gradients).
+/// Measured at MEDIUM: 0.3–8 % relative L2 per gradient tensor (actor.l1.w the largest);
+/// a misplaced operand or tile gives O(100 %). The GEMM itself is checked tightly in
+/// `bf16::tests`.
+const BF16: Tol = Tol {
+    val: 2e-2,
+    grad_scale: 3e-2,
+    grad_rel: 3e-2,
+    grad_l2: Some(0.12),
+};
+
 /// Gradients: relative to the tensor's largest entry, so a wrong small component shows.
-fn close_grad(what: &str, got: &[f32], want: &[f32]) {
+/// With bf16 the entries are sums over the batch with cancellation, whose rounding error
+/// scales with the summed magnitudes rather than the result: there the whole tensor is
+/// compared (relative L2 error), which any misplaced operand would still blow up.
+fn close_grad(what: &str, got: &[f32], want: &[f32], tol: Tol) {
     assert_eq!(got.len(), want.len(), "{what}: length");
+    if let Some(l2) = tol.grad_l2 {
+        let (mut d, mut w2) = (0.0f64, 0.0f64);
+        for (g, w) in got.iter().zip(want) {
+            d += ((g - w) as f64).powi(2);
+            w2 += (*w as f64).powi(2);
+        }
+        let rel = (d / w2.max(1e-30)).sqrt();
+        eprintln!("{what}: relative L2 error {rel:.2e}");
+        assert!(rel <= l2, "{what}: relative L2 error {rel:.3e} > {l2}");
+        return;
+    }
     let scale = want.iter().fold(0.0f32, |m, x| m.max(x.abs()));
     for (i, (g, w)) in got.iter().zip(want).enumerate() {
         assert!(
-            (g - w).abs() <= 1e-4 * scale + 1e-3 * w.abs() + 1e-9,
+            (g - w).abs() <= tol.grad_scale * scale + tol.grad_rel * w.abs() + 1e-9,
             "{what}[{i}]: fused {g} vs candle {w} (scale {scale})"
         );
     }
@@ -126,8 +171,11 @@ fn engine_for(net: &ActorCritic, batch: usize) -> FusedHmca {
     f
 }
 
-/// Critic and actor gradients of the fused backward equal candle's `loss.backward()`.
-fn check_gradients(sz: Size) {
+/// Critic and actor gradients of the fused backward equal candle's `loss.backward()`; with
+/// `bf16` the large GEMMs run on the bf16 tile kernel (AMX, or the portable one). Returns the
+/// fused critic and actor gradients.
+fn check_gradients(sz: Size, bf16: bool) -> (Vec<f32>, Vec<f32>) {
+    let tol = if bf16 { BF16 } else { FP32 };
     let c = cfg(sz, false, false);
     let mut net = ActorCritic::new(&c, layout(sz)).unwrap();
     // Move away from the init (targets ≠ online) with a couple of candle updates.
@@ -138,6 +186,9 @@ fn check_gradients(sz: Size) {
     let batch = random_batch(sz, 7);
     let bt = BatchTensors::from_batch(&batch, layout(sz)).unwrap();
     let mut f = engine_for(&net, sz.batch);
+    if bf16 {
+        f.set_bf16_kernel(Some(bf16::Kernel::best()));
+    }
     f.load_batch(&batch).unwrap();
     // Replay the candle learner's noise stream: same seed, two updates of two draws each.
     let mut rng = ChaCha8Rng::seed_from_u64(c.train.seed ^ 0x1ea2_0002);
@@ -150,7 +201,7 @@ fn check_gradients(sz: Size) {
     let y = net.td_target(&bt).unwrap();
     draw_noise(&mut rng, &mut f.eps_t);
     f.td_target(&alphas, c.train.gamma as f32);
-    close("td target", &f.y, &tensor_vec(&y), 1e-5);
+    close("td target", &f.y, &tensor_vec(&y), tol.val);
 
     // Critic gradient.
     let q = net
@@ -172,12 +223,12 @@ fn check_gradients(sz: Size) {
         "critic loss",
         &[floss],
         &[loss.to_scalar::<f32>().unwrap()],
-        1e-5,
+        tol.val,
     );
     for (i, (name, var)) in net.critic.names.iter().zip(&net.critic.vars).enumerate() {
         let got = &f.g_critic[f.critic_off[i]..f.critic_off[i + 1]];
         match grads.get(var.as_tensor()) {
-            Some(g) => close_grad(name, got, &tensor_vec(g)),
+            Some(g) => close_grad(name, got, &tensor_vec(g), tol),
             None => assert!(sz.agents == 1 && (2..=4).contains(&i), "{name}: no grad"),
         }
     }
@@ -192,29 +243,102 @@ fn check_gradients(sz: Size) {
         "actor loss",
         &[floss],
         &[loss.to_scalar::<f32>().unwrap()],
-        1e-5,
+        tol.val,
     );
-    close("mean logp", &flogp, &mean_logp, 1e-5);
+    close("mean logp", &flogp, &mean_logp, tol.val);
     for (i, (name, var)) in net.actor.names.iter().zip(&net.actor.vars).enumerate() {
         let got = &f.g_actor[f.actor_off[i]..f.actor_off[i + 1]];
         let g = grads.get(var.as_tensor()).expect("actor grad");
-        close_grad(name, got, &tensor_vec(g));
+        close_grad(name, got, &tensor_vec(g), tol);
     }
+    (f.g_critic.clone(), f.g_actor.clone())
 }
 
 #[test]
 fn gradients_match_candle_small() {
-    check_gradients(SMALL);
+    check_gradients(SMALL, false);
 }
 
 #[test]
 fn gradients_match_candle_single_agent() {
-    check_gradients(SINGLE);
+    check_gradients(SINGLE, false);
 }
 
 #[test]
 fn gradients_match_candle_medium() {
-    check_gradients(MEDIUM);
+    check_gradients(MEDIUM, false);
+}
+
+/// The bf16 path within bf16 tolerances of candle's f32 autograd, and really taken (its
+/// gradients differ from the fp32 engine's).
+fn check_bf16_gradients(sz: Size) {
+    let (c32, a32) = check_gradients(sz, false);
+    let (c16, a16) = check_gradients(sz, true);
+    assert!(
+        c32 != c16 && a32 != a16,
+        "bf16 gradients equal the fp32 ones"
+    );
+}
+
+#[test]
+fn bf16_gradients_match_candle_medium() {
+    check_bf16_gradients(MEDIUM);
+}
+
+#[test]
+fn bf16_gradients_match_candle_single_agent() {
+    check_bf16_gradients(Size {
+        hidden: 32,
+        batch: 24,
+        ..SINGLE
+    });
+}
+
+/// Full updates with bf16 GEMMs: deterministic, and near the fp32 engine after 3 steps.
+#[test]
+fn bf16_updates_are_deterministic_and_near_fp32() {
+    let sz = MEDIUM;
+    let run = |bf16: bool| {
+        let mut net = ActorCritic::new(&cfg(sz, true, true), layout(sz)).unwrap();
+        if bf16 {
+            let f = net.fused_mut().unwrap();
+            f.set_bf16_kernel(Some(bf16::Kernel::best()));
+            assert!(f.bf16_kernel().is_some());
+        }
+        let mut stats = Vec::new();
+        for step in 0..3 {
+            let bt = BatchTensors::from_batch(&random_batch(sz, step), layout(sz)).unwrap();
+            let s = net.update_on(&bt).unwrap();
+            stats.push(vec![s.critic_loss, s.actor_loss, s.alpha, s.mean_q]);
+        }
+        (stats, values(&net.actor), values(&net.critic))
+    };
+    let a = run(true);
+    assert!(a == run(true), "two bf16 runs from the same seed differ");
+    let b = run(false);
+    assert!(a != b, "bf16 and fp32 gave identical runs");
+    for (x, y) in a.0.iter().zip(&b.0) {
+        close("bf16 stats", x, y, 5e-2);
+    }
+    // Adam steps of lr = 3e-3 on near-zero gradients may differ in sign: allow a few steps.
+    for (x, y) in a.1.iter().chain(&a.2).zip(b.1.iter().chain(&b.2)) {
+        for (p, q) in x.iter().zip(y) {
+            assert!((p - q).abs() <= 2e-2, "bf16 vs fp32 weight {p} vs {q}");
+        }
+    }
+}
+
+#[test]
+fn precision_fp32_by_default_and_bf16_only_with_amx() {
+    let sz = SMALL;
+    let mut c = cfg(sz, true, false);
+    let net = ActorCritic::new(&c, layout(sz)).unwrap();
+    assert!(net.fused().unwrap().bf16_kernel().is_none());
+    c.train.precision = crate::config::Precision::Bf16;
+    let net = ActorCritic::new(&c, layout(sz)).unwrap();
+    let k = net.fused().unwrap().bf16_kernel();
+    assert_eq!(k.is_some(), bf16::backend() == bf16::Backend::Amx);
+    assert!(k.is_none_or(|k| k.is_amx()));
 }
 
 /// Parameters (all four sets), Adam moments and statistics after 1 and 3 updates.

@@ -165,6 +165,9 @@ pub struct GemmRate {
     pub bf16_kernel_gflops: f64,
     /// `amx` or `portable` (the tile semantics in plain Rust: no speed-up expected).
     pub bf16_kernel: &'static str,
+    /// Microseconds to pack one A (m × k) and one B (k × n) operand into tiles, best run.
+    pub pack_a_us: f64,
+    pub pack_b_us: f64,
 }
 
 /// Best-of-`runs` GFLOP/s of the f32 and bf16 GEMMs at `shapes`, one thread; each run
@@ -271,8 +274,24 @@ pub fn gemm_rates(shapes: &[GemmShape], runs: usize, run_ms: f64) -> Vec<GemmRat
                     mm_packed(kern, &mut c[i], n, false, &packed_a[i], &packed_b[i]);
                 }
             });
+            // Packing alone: the same best-of-runs loop, as a time per operand.
+            let mut pa = PackedA::new();
+            let mut pb = PackedB::new();
+            let per_op_us = |gflops: f64| flop / (gflops * 1e9) / cnt as f64 * 1e6;
+            let pack_a_us = per_op_us(best(&mut || {
+                for i in 0..cnt {
+                    pa.pack(m, k, op(&a[i], m, k, sh.trans_a));
+                }
+            }));
+            let pack_b_us = per_op_us(best(&mut || {
+                for i in 0..cnt {
+                    pb.pack(k, n, op(&b[i], k, n, sh.trans_b));
+                }
+            }));
             GemmRate {
                 shape: *sh,
+                pack_a_us,
+                pack_b_us,
                 f32_gflops,
                 bf16_gflops,
                 bf16_prepacked_b_gflops,

@@ -49,19 +49,28 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         out.backend, out.runs, out.run_ms
     );
     println!(
-        "{:<22} {:>16} {:>8} {:>8} {:>12} {:>12}  kernel",
-        "shape", "count×m×k×n", "f32", "bf16", "bf16 B-pack", "bf16 kernel"
+        "{:<22} {:>16} {:>8} {:>8} {:>12} {:>12} {:>9} {:>9}  kernel",
+        "shape",
+        "count×m×k×n",
+        "f32",
+        "bf16",
+        "bf16 B-pack",
+        "bf16 kernel",
+        "pack A µs",
+        "pack B µs"
     );
     for r in &out.rates {
         let s = &r.shape;
         println!(
-            "{:<22} {:>16} {:>8.1} {:>8.1} {:>12.1} {:>12.1}  {}",
+            "{:<22} {:>16} {:>8.1} {:>8.1} {:>12.1} {:>12.1} {:>9.1} {:>9.1}  {}",
             s.name,
             format!("{}×{}×{}×{}", s.count, s.m, s.k, s.n),
             r.f32_gflops,
             r.bf16_gflops,
             r.bf16_prepacked_b_gflops,
             r.bf16_kernel_gflops,
+            r.pack_a_us,
+            r.pack_b_us,
             r.bf16_kernel
         );
     }

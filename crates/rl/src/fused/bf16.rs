@@ -218,16 +218,6 @@ pub struct PackedB {
     buf: Tiles,
 }
 
-/// Value `(r, c)` of the operand `op`.
-#[inline(always)]
-fn at(op: &Op<'_>, r: usize, c: usize) -> f32 {
-    if op.trans {
-        op.data[c * op.ld + r]
-    } else {
-        op.data[r * op.ld + c]
-    }
-}
-
 /// Panics unless the `rows × cols` operand fits in its slice (as `gemm::mm` checks).
 fn check(op: &Op<'_>, rows: usize, cols: usize) {
     let (r, c) = if op.trans { (cols, rows) } else { (rows, cols) };
@@ -312,48 +302,67 @@ macro_rules! with_avx2 {
 with_avx2!(pack_a_dispatch, pack_a_imp, PackedA);
 with_avx2!(pack_b_dispatch, pack_b_imp, PackedB);
 
+/// 16 pairs from 32 consecutive values (a tile row of A, or a column of B stored transposed).
+#[inline(always)]
+fn pairs_of_run(src: &[f32; TK]) -> [u32; 16] {
+    let mut out = [0u32; 16];
+    for c in 0..16 {
+        out[c] = pair(src[2 * c], src[2 * c + 1]);
+    }
+    out
+}
+
+/// 16 pairs from two runs of 16 values (two consecutive K rows, interleaved).
+#[inline(always)]
+fn pairs_of_rows(lo: &[f32; TM], hi: &[f32; TM]) -> [u32; TM] {
+    let mut out = [0u32; TM];
+    for c in 0..TM {
+        out[c] = pair(lo[c], hi[c]);
+    }
+    out
+}
+
+/// `len ≤ N` values of `src` from `start` (nothing past the slice or `len`), zero-padded.
+#[inline(always)]
+fn run<const N: usize>(src: &[f32], start: usize, len: usize) -> [f32; N] {
+    let mut buf = [0.0f32; N];
+    if len > 0 {
+        buf[..len].copy_from_slice(&src[start..start + len]);
+    }
+    buf
+}
+
+/// Every tile through one path per storage order: the valid part of each stored run is
+/// copied into a zero-padded stack buffer and converted 16 pairs at a time (vectorised);
+/// the transposed orders write the converted pairs down a tile column.
 #[inline(always)]
 fn pack_a_imp(p: &mut PackedA, a: &Op<'_>) {
     let (m, k, kt) = (p.m, p.k, p.kt);
     for i in 0..p.mt {
+        let r0 = i * TM;
+        let rv = m.saturating_sub(r0).min(TM);
         for q in 0..kt {
-            let (r0, k0) = (i * TM, q * TK);
+            let k0 = q * TK;
+            let kv = (k - k0).min(TK);
             let tile = p.buf.tile_mut(i * kt + q);
-            let full = r0 + TM <= m && k0 + TK <= k;
-            if full && !a.trans {
-                // Rows are contiguous along K: 32 values → 16 pairs per row.
+            if !a.trans {
+                // Stored M × K: a stored row's 32 K values make one tile row.
                 for r in 0..TM {
-                    let src = &a.data[(r0 + r) * a.ld + k0..][..TK];
-                    let line = &mut tile[r].0;
-                    for c in 0..16 {
-                        line[c] = pair(src[2 * c], src[2 * c + 1]);
-                    }
-                }
-            } else if full {
-                // Stored Kᵀ × M: two stored rows give one pair column of the tile.
-                for c in 0..16 {
-                    let s0 = &a.data[(k0 + 2 * c) * a.ld + r0..][..TM];
-                    let s1 = &a.data[(k0 + 2 * c + 1) * a.ld + r0..][..TM];
-                    let mut col = [0u32; TM];
-                    for r in 0..TM {
-                        col[r] = pair(s0[r], s1[r]);
-                    }
-                    for r in 0..TM {
-                        tile[r].0[c] = col[r];
-                    }
+                    tile[r].0 = if r < rv {
+                        pairs_of_run(&run::<TK>(a.data, (r0 + r) * a.ld + k0, kv))
+                    } else {
+                        [0; 16]
+                    };
                 }
             } else {
-                for r in 0..TM {
-                    for c in 0..16 {
-                        let (row, kk) = (r0 + r, k0 + 2 * c);
-                        let v = |kk: usize| {
-                            if row < m && kk < k {
-                                at(a, row, kk)
-                            } else {
-                                0.0
-                            }
-                        };
-                        tile[r].0[c] = pair(v(kk), v(kk + 1));
+                // Stored K × M: stored rows 2c and 2c + 1 give tile column c.
+                for c in 0..16 {
+                    let (k1, k2) = (2 * c, 2 * c + 1);
+                    let lo = run::<TM>(a.data, (k0 + k1) * a.ld + r0, if k1 < kv { rv } else { 0 });
+                    let hi = run::<TM>(a.data, (k0 + k2) * a.ld + r0, if k2 < kv { rv } else { 0 });
+                    let col = pairs_of_rows(&lo, &hi);
+                    for r in 0..TM {
+                        tile[r].0[c] = col[r];
                     }
                 }
             }
@@ -365,44 +374,30 @@ fn pack_a_imp(p: &mut PackedA, a: &Op<'_>) {
 fn pack_b_imp(p: &mut PackedB, b: &Op<'_>) {
     let (k, n, kt) = (p.k, p.n, p.kt);
     for j in 0..p.nt {
+        let c0 = j * TM;
+        let cv = n.saturating_sub(c0).min(TM);
         for q in 0..kt {
-            let (c0, k0) = (j * TM, q * TK);
+            let k0 = q * TK;
+            let kv = (k - k0).min(TK);
             let tile = p.buf.tile_mut(j * kt + q);
-            let full = c0 + TM <= n && k0 + TK <= k;
-            if full && !b.trans {
-                // Stored K × N: rows 2p and 2p + 1 interleave into tile row p.
+            if !b.trans {
+                // Stored K × N: rows 2r and 2r + 1 interleave into tile row r.
                 for r in 0..16 {
-                    let s0 = &b.data[(k0 + 2 * r) * b.ld + c0..][..TM];
-                    let s1 = &b.data[(k0 + 2 * r + 1) * b.ld + c0..][..TM];
-                    let line = &mut tile[r].0;
-                    for c in 0..TM {
-                        line[c] = pair(s0[c], s1[c]);
-                    }
-                }
-            } else if full {
-                // Stored N × K: a stored row holds column c's pairs for all 16 tile rows.
-                for c in 0..TM {
-                    let src = &b.data[(c0 + c) * b.ld + k0..][..TK];
-                    let mut col = [0u32; 16];
-                    for r in 0..16 {
-                        col[r] = pair(src[2 * r], src[2 * r + 1]);
-                    }
-                    for r in 0..16 {
-                        tile[r].0[c] = col[r];
-                    }
+                    let (k1, k2) = (2 * r, 2 * r + 1);
+                    let lo = run::<TM>(b.data, (k0 + k1) * b.ld + c0, if k1 < kv { cv } else { 0 });
+                    let hi = run::<TM>(b.data, (k0 + k2) * b.ld + c0, if k2 < kv { cv } else { 0 });
+                    tile[r].0 = pairs_of_rows(&lo, &hi);
                 }
             } else {
-                for r in 0..16 {
-                    for c in 0..TM {
-                        let (col, kk) = (c0 + c, k0 + 2 * r);
-                        let v = |kk: usize| {
-                            if col < n && kk < k {
-                                at(b, kk, col)
-                            } else {
-                                0.0
-                            }
-                        };
-                        tile[r].0[c] = pair(v(kk), v(kk + 1));
+                // Stored N × K: stored row c holds tile column c's pairs for all 16 rows.
+                for c in 0..TM {
+                    let col = if c < cv {
+                        pairs_of_run(&run::<TK>(b.data, (c0 + c) * b.ld + k0, kv))
+                    } else {
+                        [0; 16]
+                    };
+                    for r in 0..16 {
+                        tile[r].0[c] = col[r];
                     }
                 }
             }

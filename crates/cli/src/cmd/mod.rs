@@ -2,6 +2,7 @@
 
 pub mod bench_e2e;
 pub mod bench_env;
+pub mod bench_gemm;
 pub mod bench_net;
 pub mod bench_update;
 pub mod config;

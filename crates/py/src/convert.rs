@@ -68,6 +68,12 @@ pub fn as_f32_array<'py>(
     v: &Bound<'py, PyAny>,
     what: &str,
 ) -> PyResult<PyArrayLikeDyn<'py, f32, AllowTypeChange>> {
+    // numpy would turn None into NaN: refuse it as the non-array it is.
+    if v.is_none() {
+        return Err(PyTypeError::new_err(format!(
+            "{what} must be an array of numbers, got None"
+        )));
+    }
     v.extract().map_err(|_| {
         PyTypeError::new_err(format!(
             "{what} must be an array of numbers, got {}",

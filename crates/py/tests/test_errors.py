@@ -102,7 +102,7 @@ def test_bad_overrides_and_toml(tmp_path):
         uavirs.load_config(wings=4)
     with pytest.raises(uavirs.ConfigError, match="unknown field `wings`"):
         uavirs.load_config(uav__wings=4)
-    with pytest.raises(uavirs.ConfigError, match=r"uav\.count\.x is not a table"):
+    with pytest.raises(uavirs.ConfigError, match=r"scenario\.uav\.count is not a table"):
         uavirs.load_config(uav__count__x=1)
     assert uavirs.load_config(uav__count=5)["scenario"]["uav"]["count"] == 5
     assert uavirs.load_config(episode={"slots": 9})["scenario"]["episode"] == {"slots": 9, "dt": 1.0}

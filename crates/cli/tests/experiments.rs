@@ -13,6 +13,7 @@ const EXPERIMENTS: [&str; 5] = ["convergence", "scaling", "irs", "trajectory", "
 fn expected(name: &str) -> (Vec<String>, String) {
     let csv = match name {
         "convergence" | "hyper" => vec![format!("{name}.csv"), format!("{name}_summary.csv")],
+        "irs" => vec![format!("{name}.csv"), format!("{name}_fair.csv")],
         _ => vec![format!("{name}.csv")],
     };
     (csv, format!("{name}.png"))

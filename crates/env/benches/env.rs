@@ -32,6 +32,22 @@ fn swarm(n: usize, side: f64, seed: u64) -> Vec<[f64; 3]> {
         .collect()
 }
 
+/// `n` UAVs nearly on a line along ŷ: 2 m apart with ±10 cm errors, ±7 cm lateral jitter.
+/// The main lobe is long across the line and narrow along it, with near-grating lobes close
+/// to u_0 (SPEC §2's star-shaped main lobe matters here).
+fn near_line(n: usize, seed: u64) -> Vec<[f64; 3]> {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    (0..n)
+        .map(|i| {
+            [
+                50.0 + rng.random_range(-0.07..0.07),
+                40.0 + 2.0 * i as f64 + rng.random_range(-0.1..0.1),
+                85.0 + rng.random_range(-0.07..0.07),
+            ]
+        })
+        .collect()
+}
+
 /// The reference: 8.4 M directions, 65 536 Newton ascents.
 fn dense() -> SllBudget {
     SllBudget {
@@ -52,9 +68,17 @@ fn accuracy_report() {
         "{:<22} {:>9} {:>12} {:>12} {:>12}",
         "swarm", "budget", "mean err dB", "worst err dB", "ms per eval"
     );
-    for (n, side) in [(8usize, 100.0), (16, 100.0), (8, 2.0)] {
+    // side 0: nearly collinear swarms (`near_line`).
+    for (n, side) in [(8usize, 100.0), (16, 100.0), (8, 2.0), (8, 0.0)] {
+        let positions = |s| {
+            if side > 0.0 {
+                swarm(n, side, s)
+            } else {
+                near_line(n, s)
+            }
+        };
         let swarms: Vec<Vaa> = (0..10)
-            .map(|s| Vaa::new(&swarm(n, side, s), &vec![1.0; n], IRS, k).unwrap())
+            .map(|s| Vaa::new(&positions(s), &vec![1.0; n], IRS, k).unwrap())
             .collect();
         let reference: Vec<f64> = swarms
             .iter()
@@ -67,7 +91,11 @@ fn accuracy_report() {
         };
         println!(
             "{:<22} {:>9} {:>12} {:>12} {:>12}",
-            format!("{n} UAVs, {side} m box"),
+            if side > 0.0 {
+                format!("{n} UAVs, {side} m box")
+            } else {
+                format!("{n} UAVs near a line")
+            },
             "dense",
             format!("({median:.3})"),
             "",

@@ -22,6 +22,8 @@ log() { echo "== crates/py/ci.sh: $*" >&2; }
 log "fresh virtual environment in $venv ($("$python" --version 2>&1))"
 rm -rf "$venv"
 "$python" -m venv "$venv"
+# maturin's build hook runs `maturin` from PATH (no build isolation below).
+export PATH="$venv/bin:$PATH"
 pip=("$venv/bin/python" -m pip --disable-pip-version-check)
 if ! "${pip[@]}" install --quiet --requirement "$here/requirements-ci.txt"; then
     echo "=====================================================================" >&2
@@ -44,6 +46,12 @@ log "pip install ./crates/py"
     echo "FAILED: pip install ./crates/py" >&2
     exit 1
 }
+
+# The hand-written stubs of the native module against the module itself, and the package's
+# annotations (from outside the source tree, so the installed package is checked).
+log "stubtest + mypy"
+(cd "$repo/target/py-ci" && "$venv/bin/python" -m mypy.stubtest uavirs._native \
+    && "$venv/bin/python" -m mypy --ignore-missing-imports --no-incremental -p uavirs)
 
 log "pytest"
 cd "$here"

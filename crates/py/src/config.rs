@@ -57,7 +57,9 @@ pub fn from_json(text: &str) -> Result<RunConfig, ConfigFailure> {
 
 /// serde with the path of the offending field in the message (`scenario.uav.count: invalid
 /// type: string "x", expected usize`).
-fn deserialize<T: serde::de::DeserializeOwned>(value: serde_json::Value) -> Result<T, ConfigFailure> {
+fn deserialize<T: serde::de::DeserializeOwned>(
+    value: serde_json::Value,
+) -> Result<T, ConfigFailure> {
     serde_path_to_error::deserialize(value).map_err(|e| {
         let path = e.path().to_string();
         let inner = e.into_inner();
@@ -121,7 +123,10 @@ mod tests {
         assert_eq!(partial.scenario.uav.count, 4);
         assert_eq!(partial.train, cfg.train);
         let bare = from_json(r#"{"uav": {"count": 3}, "episode": {"slots": 7}}"#).unwrap();
-        assert_eq!((bare.scenario.uav.count, bare.scenario.episode.slots), (3, 7));
+        assert_eq!(
+            (bare.scenario.uav.count, bare.scenario.episode.slots),
+            (3, 7)
+        );
     }
 
     #[test]

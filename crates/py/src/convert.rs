@@ -5,7 +5,7 @@ use numpy::{AllowTypeChange, Element, PyArray, PyArrayLikeDyn, PyArrayMethods};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use pyo3::{intern, IntoPyObjectExt};
+use pyo3::{IntoPyObjectExt, intern};
 use uavirs_env::{ACTION_DIM, EpisodeMetrics, SlotMetrics};
 
 /// What each of an agent's four action values means (for messages).
@@ -110,7 +110,10 @@ pub fn shape_str(s: &[usize]) -> String {
         [one] => format!("({one},)"),
         _ => format!(
             "({})",
-            s.iter().map(usize::to_string).collect::<Vec<_>>().join(", ")
+            s.iter()
+                .map(usize::to_string)
+                .collect::<Vec<_>>()
+                .join(", ")
         ),
     }
 }

@@ -17,9 +17,12 @@ use crate::convert::{as_f32_array, check_finite, new_array, shape_str};
 
 fn rl_err(e: RlError, dir: &Path) -> PyErr {
     match e {
-        RlError::Io(io) if io.kind() == std::io::ErrorKind::NotFound => PyFileNotFoundError::new_err(
-            format!("checkpoint {} is incomplete: {io}", dir.display()),
-        ),
+        RlError::Io(io) if io.kind() == std::io::ErrorKind::NotFound => {
+            PyFileNotFoundError::new_err(format!(
+                "checkpoint {} is incomplete: {io}",
+                dir.display()
+            ))
+        }
         other => PyValueError::new_err(format!("checkpoint {}: {other}", dir.display())),
     }
 }

@@ -115,7 +115,11 @@ impl PyVecEnv {
     /// [copies, agents], ended [copies], final_obs or None, slot metrics {name: [copies]},
     /// episode metrics {name: [copies]} or None)`. `obs` is what the copies act on next, so
     /// a copy that ended shows its new episode's start there and its last state in `final_obs`.
-    fn step<'py>(&mut self, py: Python<'py>, actions: &Bound<'py, PyAny>) -> PyResult<StepTuple<'py>> {
+    fn step<'py>(
+        &mut self,
+        py: Python<'py>,
+        actions: &Bound<'py, PyAny>,
+    ) -> PyResult<StepTuple<'py>> {
         let (k, n, d) = (self.env.copies(), self.env.agents(), self.env.state_dim());
         let shape = [k, n, ACTION_DIM];
         copy_shaped(actions, &shape, "actions", &mut self.actions)?;

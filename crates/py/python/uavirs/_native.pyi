@@ -1,10 +1,25 @@
 """Type stubs of the Rust extension ``uavirs._native`` (use the ``uavirs`` package instead)."""
 
 from os import PathLike
-from typing import Any, Optional, Sequence, Union
+from typing import Any, Optional, Sequence, Union, final
 
 import numpy as np
 import numpy.typing as npt
+from typing_extensions import Self
+
+__all__ = [
+    "ConfigError",
+    "Env",
+    "Policy",
+    "UniformActions",
+    "VecEnv",
+    "__version__",
+    "config_from_json",
+    "config_from_toml_file",
+    "config_to_toml",
+    "default_config_json",
+    "physics_json",
+]
 
 __version__: str
 
@@ -18,8 +33,9 @@ def config_from_json(text: str) -> str: ...
 def config_from_toml_file(path: Union[str, PathLike[str]]) -> str: ...
 def config_to_toml(text: str) -> str: ...
 
+@final
 class Env:
-    def __init__(self, config_json: str, seed: int) -> None: ...
+    def __new__(cls, config_json: str, seed: int) -> Self: ...
     def reseed(self, seed: int) -> None: ...
     def reset(self) -> None: ...
     @property
@@ -40,8 +56,9 @@ class Env:
         Optional[dict[str, Any]],
     ]: ...
 
+@final
 class VecEnv:
-    def __init__(self, config_json: str, seed: int, copies: int, threads: int) -> None: ...
+    def __new__(cls, config_json: str, seed: int, copies: int, threads: int) -> Self: ...
     def reseed(self, seed: int) -> None: ...
     def reset(self) -> None: ...
     @property
@@ -65,8 +82,9 @@ class VecEnv:
         Optional[dict[str, npt.NDArray[Any]]],
     ]: ...
 
+@final
 class Policy:
-    def __init__(self, path: Union[str, PathLike[str]]) -> None: ...
+    def __new__(cls, path: Union[str, PathLike[str]]) -> Self: ...
     @property
     def algorithm(self) -> str: ...
     @property
@@ -83,10 +101,11 @@ class Policy:
         self, obs: Any, deterministic: bool = True, progress: float = 1.0
     ) -> npt.NDArray[np.float32]: ...
 
+@final
 class UniformActions:
     """Uniform actions in [-1, 1] from their own seeded stream: the random policy of
     ``uavirs simulate --seed S`` and ``uavirs bench env``, value for value."""
 
-    def __init__(self, seed: int) -> None: ...
+    def __new__(cls, seed: int) -> Self: ...
     def sample(self, shape: Sequence[int]) -> npt.NDArray[np.float32]:
         """The next ``prod(shape)`` values of the stream as a float32 array of ``shape``."""

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from typing import Any
 
 import numpy as np
@@ -102,7 +103,7 @@ class UavIrsParallelEnv(ParallelEnv[str, np.ndarray, np.ndarray]):
         if seed is not None:
             self._native.reseed(check_seed(seed))
         elif not self._seeded:
-            self._native.reseed(int(np.random.SeedSequence().entropy) % _U64)
+            self._native.reseed(int.from_bytes(os.urandom(8), "little"))
         elif self._native.slot != 0:
             # Mid-episode (or cut short by max_cycles): draw a fresh start. At slot 0 the copy
             # already stands at the start of its next episode (Rust resets after slot T).

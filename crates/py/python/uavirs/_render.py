@@ -130,7 +130,7 @@ def render_state(
     half = max(3.0 / cv.scale, 0.5 * irs["cols"] * irs["spacing_wavelengths"] * wavelength)
     thick = 1.5 / cv.scale
     cv.rect(ix - thick, iy - half, ix + thick, iy + half, _IRS)
-    unit = max(2.0, cv.scale * 1.2)
+    unit = max(3.0, cv.scale * 1.6)
     cv.disk(pos["user"][0], pos["user"][1], unit * 1.3, _USER)
     for e in pos["eavesdroppers"]:
         cv.cross(e[0], e[1], unit * 1.3, _EAVES)

@@ -86,7 +86,8 @@ class VecEnv:
         self, actions: Any
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """One slot in every copy; ``actions`` is ``[K, N, 4]`` (any float dtype)."""
-        obs, rewards, ended, final_obs, infos, episode = self._native.step(actions)
+        obs, rewards, ended, final_obs, slot, episode = self._native.step(actions)
+        infos: dict[str, Any] = slot
         truncations = np.repeat(ended[:, None], self.num_agents, axis=1)
         if final_obs is not None:
             infos["final_obs"] = final_obs

@@ -1,5 +1,6 @@
 //! Criterion benchmarks at the paper's sizes (8 agents, hidden 256, batch 256): one full update
-//! of all agents (critics, actors, targets) for `hmca` and `masac`, and batch-1 actor
+//! of all agents (critics, actors, targets) for `hmca` and `masac` (and `hmca_bf16`, bf16
+//! GEMMs on AMX tiles, where the CPU has them), and batch-1 actor
 //! inference (what a rollout worker pays per step), for the tanh-Gaussian actor (HMCA; MASAC
 //! and SAL are the same network) and MAPPO's Gaussian actor. Run single-threaded:
 //! `RAYON_NUM_THREADS=1 cargo bench -p uavirs-rl --bench update`, or only the inference part:
@@ -32,6 +33,24 @@ fn update(c: &mut Criterion) {
         group.bench_function(algo.name(), |b| {
             b.iter(|| learner.update().unwrap().unwrap())
         });
+    }
+    // The fused HMCA update with bf16 GEMMs, only where AMX is usable (elsewhere it would
+    // measure the fp32 fallback again).
+    if uavirs_rl::fused::bf16::backend() == uavirs_rl::fused::bf16::Backend::Amx {
+        let mut cfg = paper_cfg(Algo::Hmca);
+        cfg.train.precision = uavirs_rl::config::Precision::Bf16;
+        let layout = uavirs_rl::layout_of(&cfg.scenario);
+        let mut learner = uavirs_rl::make_learner(&cfg, layout).unwrap();
+        let rows = uavirs_rl::bench::random_rows(layout, 4 * cfg.train.batch, 1);
+        learner.insert(&rows, 0).unwrap();
+        group.bench_function("hmca_bf16", |b| {
+            b.iter(|| learner.update().unwrap().unwrap())
+        });
+    } else {
+        eprintln!(
+            "update/hmca_bf16 skipped: bf16 backend {}",
+            uavirs_rl::fused::bf16::backend().name()
+        );
     }
     group.finish();
 }

@@ -279,13 +279,13 @@ pub fn gemm_rates(shapes: &[GemmShape], runs: usize, run_ms: f64) -> Vec<GemmRat
             let mut pb = PackedB::new();
             let per_op_us = |gflops: f64| flop / (gflops * 1e9) / cnt as f64 * 1e6;
             let pack_a_us = per_op_us(best(&mut || {
-                for i in 0..cnt {
-                    pa.pack(m, k, op(&a[i], m, k, sh.trans_a));
+                for ai in &a {
+                    pa.pack(m, k, op(ai, m, k, sh.trans_a));
                 }
             }));
             let pack_b_us = per_op_us(best(&mut || {
-                for i in 0..cnt {
-                    pb.pack(k, n, op(&b[i], k, n, sh.trans_b));
+                for bi in &b {
+                    pb.pack(k, n, op(bi, k, n, sh.trans_b));
                 }
             }));
             GemmRate {

@@ -11,8 +11,7 @@ fn every_named_variant_parses() {
         let path = entry.unwrap().path();
         if path.extension().is_some_and(|e| e == "toml") {
             let text = std::fs::read_to_string(&path).unwrap();
-            RunConfig::from_toml_str(&text)
-                .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+            RunConfig::from_toml_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
             seen += 1;
         }
     }

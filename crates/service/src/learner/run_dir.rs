@@ -167,6 +167,7 @@ mod tests {
                 "max_sll",
                 "max_sll_db",
                 "mean_reward",
+                "policy_lag",
                 "secrecy_rate",
                 "slots",
                 "total_reward",

@@ -31,11 +31,13 @@ def random_policy(env: uavirs.UavIrsParallelEnv) -> Callable[[Actions], Actions]
 def heuristic_policy(env: uavirs.UavIrsParallelEnv, speed: float = 10.0, margin: float = 3.0):
     """Full weight, head for the IRS at ``speed`` m/s, never closer than ``margin`` m to a wall.
 
-    Actions are normalised: I = 1 is full weight, v maps [-1, 1] onto [0, v_max], the heading
-    phi maps [-1, 1] onto [0, 2 pi), and l = 0 holds the altitude.
+    Actions are normalised: I = 1 is full weight and l = 0 holds the altitude; the horizontal
+    pair is the velocity over v_max, (v_x, v_y) / v_max, under the default Cartesian action
+    mapping, or (speed, heading) mapped from [0, v_max] and [0, 2 pi) under the polar one.
     """
     scenario = env.config["scenario"]
     box, dt = scenario["uav"], scenario["episode"]["dt"]
+    polar = box.get("action_mapping", "cartesian") == "polar"
     irs = np.asarray(scenario["irs"]["position"][:2])
     lo, hi = box["area_min"] + margin, box["area_max"] - margin
 
@@ -46,12 +48,14 @@ def heuristic_policy(env: uavirs.UavIrsParallelEnv, speed: float = 10.0, margin:
             p = uavs[m, :2]
             bearing = irs - p
             step = speed * dt * bearing / max(np.linalg.norm(bearing), 1e-9)
-            move = np.clip(p + step, lo, hi) - p  # stop short of the walls
-            v = float(np.linalg.norm(move)) / dt
-            heading = math.atan2(move[1], move[0]) % (2 * math.pi) if v > 0 else 0.0
-            out[agent] = np.array(
-                [1.0, 2 * v / box["v_max"] - 1, heading / math.pi - 1, 0.0], dtype=np.float32
-            )
+            velocity = (np.clip(p + step, lo, hi) - p) / dt  # stop short of the walls
+            if polar:
+                v = float(np.linalg.norm(velocity))
+                heading = math.atan2(velocity[1], velocity[0]) % (2 * math.pi) if v > 0 else 0.0
+                h1, h2 = 2 * v / box["v_max"] - 1, heading / math.pi - 1
+            else:
+                h1, h2 = velocity / box["v_max"]
+            out[agent] = np.array([1.0, h1, h2, 0.0], dtype=np.float32)
         return out
 
     return act

@@ -8,8 +8,14 @@ use pyo3::types::PyDict;
 use pyo3::{IntoPyObjectExt, intern};
 use uavirs_env::{ACTION_DIM, EpisodeMetrics, SlotMetrics};
 
-/// What each of an agent's four action values means (for messages).
-const ACTION_NAMES: [&str; ACTION_DIM] = ["I (weight)", "v (speed)", "phi (heading)", "l (climb)"];
+/// What each of an agent's four action values means (for messages); the horizontal pair is
+/// (u_x, u_y) or (v, phi) depending on `uav.action_mapping`.
+const ACTION_NAMES: [&str; ACTION_DIM] = [
+    "I (weight)",
+    "h_1 (horizontal)",
+    "h_2 (horizontal)",
+    "l (climb)",
+];
 
 /// The PettingZoo name of agent `m`.
 pub fn agent_name(m: usize) -> String {
@@ -38,7 +44,7 @@ pub fn new_array<'py, T: Element, D: Dimension>(
 }
 
 /// Every state row repeated for every agent: `[rows, agents, state_dim]` (each agent observes
-/// the whole state, SPEC §7).
+/// the whole state, docs/model.md §7).
 pub fn replicate_rows<'py>(
     py: Python<'py>,
     states: &[f32],
@@ -195,7 +201,7 @@ pub fn check_finite(values: &[f32], shape: &[usize], what: &str) -> PyResult<()>
     )))
 }
 
-/// The slot metrics of SPEC §7 as a dict, plus the 1-based slot just played.
+/// The slot metrics of docs/model.md §7 as a dict, plus the 1-based slot just played.
 pub fn slot_dict<'py>(
     py: Python<'py>,
     m: &SlotMetrics,

@@ -33,7 +33,7 @@ pub(crate) fn config_err(e: config::ConfigFailure) -> PyErr {
     }
 }
 
-/// SPEC §10: one snapshot (JSON text) in, every model quantity out (JSON text), exactly as
+/// docs/model.md §10: one snapshot (JSON text) in, every model quantity out (JSON text), exactly as
 /// `uavirs physics` computes it. Bad input raises `ValueError` with the command's message.
 #[pyfunction]
 fn physics_json(py: Python<'_>, snapshot: &str) -> PyResult<String> {

@@ -86,7 +86,7 @@ impl PyPolicy {
         })
     }
 
-    /// `hmca`, `masac`, `maddpg`, `mappo`, `sal` or `random`.
+    /// `hmca`, `masac`, `maddpg`, `mappo`, `sal`, `random` or `heuristic`.
     #[getter]
     fn algorithm(&self) -> &'static str {
         self.cfg.train.algo.name()

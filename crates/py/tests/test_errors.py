@@ -43,7 +43,7 @@ def test_wrong_action_shapes(env):
 def test_non_finite_actions(env):
     bad = _ok()
     bad["uav_2"] = np.array([0, 0, np.nan, 0], np.float32)
-    with pytest.raises(ValueError, match=r"\[2, 2\] \(phi \(heading\) of uav_2\) is NaN"):
+    with pytest.raises(ValueError, match=r"\[2, 2\] \(h_2 \(horizontal\) of uav_2\) is NaN"):
         env.step(bad)
     bad["uav_2"] = [0, np.inf, 0, 0]
     with pytest.raises(ValueError, match="inf"):

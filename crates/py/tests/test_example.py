@@ -6,6 +6,9 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
+import pytest
+
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "swarm.py"
 
 
@@ -22,8 +25,10 @@ def test_example_runs(tmp_path, checkpoints):
     assert out.read_bytes().startswith(b"\x89PNG\r\n\x1a\n")
 
 
-def test_heuristic_keeps_off_the_walls():
-    """The heuristic of the example never touches the box (3 m margin) and radiates fully."""
+@pytest.mark.parametrize("mapping", ["cartesian", "polar"])
+def test_heuristic_keeps_off_the_walls(mapping):
+    """The heuristic of the example never touches the box (3 m margin), radiates fully and
+    heads for the IRS, under either action mapping."""
     sys.path.insert(0, str(EXAMPLE.parent))
     try:
         import swarm
@@ -31,9 +36,11 @@ def test_heuristic_keeps_off_the_walls():
         sys.path.pop(0)
     import uavirs
 
-    env = uavirs.parallel_env()
+    env = uavirs.parallel_env(uav__action_mapping=mapping)
     act = swarm.heuristic_policy(env)
     obs, _ = env.reset(seed=2)
+    irs = np.array(env.config["scenario"]["irs"]["position"][:2])
+    start = np.linalg.norm(env.positions()["uavs"][:, :2] - irs, axis=1)
     while env.agents:
         actions = act(obs)
         assert all(a[0] == 1.0 and a[3] == 0.0 for a in actions.values())
@@ -41,3 +48,5 @@ def test_heuristic_keeps_off_the_walls():
         assert infos["uav_0"]["boundary_violations"] == 0
         box = env.positions()["uavs"][:, :2]
         assert (box >= 3 - 1e-3).all() and (box <= 97 + 1e-3).all()
+    end = np.linalg.norm(box - irs, axis=1)
+    assert (end <= start + 1e-3).all() and end.max() < 55

@@ -136,6 +136,19 @@ def test_render_draws_the_scene():
     assert img.shape[1] == 480 and 100 < img.shape[0] < 480
     colours = {tuple(c) for c in img.reshape(-1, 3)[:: 7]}
     assert len(colours) > 5
-    env.step({a: np.array([1, 0, 0, 0], np.float32) for a in env.agents})
+    env.step({a: np.array([1, 0.5, 0, 0], np.float32) for a in env.agents})
     assert not np.array_equal(env.render(), img)
     env.close()
+
+
+def test_velocity_observation_and_polar_mapping():
+    """Scenario options that change the state or the meaning of actions pass the same tests."""
+    env = uavirs.parallel_env(observation__velocity=True, uav__action_mapping="polar",
+                              episode__slots=10)
+    n = env.config["scenario"]["uav"]["count"]
+    assert env.observation_space("uav_0").shape == (3 * n + 2 + 2 + 3 * n,)
+    parallel_api_test(env, num_cycles=100)
+    env.reset(seed=0)
+    env.step({a: env.action_space(a).sample() for a in env.agents})
+    assert env.positions()["uavs"].shape == (n, 3)
+    assert env.render().ndim == 3

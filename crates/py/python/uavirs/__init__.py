@@ -7,7 +7,7 @@ so every number equals what the ``uavirs`` command-line program computes.
 * :func:`parallel_env` — a PettingZoo ``ParallelEnv`` over one environment copy
   (:func:`env` gives the AEC version);
 * :class:`VecEnv` — K copies stepped in Rust with batched ``[K, N, ...]`` arrays;
-* :func:`physics` — the ``uavirs physics`` snapshot interface (SPEC §10);
+* :func:`physics` — the ``uavirs physics`` snapshot interface (docs/model.md §10);
 * :func:`load_policy` — a trained swarm from a run or checkpoint directory;
 * :func:`default_config`, :func:`load_config`, :func:`config_to_toml` — configs as dicts or
   TOML files, validated as the CLI validates them (:class:`ConfigError`);

@@ -24,7 +24,7 @@ _DEFAULT_JSON = _native.default_config_json()
 def default_config() -> dict[str, Any]:
     """The default run config: ``{"scenario": {...}, "train": {...}}``.
 
-    The same numbers ``uavirs config`` prints (SPEC §1–8 defaults). Edit the dict and pass it
+    The same numbers ``uavirs config`` prints (docs/model.md §1–8 defaults). Edit the dict and pass it
     as ``config=`` to :func:`uavirs.parallel_env`, :class:`uavirs.VecEnv` or
     :func:`load_config`.
     """

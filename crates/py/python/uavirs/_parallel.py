@@ -31,15 +31,18 @@ class UavIrsParallelEnv(ParallelEnv[str, np.ndarray, np.ndarray]):
     """The UAV swarm + IRS secure-communication scenario as a PettingZoo ``ParallelEnv``.
 
     Agents are the UAVs ``"uav_0"`` ... ``"uav_{N-1}"``. Every agent observes the whole
-    normalised state of SPEC §7 (``[3 N + 2 + 2 N_E]`` float32 in [-1, 1]: UAV x, y, z, then
-    the user's and each eavesdropper's x, y); its own position is ``obs[3 m : 3 m + 3]``.
-    An action is ``[I, v, phi, l]`` in [-1, 1] (excitation weight, horizontal speed, heading,
-    climb rate, mapped affinely onto [0, 1], [0, v_max], [0, 2 pi), [-l_max, l_max]); values
-    outside [-1, 1] are clipped, NaN is refused.
+    normalised state of docs/model.md §7 (float32 in [-1, 1]: UAV x, y, z, then the user's and
+    each eavesdropper's x, y, then, with ``observation.velocity``, each UAV's velocity); its own
+    position is ``obs[3 m : 3 m + 3]``. An action is four values in [-1, 1]: the excitation
+    weight I (mapped onto [0, 1]), two horizontal coordinates and the climb rate l (onto
+    [-l_max, l_max]). The horizontal pair is ``(u_x, u_y)``, velocity ``v_max * u`` clipped to
+    v_max, under ``uav.action_mapping = "cartesian"`` (the default), or ``(v, phi)`` onto
+    [0, v_max] and [0, 2 pi) under ``"polar"``. Values outside [-1, 1] are clipped, NaN is
+    refused.
 
     Episodes never terminate; they are truncated after ``min(max_cycles, T)`` slots
     (``max_cycles`` defaults to T = ``episode.slots``). Each step's ``infos[agent]`` holds the
-    slot's SPEC §7 metrics (``rate_user``, ``rate_eavesdropper_max``, ``secrecy_rate``,
+    slot's docs/model.md §7 metrics (``rate_user``, ``rate_eavesdropper_max``, ``secrecy_rate``,
     ``max_sll``, ``max_sll_db``, ``energy_j``, ``boundary_violations``, ``collisions``,
     ``mean_reward``) and the 1-based ``slot``; the last slot adds ``episode`` (the episode's
     figures, as ``metrics.jsonl`` records them).

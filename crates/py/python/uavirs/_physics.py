@@ -1,4 +1,4 @@
-"""SPEC §10 from Python: one snapshot in, every model quantity out."""
+"""docs/model.md §10 from Python: one snapshot in, every model quantity out."""
 
 from __future__ import annotations
 
@@ -28,7 +28,7 @@ def _plain(value: Any, path: str) -> Any:
 
 def physics(snapshot: Union[Mapping[str, Any], str]) -> dict[str, Any]:
     """Evaluate one snapshot exactly as ``uavirs physics`` does (``mean`` fading, thorough SLL
-    budget; SPEC §10).
+    budget; docs/model.md §10).
 
     ``snapshot`` is a dict (numpy arrays and scalars are fine) or JSON text with ``uavs``
     ``[[x, y, z], ...]``, ``user`` ``[x, y, z]`` and optionally ``weights``, ``eavesdroppers``,

@@ -32,7 +32,7 @@ class Policy:
 
     @property
     def algorithm(self) -> str:
-        """``hmca``, ``masac``, ``maddpg``, ``mappo``, ``sal`` or ``random``."""
+        """``hmca``, ``masac``, ``maddpg``, ``mappo``, ``sal``, ``random`` or ``heuristic``."""
         return self._native.algorithm
 
     @property

@@ -20,15 +20,18 @@ _UAV_HIGH = (150, 200, 255)
 
 
 def positions_from_state(state: np.ndarray, scenario: Mapping[str, Any]) -> dict[str, np.ndarray]:
-    """Physical positions (m) from a normalised state vector (the inverse of SPEC §7's
+    """Physical positions (m) from a normalised state vector (the inverse of docs/model.md §7's
     normalisation, exact to float32 precision): ``uavs`` ``[N, 3]``, ``user`` ``[3]`` and
     ``eavesdroppers`` ``[E, 3]`` (ground nodes at z = 0)."""
     s = np.asarray(state, dtype=np.float64)
     u, g = scenario["uav"], scenario["ground"]
     n = int(u["count"])
     e = len(g["eavesdroppers"])
-    if s.shape != (3 * n + 2 + 2 * e,):
-        raise ValueError(f"state has shape {s.shape}, expected ({3 * n + 2 + 2 * e},)")
+    # With observation.velocity the state carries 3 N velocity values after the positions.
+    velocity = 3 * n if scenario.get("observation", {}).get("velocity", False) else 0
+    dim = 3 * n + 2 + 2 * e + velocity
+    if s.shape != (dim,):
+        raise ValueError(f"state has shape {s.shape}, expected ({dim},)")
 
     def back(v: np.ndarray, lo: float, hi: float) -> np.ndarray:
         return lo + (v + 1.0) * 0.5 * (hi - lo)
@@ -42,7 +45,7 @@ def positions_from_state(state: np.ndarray, scenario: Mapping[str, Any]) -> dict
         ],
         axis=1,
     )
-    ground = s[3 * n :].reshape(1 + e, 2)
+    ground = s[3 * n : 3 * n + 2 + 2 * e].reshape(1 + e, 2)
     xy = np.stack(
         [back(ground[:, 0], g["x_min"], g["x_max"]), back(ground[:, 1], g["y_min"], g["y_max"])],
         axis=1,

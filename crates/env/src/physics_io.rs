@@ -141,6 +141,10 @@ fn positive_or(name: &str, v: Option<f64>, default: f64) -> Result<f64, EnvError
     }
 }
 
+/// Largest IRS (rows x cols) a physics snapshot may ask for: a 256 x 256 surface, 455 times the
+/// paper's 12 x 12, so that hostile input cannot make one evaluation exhaust memory.
+pub const MAX_SNAPSHOT_IRS_ELEMENTS: usize = 1 << 16;
+
 /// Scenario config with the snapshot's `params` and `irs` overrides applied.
 fn snapshot_config(
     input: &PhysicsInput,
@@ -180,6 +184,15 @@ fn snapshot_config(
     cfg.irs.cols = irs.cols.unwrap_or(cfg.irs.cols);
     if cfg.irs.rows == 0 || cfg.irs.cols == 0 {
         return bad("irs.rows and irs.cols must be at least 1");
+    }
+    // A snapshot is one evaluation: bound what it may make us allocate and compute.
+    let elements = cfg.irs.rows.checked_mul(cfg.irs.cols);
+    if elements.is_none_or(|n| n > MAX_SNAPSHOT_IRS_ELEMENTS) {
+        return bad(format!(
+            "irs.rows x irs.cols = {} x {} exceeds the {MAX_SNAPSHOT_IRS_ELEMENTS} elements a \
+             snapshot may have",
+            cfg.irs.rows, cfg.irs.cols
+        ));
     }
     if let Some(d) = irs.spacing {
         let d = positive_or("irs.spacing", Some(d), d)?;
@@ -460,6 +473,8 @@ mod tests {
             r#"{"uavs": [[1, 2, 80]], "user": [1, 2, 0], "irs_policy": {"phases": [0, 1]}}"#,
             r#"{"uavs": [[1, 2, 1e999]], "user": [1, 2, 0]}"#,
             r#"{"uavs": [[1, 2, 80]], "user": [1, 2, 0], "surprise": 1}"#,
+            r#"{"uavs": [[1, 2, 80]], "user": [1, 2, 0], "irs": {"rows": 100000, "cols": 100000}}"#,
+            r#"{"uavs": [[1, 2, 80]], "user": [1, 2, 0], "irs": {"rows": 4294967296, "cols": 4294967296}}"#,
         ] {
             assert!(evaluate_json(text, &cfg).is_err(), "accepted {text}");
         }

@@ -2,7 +2,7 @@
 //! (`proto/uavirs/v1/learner.proto`), plus the protocol version both sides must agree on.
 
 /// Bumped on any incompatible change of the messages' meaning; checked at registration.
-pub const PROTOCOL_VERSION: u32 = 1;
+pub const PROTOCOL_VERSION: u32 = 2;
 
 #[allow(clippy::all, missing_docs)]
 pub mod v1 {

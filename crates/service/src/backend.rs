@@ -48,6 +48,8 @@ pub trait Backend: Send + Sync + 'static {
     fn layout(&self, cfg: &RunConfig) -> Result<TransitionLayout, ServiceError>;
     fn learner(&self, cfg: &RunConfig) -> Result<Box<dyn Learner>, ServiceError>;
     fn policy(&self, cfg: &RunConfig) -> Result<Box<dyn Policy>, ServiceError>;
+    /// Slots of one episode (the longest episode a worker can report).
+    fn episode_slots(&self, cfg: &RunConfig) -> u64;
     /// `copies` copies whose global indices start at `first_copy`, seeded from `seed`.
     fn env(
         &self,

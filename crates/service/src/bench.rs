@@ -180,9 +180,8 @@ pub async fn ingest(
     let layout = shape.layout();
     let bench = BenchLearner::start("ingest", bench_config(0.0, 1), Arc::new(shape)).await?;
     let addr = bench.handle.addr;
-    let mut payload = Vec::new();
-    crate::wire::encode_f32(&vec![0.5; rows_per_batch * layout.width()], &mut payload);
-    let payload: uavirs_proto::bytes::Bytes = payload.into();
+    let payload: uavirs_proto::bytes::Bytes =
+        crate::wire::filler_payload(layout, rows_per_batch, 0.5).into();
     let started = Instant::now();
     let tasks: Vec<_> = (0..senders)
         .map(|i| {
@@ -277,6 +276,9 @@ impl Backend for StampingBackend {
     fn policy(&self, cfg: &RunConfig) -> Result<Box<dyn Policy>, ServiceError> {
         self.0.policy(cfg)
     }
+    fn episode_slots(&self, cfg: &RunConfig) -> u64 {
+        self.0.episode_slots(cfg)
+    }
     fn env(
         &self,
         cfg: &RunConfig,
@@ -331,9 +333,7 @@ pub async fn broadcast(
     let mut c = client(addr).await?;
     let id = register(&mut c, "bench-driver", 7).await?;
     let layout = shape.layout();
-    let mut payload = Vec::new();
-    crate::wire::encode_f32(&vec![0.5; layout.width()], &mut payload);
-    let payload: uavirs_proto::bytes::Bytes = payload.into();
+    let payload: uavirs_proto::bytes::Bytes = crate::wire::filler_payload(layout, 1, 0.5).into();
     let (tx, rx) = mpsc::channel(4);
     let mut acks = c.ingest(ReceiverStream::new(rx)).await?.into_inner();
     let mut samples = Vec::with_capacity(workers * publications);

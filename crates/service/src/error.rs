@@ -18,6 +18,8 @@ pub enum ServiceError {
     },
     #[error("the learner refused this worker: {0}")]
     Refused(String),
+    #[error("worker name in use: {0}")]
+    NameInUse(String),
     #[error("gRPC: {0}")]
     Rpc(#[from] Status),
     #[error("transport: {0}")]

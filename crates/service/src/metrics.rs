@@ -13,7 +13,7 @@ use tokio::net::TcpListener;
 /// Renders every metric in the Prometheus text format.
 pub fn render(s: &Stats) -> String {
     let g = |c: &std::sync::atomic::AtomicU64| c.load(Ordering::Relaxed) as f64;
-    let rows: [(&str, &str, &str, f64); 21] = [
+    let rows: [(&str, &str, &str, f64); 25] = [
         (
             "uavirs_policy_version",
             "gauge",
@@ -127,6 +127,30 @@ pub fn render(s: &Stats) -> String {
             "gauge",
             "Updates between the weights the latest batch was acted with and the learner's",
             g(&s.policy_lag),
+        ),
+        (
+            "uavirs_updates_nonfinite_total",
+            "counter",
+            "Updates with a non-finite loss or weight (rolled back to the last checkpoint)",
+            g(&s.updates_nonfinite),
+        ),
+        (
+            "uavirs_checkpoint_failures_total",
+            "counter",
+            "Periodic checkpoints that failed (retried with back-off; training goes on)",
+            g(&s.checkpoint_failures),
+        ),
+        (
+            "uavirs_log_write_failures_total",
+            "counter",
+            "Failed appends to metrics.jsonl (the lines wait in memory)",
+            g(&s.log_write_failures),
+        ),
+        (
+            "uavirs_log_lines_pending",
+            "gauge",
+            "Episode lines not yet written to metrics.jsonl",
+            g(&s.log_lines_pending),
         ),
         (
             "uavirs_run_done",

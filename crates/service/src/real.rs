@@ -20,6 +20,9 @@ impl Backend for Real {
     fn policy(&self, cfg: &RunConfig) -> Result<Box<dyn Policy>, ServiceError> {
         Ok(uavirs_rl::make_policy(cfg, self.layout(cfg)?)?)
     }
+    fn episode_slots(&self, cfg: &RunConfig) -> u64 {
+        cfg.scenario.episode.slots as u64
+    }
     fn env(
         &self,
         cfg: &RunConfig,

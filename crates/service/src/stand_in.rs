@@ -58,6 +58,9 @@ impl Backend for StandIn {
     fn policy(&self, cfg: &RunConfig) -> Result<Box<dyn Policy>, ServiceError> {
         Ok(Box::new(StandInPolicy::new(cfg, StandIn::layout(self))))
     }
+    fn episode_slots(&self, _cfg: &RunConfig) -> u64 {
+        self.slots as u64
+    }
     fn env(
         &self,
         _cfg: &RunConfig,

@@ -46,6 +46,13 @@ pub struct Stats {
     pub last_mean_reward: GaugeF64,
     /// Learner updates between the weights the latest batch was acted with and the learner.
     pub policy_lag: AtomicU64,
+    /// Updates whose losses or weights came out non-finite (each rolled back or skipped).
+    pub updates_nonfinite: AtomicU64,
+    /// Periodic checkpoints that failed (disk full, I/O error) and were retried later.
+    pub checkpoint_failures: AtomicU64,
+    /// Appends to metrics.jsonl that failed; their lines wait in memory.
+    pub log_write_failures: AtomicU64,
+    pub log_lines_pending: AtomicU64,
     pub done: AtomicBool,
 }
 
@@ -68,6 +75,43 @@ pub struct WorkerEntry {
     pub run_id: u64,
     /// Highest contiguous sequence applied + 1.
     pub next_sequence: u64,
+    /// Open ingest streams of the process that registered last (not persisted: after a
+    /// restart no stream is open). A name with a live stream cannot be taken over.
+    #[serde(skip)]
+    pub live_streams: u32,
+}
+
+/// Longest worker name accepted (bytes).
+pub const MAX_NAME_BYTES: usize = 128;
+/// Most worker names one run remembers; registration beyond it is refused.
+pub const MAX_WORKERS: usize = 4096;
+/// How far a batch's sequence number may run ahead of the one expected. An ordered stream of
+/// one process never skips (refused batches are acknowledged and consumed too), so a jump is
+/// a forged or corrupted number, and accepting it would make the real batches duplicates.
+pub const MAX_SEQUENCE_JUMP: u64 = 1 << 16;
+
+/// Why a registration was refused.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum RegisterRefusal {
+    #[error(
+        "worker name must be 1..={MAX_NAME_BYTES} bytes of letters, digits and -_.:@ (got {0:?})"
+    )]
+    BadName(String),
+    #[error(
+        "worker name {0:?} is in use by a live process: give each worker its own --id (a          restarted worker gets the name back once the learner sees the old connection close)"
+    )]
+    NameInUse(String),
+    #[error("the run already has {MAX_WORKERS} worker names")]
+    Full,
+}
+
+/// Whether `name` may name a worker (also what keeps logs and counters.json free of what a
+/// client should not be able to write there).
+pub fn valid_name(name: &str) -> bool {
+    (1..=MAX_NAME_BYTES).contains(&name.len())
+        && name
+            .bytes()
+            .all(|b| b.is_ascii_alphanumeric() || b"-_.:@".contains(&b))
 }
 
 /// Workers by id, with the allocation of global env copy indices.
@@ -87,6 +131,8 @@ pub enum Admission {
     /// From a worker process that has since been replaced by a new one of the same name.
     Superseded,
     UnknownWorker,
+    /// The sequence number is impossible for this worker (see [`MAX_SEQUENCE_JUMP`]).
+    BadSequence,
 }
 
 impl Registry {
@@ -99,12 +145,25 @@ impl Registry {
             .collect();
     }
 
-    /// Registers (or re-registers) `name`; returns its entry.
-    pub fn register(&mut self, name: &str, envs: u32, run_id: u64) -> WorkerEntry {
+    /// Registers (or re-registers) `name`; returns its entry. A new process may take over a
+    /// name only once the previous one has no open stream.
+    pub fn register(
+        &mut self,
+        name: &str,
+        envs: u32,
+        run_id: u64,
+    ) -> Result<WorkerEntry, RegisterRefusal> {
+        if !valid_name(name) {
+            let shown: String = name.chars().take(MAX_NAME_BYTES).collect();
+            return Err(RegisterRefusal::BadName(shown.escape_debug().to_string()));
+        }
         if let Some(&id) = self.by_name.get(name) {
             let next_copy = &mut self.next_copy;
             let w = &mut self.workers[id as usize];
             if w.run_id != run_id {
+                if w.live_streams > 0 {
+                    return Err(RegisterRefusal::NameInUse(name.to_string()));
+                }
                 w.incarnation += 1;
                 w.run_id = run_id;
             }
@@ -114,7 +173,10 @@ impl Registry {
                 w.envs = envs;
                 *next_copy += u64::from(envs);
             }
-            return w.clone();
+            return Ok(w.clone());
+        }
+        if self.workers.len() >= MAX_WORKERS {
+            return Err(RegisterRefusal::Full);
         }
         let id = self.workers.len() as u32;
         let entry = WorkerEntry {
@@ -125,11 +187,23 @@ impl Registry {
             incarnation: 0,
             run_id,
             next_sequence: 0,
+            live_streams: 0,
         };
         self.next_copy += u64::from(envs);
         self.by_name.insert(name.to_string(), id);
         self.workers.push(entry.clone());
-        entry
+        Ok(entry)
+    }
+
+    /// Counts an ingest stream of worker `id` opening (`true`) or closing.
+    pub fn stream(&mut self, id: u32, open: bool) {
+        if let Some(w) = self.workers.get_mut(id as usize) {
+            w.live_streams = if open {
+                w.live_streams.saturating_add(1)
+            } else {
+                w.live_streams.saturating_sub(1)
+            };
+        }
     }
 
     pub fn get(&self, id: u32) -> Option<&WorkerEntry> {
@@ -149,6 +223,9 @@ impl Registry {
         if sequence < w.next_sequence {
             return (Admission::Duplicate, false);
         }
+        if sequence == u64::MAX || sequence - w.next_sequence > MAX_SEQUENCE_JUMP {
+            return (Admission::BadSequence, false);
+        }
         let gap = sequence > w.next_sequence;
         w.next_sequence = sequence + 1;
         (Admission::Apply, gap)
@@ -165,17 +242,17 @@ mod tests {
     #[test]
     fn names_keep_their_id_and_sequence() {
         let mut r = Registry::default();
-        let a = r.register("a", 4, 1);
-        let b = r.register("b", 2, 2);
+        let a = r.register("a", 4, 1).unwrap();
+        let b = r.register("b", 2, 2).unwrap();
         assert_eq!((a.id, a.first_copy, b.id, b.first_copy), (0, 0, 1, 4));
         assert_eq!(r.admit(0, 1, 0), (Admission::Apply, false));
         assert_eq!(r.admit(0, 1, 0), (Admission::Duplicate, false));
-        let again = r.register("a", 4, 1);
+        let again = r.register("a", 4, 1).unwrap();
         assert_eq!(
             (again.id, again.next_sequence, again.incarnation),
             (0, 1, 0)
         );
-        let restarted = r.register("a", 4, 9);
+        let restarted = r.register("a", 4, 9).unwrap();
         assert_eq!(restarted.incarnation, 1);
         assert_eq!(r.admit(0, 1, 1).0, Admission::Superseded);
         assert_eq!(r.admit(0, 9, 3), (Admission::Apply, true));
@@ -185,10 +262,56 @@ mod tests {
     #[test]
     fn survives_serialisation() {
         let mut r = Registry::default();
-        r.register("w", 3, 5);
+        r.register("w", 3, 5).unwrap();
         let mut back: Registry = serde_json::from_str(&serde_json::to_string(&r).unwrap()).unwrap();
         back.reindex();
-        assert_eq!(back.register("w", 3, 5).id, 0);
+        assert_eq!(back.register("w", 3, 5).unwrap().id, 0);
         assert_eq!(back.next_copy, 3);
+    }
+
+    #[test]
+    fn a_live_name_cannot_be_taken_over() {
+        let mut r = Registry::default();
+        let a = r.register("a", 1, 1).unwrap();
+        r.stream(a.id, true);
+        assert_eq!(
+            r.register("a", 1, 2),
+            Err(RegisterRefusal::NameInUse("a".into()))
+        );
+        // The same process reconnecting is fine, and so is a new one once the stream closed.
+        assert!(r.register("a", 1, 1).is_ok());
+        r.stream(a.id, false);
+        assert_eq!(r.register("a", 1, 2).unwrap().incarnation, 1);
+    }
+
+    #[test]
+    fn bad_names_are_refused() {
+        let mut r = Registry::default();
+        for bad in [
+            "",
+            "a b",
+            "x\u{1b}[31m",
+            "tab\t",
+            &"n".repeat(MAX_NAME_BYTES + 1),
+        ] {
+            assert!(
+                matches!(r.register(bad, 1, 1), Err(RegisterRefusal::BadName(_))),
+                "{bad:?}"
+            );
+        }
+        assert!(r.register("worker-12.host:3@x_y", 1, 1).is_ok());
+    }
+
+    #[test]
+    fn impossible_sequence_numbers_are_refused_without_moving_the_counter() {
+        let mut r = Registry::default();
+        r.register("a", 1, 1).unwrap();
+        assert_eq!(r.admit(0, 1, u64::MAX).0, Admission::BadSequence);
+        assert_eq!(
+            r.admit(0, 1, MAX_SEQUENCE_JUMP + 1).0,
+            Admission::BadSequence
+        );
+        assert_eq!(r.admit(0, 1, 0), (Admission::Apply, false));
+        assert_eq!(r.admit(0, 1, 5), (Admission::Apply, true));
     }
 }

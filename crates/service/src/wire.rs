@@ -4,8 +4,8 @@
 //! per-element loop, and the learner checks length and finiteness once here.
 
 use crate::backend::EpisodeMetrics;
-use tonic::Status;
 use uavirs_proto::v1::{EpisodeReport, TransitionBatch};
+use uavirs_rl::api::TransitionLayout;
 
 /// Appends the little-endian bytes of `values` to `out`.
 pub fn encode_f32(values: &[f32], out: &mut Vec<u8>) {
@@ -25,52 +25,124 @@ pub fn decode_f32(bytes: &[u8], out: &mut Vec<f32>) {
     );
 }
 
-/// Checks what can be checked without the learner's state: shape and finiteness.
-pub fn validate_batch(
-    batch: &TransitionBatch,
-    width: usize,
-    max_rows: usize,
-) -> Result<(), Status> {
-    let rows = batch.rows as usize;
-    if rows == 0 || rows > max_rows {
-        return Err(Status::invalid_argument(format!(
-            "batch {}: {rows} rows (allowed 1..={max_rows})",
-            batch.sequence
-        )));
+/// `rows` packed rows of `value` that pass [`validate_batch`] (no episode ends), as payload
+/// bytes: the filler of benchmarks and protocol tests.
+pub fn filler_payload(layout: TransitionLayout, rows: usize, value: f32) -> Vec<u8> {
+    let mut row = vec![value; layout.width()];
+    row[layout.episode_end()] = 0.0;
+    row[layout.progress()] = value.clamp(0.0, 1.0);
+    let mut payload = Vec::with_capacity(rows * row.len() * 4);
+    for _ in 0..rows {
+        encode_f32(&row, &mut payload);
     }
+    payload
+}
+
+/// Largest magnitude a packed value may have. Observations are normalised and rewards are
+/// O(1) per slot (model §7), so anything near this is corrupt or forged; bounding it keeps a
+/// client from driving the critics' targets (and Adam's second moments) to infinity.
+pub const MAX_ABS_VALUE: f32 = 1e4;
+
+/// What the learner accepts in one batch.
+#[derive(Debug, Clone, Copy)]
+pub struct BatchLimits {
+    pub layout: TransitionLayout,
+    pub max_rows: usize,
+    /// Slots of one episode (a report of more is forged).
+    pub episode_slots: u64,
+}
+
+/// Checks a batch's shape and contents; the error is the reason given to the worker.
+///
+/// Besides the shape: every value finite and bounded by [`MAX_ABS_VALUE`], the episode-end
+/// flag 0 or 1, the training progress in [0, 1], and no more episode reports than rows that
+/// end an episode, each within what one episode can be (a forged report must not be able to
+/// spend the episode budget or write summary.json).
+pub fn validate_batch(batch: &TransitionBatch, limits: &BatchLimits) -> Result<(), String> {
+    let rows = batch.rows as usize;
+    let seq = batch.sequence;
+    if rows == 0 || rows > limits.max_rows {
+        return Err(format!(
+            "batch {seq}: {rows} rows (allowed 1..={})",
+            limits.max_rows
+        ));
+    }
+    let l = limits.layout;
+    let width = l.width();
     let expected = rows * width * 4;
     if batch.payload.len() != expected {
-        return Err(Status::invalid_argument(format!(
-            "batch {}: payload is {} bytes, {rows} rows of width {width} need {expected}",
-            batch.sequence,
+        return Err(format!(
+            "batch {seq}: payload is {} bytes, {rows} rows of width {width} need {expected}",
             batch.payload.len()
-        )));
+        ));
     }
-    let finite = batch
-        .payload
-        .chunks_exact(4)
-        .all(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]).is_finite());
-    if !finite {
-        return Err(Status::invalid_argument(format!(
-            "batch {}: payload holds a non-finite number",
-            batch.sequence
-        )));
-    }
-    for e in &batch.episodes {
-        let values = [
-            e.mean_reward,
-            e.total_reward,
-            e.secrecy_rate,
-            e.max_sll,
-            e.max_sll_db,
-            e.energy_j,
-        ];
-        if values.iter().any(|v| !v.is_finite()) {
-            return Err(Status::invalid_argument(format!(
-                "batch {}: episode report with a non-finite metric",
-                batch.sequence
-            )));
+    let mut ends = 0usize;
+    let mut row = vec![0f32; width];
+    for bytes in batch.payload.chunks_exact(width * 4) {
+        for (v, b) in row.iter_mut().zip(bytes.chunks_exact(4)) {
+            *v = f32::from_le_bytes([b[0], b[1], b[2], b[3]]);
         }
+        if !row
+            .iter()
+            .all(|v| v.is_finite() && v.abs() <= MAX_ABS_VALUE)
+        {
+            return Err(format!(
+                "batch {seq}: a value is non-finite or beyond ±{MAX_ABS_VALUE:e}"
+            ));
+        }
+        let end = row[l.episode_end()];
+        if end != 0.0 && end != 1.0 {
+            return Err(format!("batch {seq}: episode-end flag {end} is not 0 or 1"));
+        }
+        ends += usize::from(end == 1.0);
+        if !(0.0..=1.0).contains(&row[l.progress()]) {
+            return Err(format!("batch {seq}: training progress outside [0, 1]"));
+        }
+    }
+    if batch.episodes.len() > ends {
+        return Err(format!(
+            "batch {seq}: {} episode reports but only {ends} rows end an episode",
+            batch.episodes.len()
+        ));
+    }
+    batch
+        .episodes
+        .iter()
+        .try_for_each(|e| check_report(e, limits))
+        .map_err(|why| format!("batch {seq}: episode report {why}"))
+}
+
+fn check_report(e: &EpisodeReport, limits: &BatchLimits) -> Result<(), String> {
+    let bound = f64::from(MAX_ABS_VALUE);
+    let values = [
+        e.mean_reward,
+        e.total_reward,
+        e.secrecy_rate,
+        e.max_sll,
+        e.max_sll_db,
+        e.energy_j,
+    ];
+    if values.iter().any(|v| !v.is_finite()) {
+        return Err("with a non-finite metric".into());
+    }
+    if e.slots == 0 || e.slots > limits.episode_slots {
+        return Err(format!(
+            "of {} slots (episodes have {})",
+            e.slots, limits.episode_slots
+        ));
+    }
+    let uav_slots = e.slots * limits.layout.agents as u64;
+    if e.violations > uav_slots {
+        return Err(format!(
+            "with {} violations in {uav_slots} UAV-slots",
+            e.violations
+        ));
+    }
+    if e.mean_reward.abs() > bound || e.total_reward.abs() > bound * e.slots as f64 {
+        return Err("with a reward no slot can earn".into());
+    }
+    if e.secrecy_rate < 0.0 || e.max_sll < 0.0 || e.energy_j < 0.0 {
+        return Err("with a negative rate, side-lobe level or energy".into());
     }
     Ok(())
 }
@@ -110,6 +182,24 @@ pub fn metrics(e: &EpisodeReport) -> EpisodeMetrics {
 mod tests {
     use super::*;
 
+    /// 1 agent, 1 state, 1 action: width 2 + 1 + 2 + 2 = 7.
+    const LAYOUT: TransitionLayout = TransitionLayout {
+        state_dim: 1,
+        agents: 1,
+        action_dim: 1,
+    };
+    const LIMITS: BatchLimits = BatchLimits {
+        layout: LAYOUT,
+        max_rows: 8,
+        episode_slots: 10,
+    };
+
+    fn row(end: bool) -> [f32; 7] {
+        let mut r = [0.5; 7];
+        r[LAYOUT.episode_end()] = f32::from(u8::from(end));
+        r
+    }
+
     fn batch(rows: u32, values: &[f32]) -> TransitionBatch {
         let mut payload = Vec::new();
         encode_f32(values, &mut payload);
@@ -120,24 +210,79 @@ mod tests {
         }
     }
 
-    #[test]
-    fn round_trip_and_validation() {
-        let b = batch(2, &[1.0, 2.0, 3.0, 4.0]);
-        assert!(validate_batch(&b, 2, 8).is_ok());
-        let mut out = Vec::new();
-        decode_f32(&b.payload, &mut out);
-        assert_eq!(out, [1.0, 2.0, 3.0, 4.0]);
+    fn report() -> EpisodeReport {
+        EpisodeReport {
+            slots: 10,
+            mean_reward: -2.0,
+            total_reward: -20.0,
+            secrecy_rate: 3e6,
+            max_sll: 0.2,
+            max_sll_db: -7.0,
+            energy_j: 1e5,
+            ..EpisodeReport::default()
+        }
     }
 
     #[test]
-    fn refuses_wrong_length_nan_and_too_many_rows() {
-        let code = |b: &TransitionBatch, max| validate_batch(b, 2, max).unwrap_err().code();
-        assert_eq!(code(&batch(3, &[1.0; 4]), 8), tonic::Code::InvalidArgument);
-        assert_eq!(
-            code(&batch(2, &[1.0, f32::NAN, 0.0, 0.0]), 8),
-            tonic::Code::InvalidArgument
-        );
-        assert_eq!(code(&batch(2, &[1.0; 4]), 1), tonic::Code::InvalidArgument);
-        assert_eq!(code(&batch(0, &[]), 8), tonic::Code::InvalidArgument);
+    fn round_trip_and_validation() {
+        let values: Vec<f32> = [row(false), row(true)].concat();
+        let mut b = batch(2, &values);
+        b.episodes = vec![report()];
+        assert_eq!(validate_batch(&b, &LIMITS), Ok(()));
+        let mut out = Vec::new();
+        decode_f32(&b.payload, &mut out);
+        assert_eq!(out, values);
+    }
+
+    #[test]
+    fn refuses_wrong_length_nan_huge_values_and_too_many_rows() {
+        let refused = |b: &TransitionBatch| validate_batch(b, &LIMITS).is_err();
+        assert!(refused(&batch(3, &row(false))));
+        let mut nan = row(false);
+        nan[0] = f32::NAN;
+        assert!(refused(&batch(1, &nan)));
+        let mut huge = row(false);
+        huge[LAYOUT.rewards().start] = 1e30;
+        assert!(refused(&batch(1, &huge)));
+        let mut flag = row(false);
+        flag[LAYOUT.episode_end()] = 0.5;
+        assert!(refused(&batch(1, &flag)));
+        assert!(refused(&batch(9, &[row(false); 9].concat())));
+        assert!(refused(&batch(0, &[])));
+    }
+
+    #[test]
+    fn refuses_forged_episode_reports() {
+        let forged = |reports: Vec<EpisodeReport>| {
+            let mut b = batch(1, &row(true));
+            b.episodes = reports;
+            validate_batch(&b, &LIMITS).is_err()
+        };
+        assert!(!forged(vec![report()]));
+        assert!(forged(vec![report(); 2]), "more reports than episode ends");
+        for bad in [
+            EpisodeReport {
+                mean_reward: 1e300,
+                ..report()
+            },
+            EpisodeReport {
+                secrecy_rate: f64::INFINITY,
+                ..report()
+            },
+            EpisodeReport {
+                slots: 11,
+                ..report()
+            },
+            EpisodeReport {
+                violations: 11,
+                ..report()
+            },
+            EpisodeReport {
+                energy_j: -1.0,
+                ..report()
+            },
+        ] {
+            assert!(forged(vec![bad]), "{bad:?}");
+        }
     }
 }

@@ -26,7 +26,8 @@ use uavirs_proto::PROTOCOL_VERSION;
 use uavirs_proto::bytes::Bytes;
 use uavirs_proto::v1::learner_client::LearnerClient;
 use uavirs_proto::v1::{
-    EpisodeReport, RegisterReply, RegisterRequest, TransitionBatch, WeightsRequest, WeightsUpdate,
+    Ack, EpisodeReport, RegisterReply, RegisterRequest, TransitionBatch, WeightsRequest,
+    WeightsUpdate,
 };
 use uavirs_rl::api::{ActMode, Policy, PolicyWeights, TransitionLayout};
 use uavirs_rl::config::RunConfig;
@@ -55,6 +56,9 @@ pub struct WorkerOptions {
     pub max_message_bytes: usize,
     /// The protocol version announced (only tests change it).
     pub protocol_version: u32,
+    /// How long to keep asking while the learner says another live process holds our name
+    /// (a restarted worker's old connection may take the learner a keepalive timeout to see).
+    pub name_wait: Duration,
 }
 
 impl Default for WorkerOptions {
@@ -72,6 +76,7 @@ impl Default for WorkerOptions {
             flush_timeout: Duration::from_secs(5),
             max_message_bytes: 64 << 20,
             protocol_version: PROTOCOL_VERSION,
+            name_wait: Duration::from_secs(60),
         }
     }
 }
@@ -114,8 +119,12 @@ pub async fn run(
         return Ok(WorkerExit::Stopped { unflushed: 0 });
     };
     let cfg = RunConfig::from_toml_str(&reply.config_toml)?;
+    // Every later registration states this config: a learner restarted with another one
+    // refuses this worker instead of taking rows of the old run.
+    net.config_hash = Some(reply.config_hash);
     let layout = backend.layout(&cfg)?;
     check_layout(&reply, layout)?;
+    check_batch_size(&opts, &reply, layout)?;
     let env = backend.env(&cfg, reply.seed, reply.first_copy, opts.envs)?;
     let mut policy = backend.policy(&cfg)?;
     // A distinct exploration stream per worker process (run seed, copy range, incarnation).
@@ -141,6 +150,7 @@ pub async fn run(
         weights: weights_rx,
         shared: shared.clone(),
         outbox: outbox_tx,
+        epoch: 0,
     };
     let stepping = std::thread::Builder::new()
         .name("uavirs-stepper".into())
@@ -183,6 +193,33 @@ fn check_layout(reply: &RegisterReply, layout: TransitionLayout) -> Result<(), S
     Ok(())
 }
 
+/// Refuses to start when this worker's batches would exceed what the learner accepts: each
+/// one would be refused (or cut off as an oversized message) forever.
+fn check_batch_size(
+    opts: &WorkerOptions,
+    reply: &RegisterReply,
+    layout: TransitionLayout,
+) -> Result<(), ServiceError> {
+    let rows = opts.batch_slots.max(1) * opts.envs;
+    if rows > reply.max_batch_rows as usize {
+        return Err(ServiceError::Config(format!(
+            "a batch of {rows} rows (--batch-slots {} x --envs {}) exceeds the learner's limit \
+             of {} rows",
+            opts.batch_slots, opts.envs, reply.max_batch_rows
+        )));
+    }
+    // The payload plus room for one episode report per row.
+    let bytes = rows * (layout.width() * 4 + 96) + 256;
+    let limit = (reply.max_message_bytes as usize).min(opts.max_message_bytes);
+    if bytes > limit {
+        return Err(ServiceError::Config(format!(
+            "a batch of {rows} rows is about {bytes} bytes, above the {limit}-byte message limit \
+             (the smaller of the learner's and --max-message-mb): lower --batch-slots or --envs"
+        )));
+    }
+    Ok(())
+}
+
 /// Shared between the network loop and the stepping thread.
 struct Progress {
     /// Episodes the learner has counted (for the training progress ζ = n / N_E).
@@ -201,6 +238,8 @@ struct Stepper {
     shared: Arc<Progress>,
     outbox: mpsc::Sender<Outgoing>,
     buf: Buffers,
+    /// Epoch of the learner that published the loaded weights.
+    epoch: u64,
 }
 
 /// One slot's arrays for K copies, allocated once.
@@ -257,7 +296,9 @@ impl Stepper {
         let Some(w) = self.weights.borrow_and_update().clone() else {
             return;
         };
-        if w.version <= self.policy.version() {
+        // A resumed learner (a newer epoch) restarts its versions from its checkpoint: its
+        // weights replace ours even when their version number is lower.
+        if (w.epoch, w.version) <= (self.epoch, self.policy.version()) {
             return;
         }
         let weights = PolicyWeights {
@@ -266,7 +307,10 @@ impl Stepper {
             bytes: w.weights.to_vec(),
         };
         match self.policy.load(&weights) {
-            Ok(()) => tracing::info!(version = w.version, "applied weights"),
+            Ok(()) => {
+                self.epoch = w.epoch;
+                tracing::info!(version = w.version, epoch = w.epoch, "applied weights");
+            }
             Err(e) => tracing::error!(version = w.version, error = %e, "weights rejected"),
         }
     }
@@ -325,6 +369,14 @@ struct Network {
     next_seq: u64,
     worker_id: u32,
     have_version: u64,
+    /// The run's config hash, stated at every registration after the first.
+    config_hash: Option<u64>,
+    /// The run and learner incarnation of the last registration.
+    run_uid: Option<u64>,
+    epoch: u64,
+    /// Batches the learner refused in a row (sets the back-off before the next one).
+    refused_in_a_row: u32,
+    refused_total: u64,
 }
 
 impl Network {
@@ -337,6 +389,11 @@ impl Network {
             next_seq: 0,
             worker_id: 0,
             have_version: 0,
+            config_hash: opts.config.as_ref().map(RunConfig::hash),
+            run_uid: None,
+            epoch: 0,
+            refused_in_a_row: 0,
+            refused_total: 0,
         }
     }
 
@@ -370,14 +427,15 @@ impl Network {
                 protocol_version: self.opts.protocol_version,
                 name: self.name.clone(),
                 envs: self.opts.envs as u32,
-                config_hash: self.opts.config.as_ref().map(RunConfig::hash),
+                config_hash: self.config_hash,
                 run_id: self.run_id,
             })
             .await
             .map_err(|s| match s.code() {
-                Code::FailedPrecondition | Code::InvalidArgument => {
+                Code::FailedPrecondition | Code::InvalidArgument | Code::ResourceExhausted => {
                     ServiceError::Refused(s.message().to_string())
                 }
+                Code::AlreadyExists => ServiceError::NameInUse(s.message().to_string()),
                 _ => ServiceError::Rpc(s),
             })?
             .into_inner();
@@ -385,19 +443,27 @@ impl Network {
     }
 
     /// Registers, retrying with capped exponential backoff and jitter until it succeeds, is
-    /// refused, or `stop` fires (`None`).
+    /// refused, or `stop` fires (`None`). A name held by a live process is retried for
+    /// `name_wait`, then refused.
     async fn register(
         &mut self,
         stop: &mut watch::Receiver<bool>,
     ) -> Result<Option<(LearnerClient<Channel>, RegisterReply)>, ServiceError> {
         let mut delay = self.opts.backoff_initial;
+        let name_deadline = tokio::time::Instant::now() + self.opts.name_wait;
         loop {
             match self.try_register().await {
                 Ok((client, reply)) => {
-                    self.adopt(&reply);
+                    self.adopt(&reply)?;
                     return Ok(Some((client, reply)));
                 }
                 Err(e @ (ServiceError::Refused(_) | ServiceError::Config(_))) => return Err(e),
+                Err(ServiceError::NameInUse(why)) => {
+                    if tokio::time::Instant::now() >= name_deadline {
+                        return Err(ServiceError::Refused(why));
+                    }
+                    tracing::warn!(reason = %why, retry_in_ms = delay.as_millis() as u64, "name in use")
+                }
                 Err(e) => {
                     tracing::warn!(error = %e, retry_in_ms = delay.as_millis() as u64, "learner unreachable")
                 }
@@ -413,8 +479,23 @@ impl Network {
 
     /// Takes the learner's view of this worker: drops batches it already applied and numbers
     /// the rest from the sequence it expects (which, after the learner restarted from an
-    /// older checkpoint, may be lower than ours).
-    fn adopt(&mut self, reply: &RegisterReply) {
+    /// older checkpoint, may be lower than ours). Refuses a learner serving another run.
+    fn adopt(&mut self, reply: &RegisterReply) -> Result<(), ServiceError> {
+        if let Some(uid) = self.run_uid
+            && uid != reply.run_uid
+        {
+            return Err(ServiceError::Refused(format!(
+                "the learner now serves another run (run {:016x}, this worker joined {uid:016x}); \
+                 start the worker again to join it",
+                reply.run_uid
+            )));
+        }
+        self.run_uid = Some(reply.run_uid);
+        if reply.epoch != self.epoch {
+            // A restarted learner: ask for its current weights whatever their version.
+            self.epoch = reply.epoch;
+            self.have_version = 0;
+        }
         self.worker_id = reply.worker_id;
         self.unacked.retain(|b| b.sequence >= reply.next_sequence);
         let mut seq = reply.next_sequence;
@@ -425,6 +506,7 @@ impl Network {
         }
         self.next_seq = seq;
         self.have_version = self.have_version.min(reply.policy_version);
+        Ok(())
     }
 
     /// Streams until the run is over or `stop` fires, reconnecting as needed.
@@ -487,6 +569,28 @@ impl Network {
         }
     }
 
+    /// Counts a refused batch (already dropped from `unacked` by its ack) and returns how long
+    /// to wait before sending more: a refusal means this worker produces bad batches, and
+    /// sending the next at full speed would only flood the learner's log and the network.
+    fn refusal_backoff(&mut self, ack: &Ack) -> Option<Duration> {
+        if !ack.refused {
+            self.refused_in_a_row = 0;
+            return None;
+        }
+        self.refused_total += 1;
+        self.refused_in_a_row = self.refused_in_a_row.saturating_add(1);
+        if self.refused_total == 1 || self.refused_total.is_multiple_of(1000) {
+            tracing::error!(sequence = ack.sequence, refused = self.refused_total, reason = %ack.reason, "the learner refused a batch; dropped it");
+        }
+        let doublings = self.refused_in_a_row.saturating_sub(1).min(16);
+        Some(
+            self.opts
+                .backoff_initial
+                .saturating_mul(1 << doublings)
+                .min(self.opts.backoff_max),
+        )
+    }
+
     fn number(&mut self, o: Outgoing) -> TransitionBatch {
         let b = TransitionBatch {
             worker_id: self.worker_id,
@@ -541,6 +645,9 @@ impl Network {
                         shared.episodes.store(a.episodes_done, Ordering::Relaxed);
                         if a.shutdown {
                             return SessionEnd::RunOver;
+                        }
+                        if let Some(pause) = self.refusal_backoff(&a) {
+                            tokio::time::sleep(pause).await;
                         }
                     }
                     Ok(None) => return SessionEnd::Broken("ingest stream closed".into()),

@@ -61,9 +61,8 @@ async fn a_client_ignoring_acks_does_not_block_another() {
     })
     .await
     .unwrap();
-    let mut payload = Vec::new();
-    uavirs_service::wire::encode_f32(&vec![0.5; layout.width()], &mut payload);
-    let payload: uavirs_proto::bytes::Bytes = payload.into();
+    let payload: uavirs_proto::bytes::Bytes =
+        uavirs_service::wire::filler_payload(layout, 1, 0.5).into();
     let batch = move |worker_id, run_id, sequence| TransitionBatch {
         worker_id,
         run_id,

@@ -52,11 +52,11 @@ struct ServeArgs {
     #[arg(long)]
     resume: Option<PathBuf>,
     /// Also start this many `worker` processes on loopback.
-    #[arg(long, default_value_t = 0)]
-    local_workers: usize,
+    #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u16).range(0..=256))]
+    local_workers: u16,
     /// Environment copies of each local worker.
-    #[arg(long, default_value_t = 4)]
-    envs: usize,
+    #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u16).range(1..=4096))]
+    envs: u16,
     /// Episode budget (default: the config's train.episodes, N_E).
     #[arg(long)]
     episodes: Option<u64>,
@@ -64,15 +64,16 @@ struct ServeArgs {
     #[arg(long)]
     save_replay: bool,
     /// Batches the ingest queue holds before backpressure reaches the workers.
-    #[arg(long, default_value_t = 64)]
-    ingest_queue: usize,
+    #[arg(long, default_value_t = 64, value_parser = clap::value_parser!(u32).range(1..=65536))]
+    ingest_queue: u32,
     /// Unacknowledged batches one stream may have read before the learner stops reading it
     /// (bounds each stream's ack queue; keep it at least the workers' in-flight window, 16).
-    #[arg(long, default_value_t = 64, value_parser = clap::value_parser!(u64).range(1..))]
-    ack_window: u64,
-    /// Largest gRPC message accepted or sent (MiB).
-    #[arg(long, default_value_t = 64)]
-    max_message_mb: usize,
+    #[arg(long, default_value_t = 64, value_parser = clap::value_parser!(u32).range(1..=65536))]
+    ack_window: u32,
+    /// Largest gRPC message accepted or sent (MiB); weight publications must fit (2.4 MB at
+    /// the paper's sizes).
+    #[arg(long, default_value_t = 64, value_parser = clap::value_parser!(u16).range(1..=1024))]
+    max_message_mb: u16,
     /// What trains and what is simulated (`stand-in`: the protocol test double).
     #[arg(long, default_value = uavirs_service::backends::DEFAULT)]
     backend: String,
@@ -82,7 +83,7 @@ struct ServeArgs {
 struct HealthArgs {
     #[arg(long, default_value = "127.0.0.1:50051")]
     addr: String,
-    #[arg(long, default_value_t = 3.0)]
+    #[arg(long, default_value_t = 3.0, value_parser = uavirs_cli::args::positive_seconds)]
     timeout_s: f64,
 }
 
@@ -138,18 +139,25 @@ async fn serve(a: ServeArgs) -> Result<()> {
         out: a.out.clone(),
         resume: a.resume.clone(),
         episodes: a.episodes,
-        ingest_queue: a.ingest_queue,
+        ingest_queue: a.ingest_queue as usize,
         ack_window: a.ack_window as usize,
-        max_message_bytes: a.max_message_mb << 20,
+        max_message_bytes: usize::from(a.max_message_mb) << 20,
         save_replay: a.save_replay,
         ..LearnerOptions::default()
     };
-    let handle = learner::start(opts, backend, stop_signal()).await?;
+    // Before anything slow (resuming loads a checkpoint): a stop during it must be clean.
+    let stop = uavirs_cli::args::stop_signal().context("installing signal handlers")?;
+    let handle = learner::start(opts, backend, stop).await?;
     eprintln!("learner listening on {}", handle.addr);
     if let Some(m) = handle.metrics_addr {
         eprintln!("metrics on http://{m}/metrics");
     }
-    let mut children = spawn_local_workers(a.local_workers, a.envs, handle.addr, &a.backend)?;
+    let mut children = spawn_local_workers(
+        usize::from(a.local_workers),
+        usize::from(a.envs),
+        handle.addr,
+        &a.backend,
+    )?;
     let progress = tokio::spawn(progress_line(handle.stats.clone()));
     let exit = handle.wait().await;
     progress.abort();
@@ -157,21 +165,6 @@ async fn serve(a: ServeArgs) -> Result<()> {
     let exit = exit?;
     eprintln!("learner: {exit:?}");
     Ok(())
-}
-
-/// Resolves on SIGTERM or SIGINT.
-async fn stop_signal() {
-    let mut term = match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-        Ok(s) => s,
-        Err(_) => {
-            let _ = tokio::signal::ctrl_c().await;
-            return;
-        }
-    };
-    tokio::select! {
-        _ = term.recv() => {}
-        _ = tokio::signal::ctrl_c() => {}
-    }
 }
 
 fn spawn_local_workers(

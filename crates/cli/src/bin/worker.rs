@@ -18,8 +18,8 @@ struct Cli {
     #[arg(long)]
     learner_addr: String,
     /// Environment copies (K).
-    #[arg(long, default_value_t = 4)]
-    envs: usize,
+    #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u16).range(1..=4096))]
+    envs: u16,
     /// Stable worker name: a restarted worker with the same name resumes its sequence numbers.
     #[arg(long)]
     id: Option<String>,
@@ -27,20 +27,25 @@ struct Cli {
     #[arg(long)]
     config: Option<PathBuf>,
     /// Slots per batch (a slot is K transitions).
-    #[arg(long, default_value_t = 4)]
-    batch_slots: usize,
+    #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u16).range(1..=4096))]
+    batch_slots: u16,
     /// Unacknowledged batches in flight, at most.
-    #[arg(long, default_value_t = 16)]
-    max_in_flight: usize,
-    /// Longest reconnect back-off (seconds).
-    #[arg(long, default_value_t = 2.0)]
+    #[arg(long, default_value_t = 16, value_parser = clap::value_parser!(u16).range(1..=4096))]
+    max_in_flight: u16,
+    /// Longest reconnect back-off (seconds, more than 0).
+    #[arg(long, default_value_t = 2.0, value_parser = uavirs_cli::args::positive_seconds)]
     backoff_max_s: f64,
     /// On SIGTERM, how long to try delivering queued batches (seconds).
-    #[arg(long, default_value_t = 5.0)]
+    #[arg(long, default_value_t = 5.0, value_parser = uavirs_cli::args::seconds)]
     flush_timeout_s: f64,
+    /// While the learner says another live process holds --id, how long to keep asking
+    /// before giving up (seconds): a restarted worker's old connection can take the learner
+    /// a keepalive timeout (~30 s) to notice.
+    #[arg(long, default_value_t = 60.0, value_parser = uavirs_cli::args::seconds)]
+    name_wait_s: f64,
     /// Largest gRPC message (MiB).
-    #[arg(long, default_value_t = 64)]
-    max_message_mb: usize,
+    #[arg(long, default_value_t = 64, value_parser = clap::value_parser!(u16).range(1..=1024))]
+    max_message_mb: u16,
     #[arg(long, default_value = uavirs_service::backends::DEFAULT)]
     backend: String,
     /// Announce this protocol version instead of ours (for testing refusals).
@@ -64,6 +69,9 @@ fn main() {
 }
 
 async fn run(cli: Cli) -> Result<WorkerExit> {
+    if cli.backoff_max_s < WorkerOptions::default().backoff_initial.as_secs_f64() {
+        anyhow::bail!("--backoff-max-s must be at least the initial back-off, 0.1 s");
+    }
     let config = match &cli.config {
         Some(p) => {
             let text =
@@ -78,30 +86,19 @@ async fn run(cli: Cli) -> Result<WorkerExit> {
     let defaults = WorkerOptions::default();
     let opts = WorkerOptions {
         learner_addr: cli.learner_addr,
-        envs: cli.envs.max(1),
+        envs: usize::from(cli.envs),
         name: cli.id,
         config,
-        batch_slots: cli.batch_slots,
-        max_in_flight: cli.max_in_flight,
+        batch_slots: usize::from(cli.batch_slots),
+        max_in_flight: usize::from(cli.max_in_flight),
         backoff_max: Duration::from_secs_f64(cli.backoff_max_s),
         flush_timeout: Duration::from_secs_f64(cli.flush_timeout_s),
-        max_message_bytes: cli.max_message_mb << 20,
+        name_wait: Duration::from_secs_f64(cli.name_wait_s),
+        max_message_bytes: usize::from(cli.max_message_mb) << 20,
         protocol_version: cli.protocol_version.unwrap_or(defaults.protocol_version),
         ..defaults
     };
     let backend = uavirs_service::backends::by_name(&cli.backend)?;
-    Ok(worker::run(opts, backend, stop_signal()).await?)
-}
-
-/// Resolves on SIGTERM or SIGINT.
-async fn stop_signal() {
-    let Ok(mut term) = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
-    else {
-        let _ = tokio::signal::ctrl_c().await;
-        return;
-    };
-    tokio::select! {
-        _ = term.recv() => {}
-        _ = tokio::signal::ctrl_c() => {}
-    }
+    let stop = uavirs_cli::args::stop_signal().context("installing signal handlers")?;
+    Ok(worker::run(opts, backend, stop).await?)
 }

@@ -25,6 +25,10 @@ pub struct Counters {
     pub wall_s: f64,
     pub config_hash: u64,
     pub registry: Registry,
+    /// Random at the run's start, kept across resumes (see `RegisterReply.run_uid`).
+    pub run_uid: u64,
+    /// Learner processes that have served this run, this one included.
+    pub epoch: u64,
 }
 
 /// A checkpoint found on disk.
@@ -56,6 +60,9 @@ pub fn write(
     learner.save(&tmp, with_replay)?;
     write_counters(&tmp.join("counters.json"), counters)?;
     std::fs::write(tmp.join("config.toml"), cfg.to_toml_string()).map_err(io(&tmp))?;
+    // On disk before the renames make it the checkpoint: otherwise a power loss can leave a
+    // renamed directory of empty files, and the old checkpoint already gone.
+    sync_tree(&tmp)?;
     if dst.exists() {
         if old.exists() {
             std::fs::remove_dir_all(&old).map_err(io(&old))?;
@@ -63,21 +70,35 @@ pub fn write(
         std::fs::rename(&dst, &old).map_err(io(&dst))?;
     }
     std::fs::rename(&tmp, &dst).map_err(io(&tmp))?;
+    sync_dir(run_dir)?;
     if old.exists() {
         std::fs::remove_dir_all(&old).map_err(io(&old))?;
     }
     Ok(dst)
 }
 
-/// Whether `path` holds a checkpoint [`find`] would accept.
+/// fsyncs every file directly in `dir`, then `dir` itself.
+fn sync_tree(dir: &Path) -> Result<(), ServiceError> {
+    for entry in std::fs::read_dir(dir).map_err(io(dir))? {
+        let path = entry.map_err(io(dir))?.path();
+        if path.is_file() {
+            std::fs::File::open(&path)
+                .and_then(|f| f.sync_all())
+                .map_err(io(&path))?;
+        }
+    }
+    sync_dir(dir)
+}
+
+fn sync_dir(dir: &Path) -> Result<(), ServiceError> {
+    std::fs::File::open(dir)
+        .and_then(|f| f.sync_all())
+        .map_err(io(dir))
+}
+
+/// Whether `path` holds something that looks like a checkpoint ([`find`] checks it).
 pub fn exists(path: &Path) -> bool {
-    [
-        path.join("checkpoint"),
-        path.join("checkpoint.old"),
-        path.to_path_buf(),
-    ]
-    .iter()
-    .any(|d| d.join("counters.json").is_file())
+    !candidates(path).is_empty()
 }
 
 /// Merges the service counters into the `counters.json` the learner may have written (the
@@ -102,20 +123,35 @@ fn write_counters(path: &Path, counters: &Counters) -> Result<(), ServiceError> 
 /// Finds the checkpoint of `path`: a run directory (its `checkpoint/`, else
 /// `checkpoint.old/`) or a checkpoint directory itself.
 pub fn find(path: &Path) -> Result<Found, ServiceError> {
-    let candidates = [
+    let mut reasons = Vec::new();
+    for dir in candidates(path) {
+        match read(&dir) {
+            Ok(found) => return Ok(found),
+            Err(e) => reasons.push(e.to_string()),
+        }
+    }
+    Err(ServiceError::Checkpoint(format!(
+        "no usable checkpoint in {} or its checkpoint/ or checkpoint.old/ directory: {}",
+        path.display(),
+        reasons.join("; ")
+    )))
+}
+
+/// Where a checkpoint of run directory `path` may be, best first: the current one, the
+/// previous one (a crash mid-swap leaves only it), or `path` itself.
+pub fn candidates(path: &Path) -> Vec<PathBuf> {
+    [
         path.join("checkpoint"),
         path.join("checkpoint.old"),
         path.to_path_buf(),
-    ];
-    let dir = candidates
-        .into_iter()
-        .find(|d| d.join("counters.json").is_file())
-        .ok_or_else(|| {
-            ServiceError::Checkpoint(format!(
-                "no checkpoint (counters.json) in {} or its checkpoint/ directory",
-                path.display()
-            ))
-        })?;
+    ]
+    .into_iter()
+    .filter(|d| d.join("counters.json").is_file())
+    .collect()
+}
+
+/// Reads and checks the checkpoint in `dir` (counters and config must parse).
+pub fn read(dir: &Path) -> Result<Found, ServiceError> {
     let counters_path = dir.join("counters.json");
     let text = std::fs::read_to_string(&counters_path).map_err(io(&counters_path))?;
     let mut counters: Counters = serde_json::from_str(&text)
@@ -125,7 +161,7 @@ pub fn find(path: &Path) -> Result<Found, ServiceError> {
     let cfg_text = std::fs::read_to_string(&cfg_path).map_err(io(&cfg_path))?;
     let config = RunConfig::from_toml_str(&cfg_text)?;
     Ok(Found {
-        dir,
+        dir: dir.to_path_buf(),
         config,
         counters,
     })
@@ -146,7 +182,7 @@ mod tests {
             episodes: 3,
             ..Counters::default()
         };
-        counters.registry.register("w", 2, 1);
+        counters.registry.register("w", 2, 1).unwrap();
         write(&dir, &learner, &cfg, &counters, false).unwrap();
         counters.episodes = 5;
         write(&dir, &learner, &cfg, &counters, false).unwrap();

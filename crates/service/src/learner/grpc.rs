@@ -4,8 +4,8 @@
 //! training thread through the bounded ingest queue and relay its acknowledgements.
 
 use super::trainer::IngestItem;
-use crate::state::{SharedRegistry, Stats};
-use crate::wire;
+use crate::state::{RegisterRefusal, SharedRegistry, Stats};
+use crate::wire::{self, BatchLimits};
 use std::pin::Pin;
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
@@ -32,7 +32,11 @@ pub struct LearnerService {
     pub registry: Arc<SharedRegistry>,
     pub ingest: mpsc::Sender<IngestItem>,
     pub weights: watch::Receiver<Arc<WeightsUpdate>>,
-    pub max_batch_rows: usize,
+    pub limits: BatchLimits,
+    pub max_message_bytes: usize,
+    /// Identity of the run (kept across resumes) and of this learner process within it.
+    pub run_uid: u64,
+    pub epoch: u64,
     /// Acknowledgements a stream may have outstanding (queued for the training thread or not
     /// yet read by the client) before the learner stops reading that stream.
     pub ack_window: usize,
@@ -53,6 +57,36 @@ impl Drop for Connected {
         self.0.workers_connected.fetch_sub(1, Ordering::Relaxed);
     }
 }
+
+/// Marks a worker's name live (see [`crate::state::Registry::stream`]) while its stream is open.
+struct LiveStream {
+    registry: Arc<SharedRegistry>,
+    worker_id: u32,
+}
+
+impl LiveStream {
+    fn open(registry: Arc<SharedRegistry>, worker_id: u32) -> Self {
+        if let Ok(mut r) = registry.lock() {
+            r.stream(worker_id, true);
+        }
+        Self {
+            registry,
+            worker_id,
+        }
+    }
+}
+
+impl Drop for LiveStream {
+    fn drop(&mut self) {
+        if let Ok(mut r) = self.registry.lock() {
+            r.stream(self.worker_id, false);
+        }
+    }
+}
+
+/// Refusals of one stream logged in full; after that, one line per this many.
+const REFUSALS_LOGGED: u64 = 1;
+const REFUSAL_LOG_EVERY: u64 = 1000;
 
 type AckStream = ReceiverStream<Result<Ack, Status>>;
 type WeightsStream = Pin<Box<dyn Stream<Item = Result<WeightsUpdate, Status>> + Send>>;
@@ -83,8 +117,9 @@ impl LearnerService {
         Ok(())
     }
 
-    /// The learner-side checks of one batch; an error ends the stream, nothing else.
-    fn check_batch(&self, b: &TransitionBatch) -> Result<(), Status> {
+    /// Whether the batch comes from the process registered under its worker id; an error ends
+    /// the stream (the worker must register again), nothing else.
+    fn check_sender(&self, b: &TransitionBatch) -> Result<(), Status> {
         let registry = self
             .registry
             .lock()
@@ -101,8 +136,13 @@ impl LearnerService {
                 b.worker_id
             )));
         }
-        drop(registry);
-        wire::validate_batch(b, self.layout.width(), self.max_batch_rows)
+        Ok(())
+    }
+
+    /// The end of a stream whose batches can no longer reach the training thread because the
+    /// learner is stopping (not because the run is over): the worker reconnects and re-sends.
+    fn stopping(&self) -> Status {
+        Status::unavailable("the learner is stopping: reconnect and re-send unacknowledged batches")
     }
 
     fn shutdown_ack(&self, sequence: u64) -> Ack {
@@ -131,6 +171,8 @@ where
     S: Stream<Item = Result<TransitionBatch, Status>> + Unpin,
 {
     let _connected = Connected::new(svc.stats.clone());
+    let mut live: Option<LiveStream> = None;
+    let mut refusals = 0u64;
     loop {
         let permit = match acks.clone().reserve_owned().await {
             Ok(p) => p,
@@ -152,11 +194,20 @@ where
                 return;
             }
         };
-        if let Err(status) = svc.check_batch(&batch) {
-            tracing::warn!(worker = batch.worker_id, %status, "batch refused");
+        let sender = match &live {
+            Some(l) if l.worker_id != batch.worker_id => Err(Status::invalid_argument(
+                "one ingest stream carries the batches of one worker",
+            )),
+            _ => svc.check_sender(&batch),
+        };
+        if let Err(status) = sender {
+            tracing::warn!(worker = batch.worker_id, %status, "stream refused");
             svc.stats.batches_rejected.fetch_add(1, Ordering::Relaxed);
             permit.send(Err(status));
             return;
+        }
+        if live.is_none() {
+            live = Some(LiveStream::open(svc.registry.clone(), batch.worker_id));
         }
         svc.stats
             .transitions_received
@@ -165,21 +216,35 @@ where
             permit.send(Ok(svc.shutdown_ack(batch.sequence)));
             continue;
         }
-        let sequence = batch.sequence;
-        let item = IngestItem { batch, ack: permit };
+        // A bad batch is refused by an ack in its place in the order, not by ending the stream:
+        // the worker drops it and goes on, instead of reconnecting and re-sending it forever.
+        let refused = wire::validate_batch(&batch, &svc.limits).err();
+        if let Some(why) = &refused {
+            svc.stats.batches_rejected.fetch_add(1, Ordering::Relaxed);
+            refusals += 1;
+            if refusals <= REFUSALS_LOGGED || refusals.is_multiple_of(REFUSAL_LOG_EVERY) {
+                tracing::warn!(worker = batch.worker_id, refusals, reason = %why, "batch refused");
+            }
+        }
+        let item = IngestItem {
+            batch,
+            refused,
+            ack: permit,
+        };
         let item = match svc.ingest.try_send(item) {
             Ok(()) => continue,
             Err(mpsc::error::TrySendError::Full(item)) => item,
             Err(mpsc::error::TrySendError::Closed(item)) => {
-                item.ack.send(Ok(svc.shutdown_ack(sequence)));
-                continue;
+                item.ack.send(Err(svc.stopping()));
+                return;
             }
         };
         // The training thread is behind (rate limiter or slow updates): wait, and stop reading
         // this stream meanwhile, which is the backpressure the workers feel.
         svc.stats.ingest_queue_full.fetch_add(1, Ordering::Relaxed);
         if let Err(mpsc::error::SendError(item)) = svc.ingest.send(item).await {
-            item.ack.send(Ok(svc.shutdown_ack(sequence)));
+            item.ack.send(Err(svc.stopping()));
+            return;
         }
     }
 }
@@ -203,14 +268,23 @@ impl LearnerRpc for Rpc {
     ) -> Result<Response<RegisterReply>, Status> {
         let r = req.into_inner();
         if let Err(status) = self.check_register(&r) {
-            tracing::warn!(name = %r.name, %status, "registration refused");
+            tracing::warn!(%status, "registration refused");
             return Err(status);
         }
         let entry = self
             .registry
             .lock()
             .map_err(|_| Status::internal("registry lock poisoned"))?
-            .register(&r.name, r.envs, r.run_id);
+            .register(&r.name, r.envs, r.run_id)
+            .map_err(|refusal| {
+                // `refusal` escapes the name: logs hold nothing a client chose verbatim.
+                tracing::warn!(%refusal, "registration refused");
+                match refusal {
+                    RegisterRefusal::BadName(_) => Status::invalid_argument(refusal.to_string()),
+                    RegisterRefusal::NameInUse(_) => Status::already_exists(refusal.to_string()),
+                    RegisterRefusal::Full => Status::resource_exhausted(refusal.to_string()),
+                }
+            })?;
         tracing::info!(name = %r.name, id = entry.id, first_copy = entry.first_copy, next_sequence = entry.next_sequence, "worker registered");
         Ok(Response::new(RegisterReply {
             protocol_version: PROTOCOL_VERSION,
@@ -227,6 +301,10 @@ impl LearnerRpc for Rpc {
             state_dim: self.layout.state_dim as u32,
             agents: self.layout.agents as u32,
             action_dim: self.layout.action_dim as u32,
+            run_uid: self.run_uid,
+            epoch: self.epoch,
+            max_batch_rows: self.limits.max_rows as u32,
+            max_message_bytes: self.max_message_bytes as u64,
         }))
     }
 
@@ -315,8 +393,8 @@ mod tests {
         let cfg = RunConfig::default();
         let layout = StandIn::default().layout();
         let mut registry = Registry::default();
-        let a = registry.register("never-reads-acks", 1, 11).id;
-        let b = registry.register("reads-acks", 1, 22).id;
+        let a = registry.register("never-reads-acks", 1, 11).unwrap().id;
+        let b = registry.register("reads-acks", 1, 22).unwrap().id;
         let svc = LearnerService {
             cfg_toml: cfg.to_toml_string(),
             cfg_hash: cfg.hash(),
@@ -326,7 +404,14 @@ mod tests {
             registry: Arc::new(Mutex::new(registry)),
             ingest,
             weights: watch::channel(Arc::new(WeightsUpdate::default())).1,
-            max_batch_rows: 1 << 16,
+            limits: BatchLimits {
+                layout,
+                max_rows: 1 << 16,
+                episode_slots: 20,
+            },
+            max_message_bytes: 64 << 20,
+            run_uid: 1,
+            epoch: 1,
             ack_window: WINDOW,
         };
         (Arc::new(svc), [(a, 11), (b, 22)])
@@ -337,8 +422,7 @@ mod tests {
         (worker_id, run_id): (u32, u64),
         sequence: u64,
     ) -> TransitionBatch {
-        let mut payload = Vec::new();
-        wire::encode_f32(&vec![0.5; layout.width()], &mut payload);
+        let payload = wire::filler_payload(layout, 1, 0.5);
         TransitionBatch {
             worker_id,
             run_id,

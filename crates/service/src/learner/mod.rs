@@ -12,6 +12,7 @@ pub mod trainer;
 use crate::ServiceError;
 use crate::backend::Backend;
 use crate::state::{Registry, Stats};
+use crate::wire::BatchLimits;
 use checkpoint::Counters;
 use grpc::LearnerService;
 use std::future::Future;
@@ -120,7 +121,31 @@ fn prepare(opts: &LearnerOptions, backend: &dyn Backend) -> Result<Prepared, Ser
             learner,
         });
     };
-    let found = checkpoint::find(resume)?;
+    // The newest checkpoint that reads and loads; a half-written or damaged one falls back to
+    // the previous (the swap in `checkpoint::write` keeps one of them whole).
+    let mut reasons = Vec::new();
+    for dir in checkpoint::candidates(resume) {
+        match resume_from(&dir, opts, backend) {
+            Ok(prepared) => return Ok(prepared),
+            Err(e) => {
+                tracing::warn!(dir = %dir.display(), error = %e, "checkpoint unusable; trying the previous one");
+                reasons.push(format!("{}: {e}", dir.display()));
+            }
+        }
+    }
+    Err(ServiceError::Checkpoint(format!(
+        "no usable checkpoint in {}: {}",
+        resume.display(),
+        reasons.join("; ")
+    )))
+}
+
+fn resume_from(
+    dir: &std::path::Path,
+    opts: &LearnerOptions,
+    backend: &dyn Backend,
+) -> Result<Prepared, ServiceError> {
+    let found = checkpoint::read(dir)?;
     if let Some(given) = &opts.config
         && given.hash() != found.config.hash()
     {
@@ -172,9 +197,15 @@ pub async fn start(
 ) -> Result<LearnerHandle, ServiceError> {
     let Prepared {
         cfg,
-        counters,
+        mut counters,
         learner,
     } = prepare(&opts, backend.as_ref())?;
+    // A new incarnation: its policy versions restart from the checkpoint's, so workers tell
+    // them from the previous process's by the epoch.
+    counters.epoch += 1;
+    if counters.run_uid == 0 {
+        counters.run_uid = rand::random::<u64>().max(1);
+    }
     let layout = backend.layout(&cfg)?;
     if learner.layout() != layout {
         return Err(ServiceError::Config(format!(
@@ -199,8 +230,15 @@ pub async fn start(
     let registry = Arc::new(Mutex::new(registry));
     let (weights_tx, weights_rx) = watch::channel(Arc::new(WeightsUpdate {
         algo: cfg.train.algo.name().to_string(),
+        epoch: counters.epoch,
         ..WeightsUpdate::default()
     }));
+    let (run_uid, epoch) = (counters.run_uid, counters.epoch);
+    let limits = BatchLimits {
+        layout,
+        max_rows: opts.max_batch_rows,
+        episode_slots: backend.episode_slots(&cfg),
+    };
     let (ingest_tx, ingest_rx) = mpsc::channel(opts.ingest_queue.max(1));
     let (control_tx, control_rx) = mpsc::unbounded_channel();
 
@@ -227,6 +265,8 @@ pub async fn start(
         started: Instant::now(),
         scratch: Vec::new(),
         policy_lag: 0,
+        checkpoint_retry: None,
+        poisoned: false,
     };
     let service = Arc::new(LearnerService {
         cfg_toml: cfg.to_toml_string(),
@@ -237,7 +277,10 @@ pub async fn start(
         registry,
         ingest: ingest_tx,
         weights: weights_rx,
-        max_batch_rows: opts.max_batch_rows,
+        limits,
+        max_message_bytes: opts.max_message_bytes,
+        run_uid,
+        epoch,
         ack_window: opts.ack_window,
     });
     let rt = tokio::runtime::Handle::current();
@@ -253,7 +296,7 @@ pub async fn start(
     tokio::spawn(serve(
         service, listener, opts, exit_rx, control_tx, shutdown, done_tx,
     ));
-    tracing::info!(%addr, ?metrics_addr, algo = %cfg.train.algo, budget, hash = format!("{:016x}", cfg.hash()), "learner serving");
+    tracing::info!(%addr, ?metrics_addr, algo = %cfg.train.algo, budget, epoch, hash = format!("{:016x}", cfg.hash()), "learner serving");
     Ok(LearnerHandle {
         addr,
         metrics_addr,

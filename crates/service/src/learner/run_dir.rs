@@ -2,15 +2,24 @@
 
 use crate::ServiceError;
 use crate::backend::EpisodeMetrics;
-use std::io::BufRead;
+use std::collections::VecDeque;
+use std::io::{BufRead, Write};
 use std::path::{Path, PathBuf};
 use uavirs_rl::trainer::{EpisodeRecord, MeanMetrics, write_record};
 
-/// Appends episodes to `metrics.jsonl`, flushing each line; the lines are `uavirs train`'s
-/// ([`EpisodeRecord`]).
+/// Lines kept in memory while `metrics.jsonl` cannot be written (a full disk); beyond that
+/// the oldest are dropped, so a long outage costs log lines, not the learner's memory.
+const MAX_PENDING_LINES: usize = 100_000;
+
+/// Appends episodes to `metrics.jsonl`, one write per line; the lines are `uavirs train`'s
+/// ([`EpisodeRecord`]). A line that cannot be written stays pending and goes out, in order,
+/// with the next append that succeeds.
 pub struct EpisodeLog {
     path: PathBuf,
-    file: std::io::BufWriter<std::fs::File>,
+    file: std::fs::File,
+    pending: VecDeque<Vec<u8>>,
+    /// Lines dropped because too many were pending.
+    pub dropped: u64,
 }
 
 impl EpisodeLog {
@@ -28,8 +37,15 @@ impl EpisodeLog {
             .map_err(|e| ServiceError::io(&path, e))?;
         Ok(Self {
             path,
-            file: std::io::BufWriter::new(file),
+            file,
+            pending: VecDeque::new(),
+            dropped: 0,
         })
+    }
+
+    /// Lines not yet written.
+    pub fn pending(&self) -> usize {
+        self.pending.len()
     }
 
     pub fn append(
@@ -48,7 +64,25 @@ impl EpisodeLog {
             wall_s,
             policy_lag,
         };
-        write_record(&mut self.file, &record).map_err(|e| ServiceError::io(&self.path, e))
+        let mut line = Vec::with_capacity(256);
+        write_record(&mut line, &record).map_err(|e| ServiceError::io(&self.path, e))?;
+        if self.pending.len() >= MAX_PENDING_LINES {
+            self.pending.pop_front();
+            self.dropped += 1;
+        }
+        self.pending.push_back(line);
+        self.write_pending()
+    }
+
+    /// Writes the pending lines in order; on an error the rest stay pending.
+    pub fn write_pending(&mut self) -> Result<(), ServiceError> {
+        while let Some(line) = self.pending.front() {
+            self.file
+                .write_all(line)
+                .map_err(|e| ServiceError::io(&self.path, e))?;
+            self.pending.pop_front();
+        }
+        Ok(())
     }
 }
 

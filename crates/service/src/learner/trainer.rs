@@ -15,16 +15,18 @@ use crate::wire;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 use tokio::sync::{mpsc, oneshot, watch};
 use tonic::Status;
 use uavirs_proto::v1::{Ack, TransitionBatch, WeightsUpdate};
-use uavirs_rl::api::Learner;
+use uavirs_rl::api::{Learner, UpdateStats};
 use uavirs_rl::config::RunConfig;
 
 /// One batch waiting for the training thread, with where to send its acknowledgement.
 pub struct IngestItem {
     pub batch: TransitionBatch,
+    /// Why the batch failed validation, if it did: it is acknowledged as refused, in order.
+    pub refused: Option<String>,
     /// A reserved slot of the stream's bounded ack channel: acknowledging never blocks.
     pub ack: mpsc::OwnedPermit<Result<Ack, Status>>,
 }
@@ -97,6 +99,38 @@ pub struct Trainer {
     pub scratch: Vec<f32>,
     /// Behaviour lag of the latest inserted batch (see `Stats::policy_lag`).
     pub policy_lag: u64,
+    /// When to try again after a failed periodic checkpoint, and the back-off that led there.
+    pub checkpoint_retry: Option<(Instant, Duration)>,
+    /// The learner's state went non-finite with no checkpoint to roll back to: nothing it
+    /// holds may be published or checkpointed any more.
+    pub poisoned: bool,
+}
+
+/// Back-off of checkpoint retries: first, and at most.
+const CHECKPOINT_RETRY_FIRST: Duration = Duration::from_secs(1);
+const CHECKPOINT_RETRY_MAX: Duration = Duration::from_secs(300);
+/// Attempts at the final checkpoint (1 + 2 + 4 + 8 s of back-off, inside a container's
+/// 30 s stop grace period).
+const FINAL_CHECKPOINT_ATTEMPTS: u32 = 5;
+
+/// Whether an update's scalars are all finite.
+fn finite_stats(s: &UpdateStats) -> bool {
+    [s.critic_loss, s.actor_loss, s.alpha, s.mean_q]
+        .iter()
+        .all(|v| v.is_finite())
+}
+
+/// Whether every f32 tensor in safetensors `bytes` is finite (other dtypes are not checked).
+fn finite_weights(bytes: &[u8]) -> bool {
+    let Ok(tensors) = safetensors::SafeTensors::deserialize(bytes) else {
+        return false;
+    };
+    tensors.iter().all(|(_, t)| {
+        t.dtype() != safetensors::Dtype::F32
+            || t.data()
+                .chunks_exact(4)
+                .all(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]).is_finite())
+    })
 }
 
 enum Next {
@@ -151,8 +185,12 @@ impl Trainer {
     }
 
     fn update_once(&mut self) -> Result<bool, ServiceError> {
-        if self.learner.update()?.is_none() {
+        let Some(stats) = self.learner.update()? else {
             return Ok(false);
+        };
+        if !finite_stats(&stats) {
+            self.on_nonfinite("loss");
+            return Ok(true);
         }
         let updates = self.learner.updates();
         self.stats.updates.store(updates, Ordering::Relaxed);
@@ -166,9 +204,46 @@ impl Trainer {
         Ok(true)
     }
 
+    /// Keeps a non-finite update from reaching workers or checkpoints: rolls the learner back
+    /// to the last checkpoint, or (with none yet) stops publishing and checkpointing for good.
+    fn on_nonfinite(&mut self, what: &str) {
+        self.stats.updates_nonfinite.fetch_add(1, Ordering::Relaxed);
+        if self.poisoned {
+            return;
+        }
+        let restored =
+            checkpoint::find(&self.out).and_then(|found| Ok(self.learner.load(&found.dir)?));
+        match restored {
+            Ok(()) => {
+                // The update counter went back with the networks: count from here.
+                self.limiter = RateLimiter::new(self.cfg.train.replay_ratio);
+                self.stats
+                    .updates
+                    .store(self.learner.updates(), Ordering::Relaxed);
+                tracing::error!(
+                    what,
+                    updates = self.learner.updates(),
+                    "non-finite update: rolled back to the last checkpoint"
+                );
+            }
+            Err(e) => {
+                self.poisoned = true;
+                tracing::error!(what, error = %e, "non-finite update and no checkpoint to roll back to: \
+                    publishing and checkpointing stop; workers keep the last good weights");
+            }
+        }
+    }
+
     fn publish(&mut self) -> Result<(), ServiceError> {
+        if self.poisoned {
+            return Ok(());
+        }
         let w = self.learner.export_policy()?;
         if w.version < self.weights.borrow().version {
+            return Ok(());
+        }
+        if !finite_weights(&w.bytes) {
+            self.on_nonfinite("weights");
             return Ok(());
         }
         self.counters.policy_version = w.version;
@@ -180,6 +255,7 @@ impl Trainer {
             algo: w.algo,
             weights: w.bytes.into(),
             shutdown: false,
+            epoch: self.counters.epoch,
         }));
         Ok(())
     }
@@ -204,16 +280,34 @@ impl Trainer {
             sequence: b.sequence,
             ..Ack::default()
         };
-        match admission {
-            Admission::Apply => ack.inserted = self.insert(&item.batch)? as u32,
-            Admission::Duplicate => {
+        match (admission, &item.refused) {
+            (Admission::Apply, None) => ack.inserted = self.insert(&item.batch)? as u32,
+            // Refused batches consume their sequence number, so the stream has no gap.
+            (Admission::Apply, Some(why)) => (ack.refused, ack.reason) = (true, why.clone()),
+            (Admission::BadSequence, _) => {
+                self.stats.batches_rejected.fetch_add(1, Ordering::Relaxed);
+                ack.refused = true;
+                ack.reason = format!(
+                    "sequence number {} is impossible for this worker (expected about the last \
+                     acknowledged + 1)",
+                    b.sequence
+                );
+            }
+            (Admission::Duplicate, _) => {
                 ack.duplicate = true;
                 self.counters.transitions_duplicate += u64::from(b.rows);
                 self.stats
                     .transitions_duplicate
                     .fetch_add(u64::from(b.rows), Ordering::Relaxed);
             }
-            Admission::Superseded | Admission::UnknownWorker => {}
+            // Never acknowledge what was not inserted: a superseded process learns that its
+            // stream is over instead.
+            (Admission::Superseded | Admission::UnknownWorker, _) => {
+                item.ack.send(Err(Status::failed_precondition(
+                    "this worker id now belongs to another process: register again",
+                )));
+                return Ok(());
+            }
         }
         ack.episodes_done = self.counters.episodes;
         ack.policy_version = self.counters.policy_version;
@@ -253,14 +347,15 @@ impl Trainer {
         }
         let n = self.counters.episodes;
         let wall = self.wall_s();
-        self.log.append(
+        let logged = self.log.append(
             n,
             self.cfg.train.algo.name(),
             m,
             self.learner.updates(),
             wall,
             self.policy_lag,
-        )?;
+        );
+        self.note_log_write(logged);
         self.counters.episodes += 1;
         let s = &self.stats;
         s.episodes.store(self.counters.episodes, Ordering::Relaxed);
@@ -269,13 +364,78 @@ impl Trainer {
         s.last_energy_j.set(m.energy_j);
         s.last_mean_reward.set(m.mean_reward);
         let every = self.cfg.train.checkpoint_every;
-        if every > 0
+        let due = every > 0
             && self.counters.episodes.is_multiple_of(every)
-            && self.counters.episodes < self.budget
-        {
-            self.checkpoint()?;
+            && self.counters.episodes < self.budget;
+        let retry_due = self
+            .checkpoint_retry
+            .is_some_and(|(at, _)| Instant::now() >= at);
+        if due || retry_due {
+            self.periodic_checkpoint();
         }
         Ok(())
+    }
+
+    /// A full disk must not end the run: the line waits in memory and is counted.
+    fn note_log_write(&mut self, result: Result<(), ServiceError>) {
+        let pending = self.log.pending() as u64;
+        self.stats
+            .log_lines_pending
+            .store(pending, Ordering::Relaxed);
+        if let Err(e) = result {
+            let failures = self
+                .stats
+                .log_write_failures
+                .fetch_add(1, Ordering::Relaxed);
+            if failures == 0 || pending == 1 {
+                tracing::error!(error = %e, pending, "metrics.jsonl append failed; lines kept in memory");
+            }
+        }
+    }
+
+    /// A checkpoint between batches whose failure (disk full, I/O error) is retried with
+    /// back-off while training goes on.
+    fn periodic_checkpoint(&mut self) {
+        match self.checkpoint() {
+            Ok(_) => {
+                if self.checkpoint_retry.take().is_some() {
+                    tracing::info!("checkpoint written after earlier failures");
+                }
+            }
+            Err(e) => {
+                self.stats
+                    .checkpoint_failures
+                    .fetch_add(1, Ordering::Relaxed);
+                let backoff = self
+                    .checkpoint_retry
+                    .map_or(CHECKPOINT_RETRY_FIRST, |(_, b)| {
+                        (b * 2).min(CHECKPOINT_RETRY_MAX)
+                    });
+                self.checkpoint_retry = Some((Instant::now() + backoff, backoff));
+                tracing::error!(error = %e, retry_in_s = backoff.as_secs(), "checkpoint failed; training goes on");
+            }
+        }
+    }
+
+    /// The last checkpoint of a process: retried a few times, since nothing comes after it.
+    fn final_checkpoint(&mut self) -> Result<PathBuf, ServiceError> {
+        let mut backoff = CHECKPOINT_RETRY_FIRST;
+        let mut attempt = 1;
+        loop {
+            match self.checkpoint() {
+                Ok(dir) => return Ok(dir),
+                Err(e) if attempt < FINAL_CHECKPOINT_ATTEMPTS && !self.poisoned => {
+                    self.stats
+                        .checkpoint_failures
+                        .fetch_add(1, Ordering::Relaxed);
+                    tracing::error!(error = %e, attempt, retry_in_s = backoff.as_secs(), "final checkpoint failed");
+                    std::thread::sleep(backoff);
+                    backoff *= 2;
+                    attempt += 1;
+                }
+                Err(e) => return Err(e),
+            }
+        }
     }
 
     fn wall_s(&self) -> f64 {
@@ -284,6 +444,15 @@ impl Trainer {
 
     /// Writes the checkpoint with the counters as of now.
     pub fn checkpoint(&mut self) -> Result<PathBuf, ServiceError> {
+        if self.poisoned {
+            return Err(ServiceError::Checkpoint(
+                "the learner's state is non-finite: the last good checkpoint is kept".into(),
+            ));
+        }
+        // Lines logged before the checkpoint must be on disk with it: resume keeps exactly the
+        // first `episodes` lines. A log still failing does not stop the checkpoint.
+        let flushed = self.log.write_pending();
+        self.note_log_write(flushed);
         let mut c = self.counters.clone();
         c.updates = self.learner.updates();
         c.wall_s = self.wall_s();
@@ -305,7 +474,7 @@ impl Trainer {
     }
 
     fn finish(mut self) -> Result<TrainerExit, ServiceError> {
-        self.checkpoint()?;
+        self.final_checkpoint()?;
         let updates = self.learner.updates();
         run_dir::write_summary(
             &self.out,
@@ -337,7 +506,7 @@ impl Trainer {
 
     fn stop(mut self, c: Control) -> Result<TrainerExit, ServiceError> {
         let Control::Stop(reply) = c;
-        let result = self.checkpoint();
+        let result = self.final_checkpoint();
         let failed = result.as_ref().err().map(ToString::to_string);
         let _ = reply.send(result);
         if let Some(e) = failed {
@@ -350,7 +519,7 @@ impl Trainer {
     }
 
     fn stop_quietly(mut self) -> Result<TrainerExit, ServiceError> {
-        self.checkpoint()?;
+        self.final_checkpoint()?;
         Ok(TrainerExit::Stopped {
             episodes: self.counters.episodes,
             updates: self.learner.updates(),

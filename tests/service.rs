@@ -1,300 +1,10 @@
 //! Multi-process tests of the training service: a real `learner` and real `worker` processes
-//! on loopback. Every wait is on a signal (a log line, a `/metrics` value, process exit) with
-//! a deadline, never a fixed sleep.
+//! on loopback (harness in `common/`).
 
-use std::collections::HashMap;
-use std::io::{BufRead, BufReader, Read, Write};
-use std::net::{SocketAddr, TcpListener, TcpStream};
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Stdio};
-use std::sync::mpsc;
-use std::time::{Duration, Instant};
-
-const DEADLINE: Duration = Duration::from_secs(60);
-
-/// `target/<profile>/<name>`, next to the `deps/` directory holding this test.
-fn bin(name: &str) -> PathBuf {
-    let exe = std::env::current_exe().expect("current exe");
-    let path = exe
-        .parent()
-        .and_then(Path::parent)
-        .expect("target/<profile>/deps")
-        .join(name);
-    assert!(
-        path.is_file(),
-        "{} is missing: build the binaries first (`cargo build -p uavirs-cli`, or `cargo test --workspace`)",
-        path.display()
-    );
-    path
-}
-
-fn strip_ansi(s: &str) -> String {
-    let mut out = String::with_capacity(s.len());
-    let mut chars = s.chars();
-    while let Some(c) = chars.next() {
-        if c == '\u{1b}' {
-            for d in chars.by_ref() {
-                if d.is_ascii_alphabetic() {
-                    break;
-                }
-            }
-        } else {
-            out.push(c);
-        }
-    }
-    out
-}
-
-/// A child process whose stderr lines are collected (ANSI colours removed).
-struct Proc {
-    name: String,
-    child: Child,
-    lines: mpsc::Receiver<String>,
-    seen: Vec<String>,
-}
-
-impl Proc {
-    fn spawn(name: &str, program: &Path, args: &[&str]) -> Proc {
-        let mut child = Command::new(program)
-            .args(args)
-            .env("RUST_LOG", "info")
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap_or_else(|e| panic!("starting {}: {e}", program.display()));
-        let stderr = child.stderr.take().expect("piped stderr");
-        let (tx, lines) = mpsc::channel();
-        std::thread::spawn(move || {
-            for line in BufReader::new(stderr).lines().map_while(Result::ok) {
-                if tx.send(strip_ansi(&line)).is_err() {
-                    return;
-                }
-            }
-        });
-        Proc {
-            name: name.to_string(),
-            child,
-            lines,
-            seen: Vec::new(),
-        }
-    }
-
-    /// Waits for a line containing `needle` (already seen lines count too).
-    fn wait_line(&mut self, needle: &str) -> String {
-        if let Some(l) = self.seen.iter().find(|l| l.contains(needle)) {
-            return l.clone();
-        }
-        let deadline = Instant::now() + DEADLINE;
-        while let Some(left) = deadline.checked_duration_since(Instant::now()) {
-            match self.lines.recv_timeout(left) {
-                Ok(l) => {
-                    self.seen.push(l.clone());
-                    if l.contains(needle) {
-                        return l;
-                    }
-                }
-                Err(_) => break,
-            }
-        }
-        panic!(
-            "{}: no line containing {needle:?}; saw:\n{}",
-            self.name,
-            self.seen.join("\n")
-        );
-    }
-
-    fn drain(&mut self) {
-        while let Ok(l) = self.lines.try_recv() {
-            self.seen.push(l);
-        }
-    }
-
-    fn wait_exit(&mut self) -> ExitStatus {
-        let deadline = Instant::now() + DEADLINE;
-        loop {
-            if let Some(status) = self.child.try_wait().expect("try_wait") {
-                // The reader thread ends with the pipe; collect what is left.
-                while let Ok(l) = self.lines.recv_timeout(Duration::from_secs(2)) {
-                    self.seen.push(l);
-                }
-                return status;
-            }
-            assert!(
-                Instant::now() < deadline,
-                "{} did not exit; saw:\n{}",
-                self.name,
-                self.seen.join("\n")
-            );
-            if let Ok(l) = self.lines.recv_timeout(Duration::from_millis(50)) {
-                self.seen.push(l);
-            }
-        }
-    }
-
-    fn term(&self) {
-        let status = Command::new("kill")
-            .args(["-TERM", &self.child.id().to_string()])
-            .status()
-            .expect("kill -TERM");
-        assert!(status.success());
-    }
-
-    fn log(&mut self) -> String {
-        self.drain();
-        self.seen.join("\n")
-    }
-}
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
-
-/// A started learner with its addresses.
-struct Learner {
-    proc: Proc,
-    grpc: String,
-    metrics: String,
-}
-
-fn free_port() -> u16 {
-    TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
-fn start_learner(out: &Path, config: &Path, port: u16, extra: &[&str]) -> Learner {
-    let listen = format!("127.0.0.1:{port}");
-    let out_s = out.display().to_string();
-    let cfg_s = config.display().to_string();
-    let mut args = vec![
-        "serve",
-        "--listen",
-        &listen,
-        "--metrics-addr",
-        "127.0.0.1:0",
-        "--out",
-        &out_s,
-        "--config",
-        &cfg_s,
-    ];
-    args.extend_from_slice(extra);
-    let mut proc = Proc::spawn("learner", &bin("learner"), &args);
-    let line = proc.wait_line("learner listening on ");
-    let grpc = line.rsplit(' ').next().unwrap().to_string();
-    let line = proc.wait_line("metrics on http://");
-    let metrics = line
-        .trim_start_matches("metrics on http://")
-        .trim_end_matches("/metrics")
-        .to_string();
-    Learner {
-        proc,
-        grpc,
-        metrics,
-    }
-}
-
-fn start_worker(learner: &str, id: &str, extra: &[&str]) -> Proc {
-    let mut args = vec![
-        "--learner-addr",
-        learner,
-        "--envs",
-        "2",
-        "--id",
-        id,
-        "--backoff-max-s",
-        "0.5",
-    ];
-    args.extend_from_slice(extra);
-    Proc::spawn(id, &bin("worker"), &args)
-}
-
-/// One scrape of `/metrics`.
-fn scrape(addr: &str) -> Option<HashMap<String, f64>> {
-    let mut s = TcpStream::connect(addr).ok()?;
-    s.set_read_timeout(Some(Duration::from_secs(5))).ok()?;
-    s.write_all(b"GET /metrics HTTP/1.1\r\nHost: x\r\n\r\n")
-        .ok()?;
-    let mut text = String::new();
-    s.read_to_string(&mut text).ok()?;
-    let body = text.split("\r\n\r\n").nth(1)?;
-    Some(
-        body.lines()
-            .filter(|l| !l.starts_with('#'))
-            .filter_map(|l| {
-                let (k, v) = l.split_once(' ')?;
-                Some((k.to_string(), v.parse().ok()?))
-            })
-            .collect(),
-    )
-}
-
-/// Polls `/metrics` until `pred` holds; returns that scrape.
-fn wait_metrics(
-    addr: &str,
-    what: &str,
-    pred: impl Fn(&HashMap<String, f64>) -> bool,
-) -> HashMap<String, f64> {
-    let deadline = Instant::now() + DEADLINE;
-    let mut last = None;
-    while Instant::now() < deadline {
-        if let Some(m) = scrape(addr) {
-            if pred(&m) {
-                return m;
-            }
-            last = Some(m);
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    panic!("timed out waiting for {what}; last metrics: {last:?}");
-}
-
-fn m(map: &HashMap<String, f64>, key: &str) -> f64 {
-    *map.get(key)
-        .unwrap_or_else(|| panic!("metric {key} missing"))
-}
-
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("uavirs-svc-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
-/// A small HMCA run: 2 UAVs, 10-slot episodes, tiny networks, quick warm-up, frequent
-/// publication and checkpoints.
-fn small_config(dir: &Path, episodes: u64, checkpoint_every: u64) -> PathBuf {
-    let path = dir.join("small.toml");
-    let text = format!(
-        "[scenario.uav]\ncount = 2\n[scenario.episode]\nslots = 10\n\
-         [train]\nalgo = \"hmca\"\nepisodes = {episodes}\nhidden = 16\nbatch = 16\nattention_dim = 8\nreplay_capacity = 4000\n\
-         learning_starts = 64\npublish_every = 10\ncheckpoint_every = {checkpoint_every}\n"
-    );
-    std::fs::write(&path, text).unwrap();
-    path
-}
-
-fn counters(run: &Path) -> serde_json::Value {
-    let text =
-        std::fs::read_to_string(run.join("checkpoint/counters.json")).expect("counters.json");
-    serde_json::from_str(&text).unwrap()
-}
-
-fn episode_numbers(run: &Path) -> Vec<u64> {
-    std::fs::read_to_string(run.join("metrics.jsonl"))
-        .unwrap()
-        .lines()
-        .map(|l| {
-            serde_json::from_str::<serde_json::Value>(l).unwrap()["episode"]
-                .as_u64()
-                .unwrap()
-        })
-        .collect()
-}
+mod common;
+use common::*;
+use std::io::Write;
+use std::net::{SocketAddr, TcpStream};
 
 #[test]
 fn end_to_end_three_workers_train_to_the_budget() {
@@ -484,7 +194,8 @@ mod bad_input {
     use tonic::{Code, Status};
     use uavirs_proto::bytes::{Buf, BufMut};
     use uavirs_proto::v1::learner_client::LearnerClient;
-    use uavirs_proto::v1::{RegisterRequest, StatusRequest, TransitionBatch};
+    use uavirs_proto::v1::{Ack, RegisterRequest, StatusRequest, TransitionBatch};
+    use uavirs_rl::api::TransitionLayout;
 
     /// Sends raw bytes as a gRPC message (to deliver malformed protobuf).
     #[derive(Default)]
@@ -524,11 +235,10 @@ mod bad_input {
         run_id: u64,
         sequence: u64,
         rows: u32,
-        width: usize,
+        layout: TransitionLayout,
         bytes_extra: usize,
     ) -> TransitionBatch {
-        let mut payload = Vec::new();
-        uavirs_service::wire::encode_f32(&vec![0.25; rows as usize * width], &mut payload);
+        let mut payload = uavirs_service::wire::filler_payload(layout, rows as usize, 0.25);
         payload.extend(std::iter::repeat_n(0u8, bytes_extra));
         TransitionBatch {
             worker_id,
@@ -541,13 +251,14 @@ mod bad_input {
         }
     }
 
+    /// One batch on a fresh stream: its ack (inserted rows, or `refused`) or the stream's error.
     async fn send_one(
         client: &mut LearnerClient<tonic::transport::Channel>,
         b: TransitionBatch,
-    ) -> Result<u32, Status> {
+    ) -> Result<Ack, Status> {
         let mut acks = client.ingest(tokio_stream_once(b)).await?.into_inner();
         match acks.message().await? {
-            Some(a) => Ok(a.inserted),
+            Some(a) => Ok(a),
             None => Err(Status::unknown("no ack")),
         }
     }
@@ -580,15 +291,16 @@ mod bad_input {
             .await
             .unwrap()
             .into_inner();
-        let width =
-            (2 * reply.state_dim + reply.agents * reply.action_dim + 2 * reply.agents + 2) as usize;
+        let layout = TransitionLayout {
+            state_dim: reply.state_dim as usize,
+            agents: reply.agents as usize,
+            action_dim: reply.action_dim as usize,
+        };
         let id = reply.worker_id;
-        assert_eq!(
-            send_one(&mut client, batch(id, 42, 0, 4, width, 0))
-                .await
-                .unwrap(),
-            4
-        );
+        let ack = send_one(&mut client, batch(id, 42, 0, 4, layout, 0))
+            .await
+            .unwrap();
+        assert_eq!(ack.inserted, 4);
 
         // Malformed protobuf on the ingest stream.
         let channel = tonic::transport::Endpoint::from_shared(url.clone())
@@ -610,8 +322,8 @@ mod bad_input {
         };
         assert_ne!(code, Code::Ok, "malformed protobuf refused");
 
-        // Oversized (above --max-message-mb 1), wrong payload length, unknown worker, NaN.
-        let big = send_one(&mut client, batch(id, 42, 1, 4, width, 2 << 20))
+        // Oversized (above --max-message-mb 1) and unknown worker: the stream fails.
+        let big = send_one(&mut client, batch(id, 42, 1, 4, layout, 2 << 20))
             .await
             .unwrap_err();
         assert!(
@@ -621,22 +333,21 @@ mod bad_input {
             ),
             "{big:?}"
         );
-        let short = send_one(&mut client, batch(id, 42, 1, 4, width, 3))
-            .await
-            .unwrap_err();
-        assert_eq!(short.code(), Code::InvalidArgument, "{short:?}");
-        let stranger = send_one(&mut client, batch(99, 42, 0, 1, width, 0))
+        let stranger = send_one(&mut client, batch(99, 42, 0, 1, layout, 0))
             .await
             .unwrap_err();
         assert_eq!(stranger.code(), Code::InvalidArgument, "{stranger:?}");
-        let mut nan = batch(id, 42, 1, 1, width, 0);
+        // Wrong payload length and NaN: refused by their acks (the sequence is consumed).
+        let short = send_one(&mut client, batch(id, 42, 1, 4, layout, 3))
+            .await
+            .unwrap();
+        assert!(short.refused && short.inserted == 0, "{short:?}");
+        let mut nan = batch(id, 42, 2, 1, layout, 0);
         let mut p = nan.payload.to_vec();
         p[..4].copy_from_slice(&f32::NAN.to_le_bytes());
         nan.payload = p.into();
-        assert_eq!(
-            send_one(&mut client, nan).await.unwrap_err().code(),
-            Code::InvalidArgument
-        );
+        let nan = send_one(&mut client, nan).await.unwrap();
+        assert!(nan.refused && nan.reason.contains("non-finite"), "{nan:?}");
 
         // Random bytes on the port.
         let addr: SocketAddr = learner.grpc.parse().unwrap();
@@ -651,12 +362,10 @@ mod bad_input {
         let mut client = LearnerClient::connect(url).await.unwrap();
         let status = client.status(StatusRequest {}).await.unwrap().into_inner();
         assert_eq!(status.transitions_ingested, 4);
-        assert_eq!(
-            send_one(&mut client, batch(id, 42, 1, 2, width, 0))
-                .await
-                .unwrap(),
-            2
-        );
+        let ack = send_one(&mut client, batch(id, 42, 3, 2, layout, 0))
+            .await
+            .unwrap();
+        assert_eq!(ack.inserted, 2);
         let status = client.status(StatusRequest {}).await.unwrap().into_inner();
         assert_eq!(status.transitions_ingested, 6);
         let metrics = scrape(&learner.metrics).unwrap();
@@ -665,12 +374,10 @@ mod bad_input {
             "{metrics:?}"
         );
         // Re-sending an applied sequence is acknowledged as a duplicate, not inserted again.
-        assert_eq!(
-            send_one(&mut client, batch(id, 42, 1, 2, width, 0))
-                .await
-                .unwrap(),
-            0
-        );
+        let again = send_one(&mut client, batch(id, 42, 3, 2, layout, 0))
+            .await
+            .unwrap();
+        assert!(again.duplicate && again.inserted == 0, "{again:?}");
         let status = client.status(StatusRequest {}).await.unwrap().into_inner();
         assert_eq!(
             (status.transitions_ingested, status.transitions_duplicate),

@@ -1,1 +1,0 @@
-//! Cross-crate and multi-process tests live in `tests/tests/`.

@@ -362,3 +362,131 @@ fn physics_refuses_an_enormous_irs() {
     assert!(stderr.contains("exceeds"), "{stderr}");
     assert!(out.stdout.is_empty());
 }
+
+fn rss_kib(pid: u32) -> u64 {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap();
+    status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmRSS:"))
+        .and_then(|v| v.split_whitespace().next()?.parse().ok())
+        .expect("VmRSS")
+}
+
+/// Raises this process's soft limit on open files to `want` if the hard limit allows.
+fn allow_open_files(want: u64) -> bool {
+    let mut lim = libc::rlimit {
+        rlim_cur: 0,
+        rlim_max: 0,
+    };
+    // SAFETY: plain syscalls on a struct we own.
+    unsafe {
+        if libc::getrlimit(libc::RLIMIT_NOFILE, &mut lim) != 0 || lim.rlim_max < want {
+            return false;
+        }
+        lim.rlim_cur = lim.rlim_cur.max(want);
+        libc::setrlimit(libc::RLIMIT_NOFILE, &lim) == 0
+    }
+}
+
+/// 1 100 idle TCP connections on each port of a learner limited to 1 024 open files used to
+/// make its next checkpoint fail with EMFILE and end the run; 300 Weights streams that never
+/// read cost 2.35 MB each. Now the connection caps and the greeting timeout hold the line:
+/// the learner trains, checkpoints and answers /metrics, and its memory stays bounded.
+/// (During such a flood a *new* client may find every slot taken for up to the greeting
+/// timeout; connected workers go on.)
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn idle_connections_and_unread_streams_do_not_exhaust_the_learner() {
+    if !allow_open_files(8192) {
+        eprintln!("skipped: this test needs 8192 open files for its own connections");
+        return;
+    }
+    let dir = scratch("flood");
+    // Paper-sized actors (8 UAVs, hidden 256): each publication is ~2.4 MB.
+    let path = dir.join("flood.toml");
+    std::fs::write(
+        &path,
+        "[scenario.episode]\nslots = 10\n[train]\nalgo = \"hmca\"\nepisodes = 1000000\n\
+         batch = 16\nlearning_starts = 32\nreplay_capacity = 2000\npublish_every = 1\ncheckpoint_every = 2\n",
+    )
+    .unwrap();
+    let run = dir.join("run");
+    // 16 of the default 32 weights streams: each unread one holds ~4.7 MB here (measured), so
+    // the default's worst case, ~150 MiB, leaves too little margin under 200 MiB for a test
+    // (the notes report the default's figure).
+    let mut learner = start_learner_with(
+        &run,
+        &path,
+        0,
+        &["--max-weights-streams", "16"],
+        Some(1024),
+    );
+    let _w = start_worker(&learner.grpc, "w", &["--batch-slots", "1"]);
+    wait_metrics(&learner.metrics, "published weights", |x| {
+        m(x, "uavirs_policy_version") >= 1.0
+    });
+    let pid = learner.proc.child.id();
+    let rss_before = rss_kib(pid);
+
+    // 2 000 Weights streams that are never read, over 125 connections of 16 streams.
+    let url = format!("http://{}", learner.grpc);
+    let (_c, reply) = register(&url, "reader-that-never-reads", 9).await;
+    let mut held = Vec::new();
+    let mut refused = 0;
+    for _ in 0..125 {
+        let Ok(channel) = tonic::transport::Endpoint::from_shared(url.clone())
+            .unwrap()
+            .connect()
+            .await
+        else {
+            refused += 16;
+            continue;
+        };
+        for _ in 0..16 {
+            let mut client = LearnerClient::new(channel.clone());
+            let req = uavirs_proto::v1::WeightsRequest {
+                worker_id: reply.worker_id,
+                have_version: 0,
+            };
+            match client.weights(req).await {
+                Ok(stream) => held.push(stream),
+                Err(_) => refused += 1,
+            }
+        }
+    }
+    let mut idle = Vec::new();
+    for addr in [&learner.grpc, &learner.metrics] {
+        for _ in 0..1100 {
+            if let Ok(s) = std::net::TcpStream::connect(addr.as_str()) {
+                idle.push(s);
+            }
+        }
+    }
+    assert!(
+        refused > 0,
+        "every one of 2000 weights streams was accepted"
+    );
+    // Training, checkpoints and /metrics go on.
+    let now = m(&scrape_retry(&learner.metrics), "uavirs_episodes_total");
+    wait_metrics(&learner.metrics, "training to go on", |x| {
+        m(x, "uavirs_episodes_total") >= now + 4.0
+    });
+    let rss_growth_mib = rss_kib(pid).saturating_sub(rss_before) / 1024;
+    eprintln!(
+        "RSS growth {rss_growth_mib} MiB with {} idle sockets and {} unread weights streams",
+        idle.len(),
+        held.len()
+    );
+    assert!(rss_growth_mib < 200, "RSS grew by {rss_growth_mib} MiB");
+    let log = learner.proc.log();
+    assert!(!log.contains("checkpoint failed"), "{log}");
+    assert!(!log.contains("Too many open files"), "{log}");
+    drop(held);
+    drop(idle);
+    learner.proc.term();
+    assert!(learner.proc.wait_exit().success(), "{}", learner.proc.log());
+}
+
+/// /metrics while idle connections still hold its slots (they time out after 5 s).
+fn scrape_retry(addr: &str) -> std::collections::HashMap<String, f64> {
+    wait_metrics(addr, "a /metrics answer", |_| true)
+}

@@ -54,13 +54,38 @@ pub struct Proc {
 
 impl Proc {
     pub fn spawn(name: &str, program: &Path, args: &[&str]) -> Proc {
-        let mut child = Command::new(program)
-            .args(args)
+        Proc::spawn_command(name, Command::new(program).args(args))
+    }
+
+    /// Starts `program` with a limit of `nofile` open files (soft and hard).
+    pub fn spawn_with_fd_limit(name: &str, program: &Path, args: &[&str], nofile: u64) -> Proc {
+        use std::os::unix::process::CommandExt;
+        let mut cmd = Command::new(program);
+        cmd.args(args);
+        // SAFETY: setrlimit is async-signal-safe; nothing else runs between fork and exec.
+        unsafe {
+            cmd.pre_exec(move || {
+                let lim = libc::rlimit {
+                    rlim_cur: nofile,
+                    rlim_max: nofile,
+                };
+                if libc::setrlimit(libc::RLIMIT_NOFILE, &lim) != 0 {
+                    return Err(std::io::Error::last_os_error());
+                }
+                Ok(())
+            });
+        }
+        Proc::spawn_command(name, &mut cmd)
+    }
+
+    fn spawn_command(name: &str, cmd: &mut Command) -> Proc {
+        let program = cmd.get_program().to_owned();
+        let mut child = cmd
             .env("RUST_LOG", "info")
             .stdout(Stdio::null())
             .stderr(Stdio::piped())
             .spawn()
-            .unwrap_or_else(|e| panic!("starting {}: {e}", program.display()));
+            .unwrap_or_else(|e| panic!("starting {}: {e}", Path::new(&program).display()));
         let stderr = child.stderr.take().expect("piped stderr");
         let (tx, lines) = mpsc::channel();
         std::thread::spawn(move || {
@@ -167,6 +192,17 @@ pub fn free_port() -> u16 {
 }
 
 pub fn start_learner(out: &Path, config: &Path, port: u16, extra: &[&str]) -> Learner {
+    start_learner_with(out, config, port, extra, None)
+}
+
+/// [`start_learner`], optionally with a limit on open files.
+pub fn start_learner_with(
+    out: &Path,
+    config: &Path,
+    port: u16,
+    extra: &[&str],
+    nofile: Option<u64>,
+) -> Learner {
     let listen = format!("127.0.0.1:{port}");
     let out_s = out.display().to_string();
     let cfg_s = config.display().to_string();
@@ -182,7 +218,10 @@ pub fn start_learner(out: &Path, config: &Path, port: u16, extra: &[&str]) -> Le
         &cfg_s,
     ];
     args.extend_from_slice(extra);
-    let mut proc = Proc::spawn("learner", learner_bin(), &args);
+    let mut proc = match nofile {
+        Some(n) => Proc::spawn_with_fd_limit("learner", learner_bin(), &args, n),
+        None => Proc::spawn("learner", learner_bin(), &args),
+    };
     let line = proc.wait_line("learner listening on ");
     let grpc = line.rsplit(' ').next().unwrap().to_string();
     let line = proc.wait_line("metrics on http://");

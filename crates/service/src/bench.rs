@@ -76,6 +76,12 @@ impl BenchLearner {
             listen: ([127, 0, 0, 1], 0).into(),
             config: Some(cfg),
             out: out.clone(),
+            // Benchmarks open many streams from one process on purpose.
+            connections: crate::limits::ConnectionLimits {
+                max_connections: 4096,
+                ..crate::limits::ConnectionLimits::default()
+            },
+            max_weights_streams: 4096,
             ..LearnerOptions::default()
         };
         let (stop, stop_rx) = tokio::sync::oneshot::channel::<()>();
@@ -309,11 +315,12 @@ pub async fn broadcast(
     .await?;
     let addr = bench.handle.addr;
     let (lat_tx, mut lat_rx) = mpsc::unbounded_channel::<(u64, f64)>();
-    for _ in 0..workers {
+    for i in 0..workers {
         let mut c = client(addr).await?;
+        let worker_id = register(&mut c, &format!("bench-watcher-{i}"), 100 + i as u64).await?;
         let mut stream = c
             .weights(WeightsRequest {
-                worker_id: 0,
+                worker_id,
                 have_version: 0,
             })
             .await?

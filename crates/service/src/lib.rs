@@ -1,4 +1,4 @@
-//! The distributed actor/learner training service of uavirs (issue #4).
+//! The distributed actor/learner training service of uavirs.
 //!
 //! * [`learner`]: `learner serve` — gRPC server, training thread with the replay-ratio rate
 //!   limiter, weight publication, checkpoints, `/metrics`.
@@ -14,6 +14,7 @@ pub mod bench;
 pub mod error;
 pub mod health;
 pub mod learner;
+pub mod limits;
 pub mod metrics;
 pub mod real;
 pub mod stand_in;

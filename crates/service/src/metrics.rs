@@ -13,7 +13,7 @@ use tokio::net::TcpListener;
 /// Renders every metric in the Prometheus text format.
 pub fn render(s: &Stats) -> String {
     let g = |c: &std::sync::atomic::AtomicU64| c.load(Ordering::Relaxed) as f64;
-    let rows: [(&str, &str, &str, f64); 25] = [
+    let rows: [(&str, &str, &str, f64); 29] = [
         (
             "uavirs_policy_version",
             "gauge",
@@ -153,6 +153,30 @@ pub fn render(s: &Stats) -> String {
             g(&s.log_lines_pending),
         ),
         (
+            "uavirs_connections_open",
+            "gauge",
+            "TCP connections holding a slot on the gRPC port",
+            g(&s.connections_open),
+        ),
+        (
+            "uavirs_connections_refused_total",
+            "counter",
+            "Connections closed at once (over --max-connections, or silent past the greeting timeout)",
+            g(&s.connections_refused),
+        ),
+        (
+            "uavirs_accept_errors_total",
+            "counter",
+            "Failed accepts on either port (e.g. out of file descriptors)",
+            g(&s.accept_errors),
+        ),
+        (
+            "uavirs_weights_streams",
+            "gauge",
+            "Open Weights streams (bounded by --max-weights-streams)",
+            g(&s.weights_streams),
+        ),
+        (
             "uavirs_run_done",
             "gauge",
             "1 once the episode budget is reached",
@@ -170,22 +194,30 @@ pub fn render(s: &Stats) -> String {
     out
 }
 
-/// Serves `/metrics` until the task is dropped.
+/// Connections the endpoint serves at once; more are closed on accept (a scraper needs one).
+pub const MAX_CONNECTIONS: usize = 16;
+/// How long a client may take to send its request.
+const READ_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(5);
+
+/// Serves `/metrics` until the task is dropped. Bounded: at most [`MAX_CONNECTIONS`] at once,
+/// one read of at most 1 KiB within [`READ_TIMEOUT`] each.
 pub async fn serve(listener: TcpListener, stats: Arc<Stats>) {
+    let slots = Arc::new(tokio::sync::Semaphore::new(MAX_CONNECTIONS));
     loop {
-        let Ok((mut sock, _)) = listener.accept().await else {
+        let Some(mut sock) = crate::limits::accept(&listener, &stats).await else {
+            continue;
+        };
+        let Ok(slot) = slots.clone().try_acquire_owned() else {
             continue;
         };
         let stats = stats.clone();
         tokio::spawn(async move {
+            let _slot = slot;
             let mut buf = [0u8; 1024];
-            let n =
-                match tokio::time::timeout(std::time::Duration::from_secs(5), sock.read(&mut buf))
-                    .await
-                {
-                    Ok(Ok(n)) => n,
-                    _ => return,
-                };
+            let n = match tokio::time::timeout(READ_TIMEOUT, sock.read(&mut buf)).await {
+                Ok(Ok(n)) => n,
+                _ => return,
+            };
             let head = String::from_utf8_lossy(&buf[..n]);
             let response = if head.starts_with("GET /metrics") {
                 let body = render(&stats);
@@ -197,7 +229,7 @@ pub async fn serve(listener: TcpListener, stats: Arc<Stats>) {
                 "HTTP/1.1 404 Not Found\r\nContent-Length: 0\r\nConnection: close\r\n\r\n"
                     .to_string()
             };
-            let _ = sock.write_all(response.as_bytes()).await;
+            let _ = tokio::time::timeout(READ_TIMEOUT, sock.write_all(response.as_bytes())).await;
             let _ = sock.shutdown().await;
         });
     }

@@ -53,6 +53,13 @@ pub struct Stats {
     /// Appends to metrics.jsonl that failed; their lines wait in memory.
     pub log_write_failures: AtomicU64,
     pub log_lines_pending: AtomicU64,
+    /// TCP connections holding a slot on the gRPC port.
+    pub connections_open: AtomicU64,
+    /// Connections closed at once: over the cap, or silent past the greeting timeout.
+    pub connections_refused: AtomicU64,
+    pub accept_errors: AtomicU64,
+    /// Open `Weights` streams (each can hold one publication in its send buffer).
+    pub weights_streams: AtomicU64,
     pub done: AtomicBool,
 }
 

@@ -43,6 +43,10 @@ pub fn filler_payload(layout: TransitionLayout, rows: usize, value: f32) -> Vec<
 /// client from driving the critics' targets (and Adam's second moments) to infinity.
 pub const MAX_ABS_VALUE: f32 = 1e4;
 
+/// Largest secrecy rate (bit/s) a report may give: 10^12, thousands of times a 1 MHz
+/// channel's capacity at any SNR the model produces.
+pub const MAX_ABS_RATE: f64 = 1e12;
+
 /// What the learner accepts in one batch.
 #[derive(Debug, Clone, Copy)]
 pub struct BatchLimits {
@@ -141,8 +145,12 @@ fn check_report(e: &EpisodeReport, limits: &BatchLimits) -> Result<(), String> {
     if e.mean_reward.abs() > bound || e.total_reward.abs() > bound * e.slots as f64 {
         return Err("with a reward no slot can earn".into());
     }
-    if e.secrecy_rate < 0.0 || e.max_sll < 0.0 || e.energy_j < 0.0 {
-        return Err("with a negative rate, side-lobe level or energy".into());
+    // The secrecy rate is signed (R_u - R_e before the positive part, model §3).
+    if e.secrecy_rate.abs() > MAX_ABS_RATE {
+        return Err("with a rate beyond any channel's".into());
+    }
+    if e.max_sll < 0.0 || e.energy_j < 0.0 {
+        return Err("with a negative side-lobe level or energy".into());
     }
     Ok(())
 }

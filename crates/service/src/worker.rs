@@ -685,8 +685,13 @@ async fn follow_weights(
     weights: watch::Sender<Option<Arc<WeightsUpdate>>>,
     run_over: watch::Sender<bool>,
 ) {
-    let Ok(resp) = client.weights(req).await else {
-        return;
+    let resp = match client.weights(req).await {
+        Ok(resp) => resp,
+        Err(status) => {
+            // This session acts on the weights it has; the next session asks again.
+            tracing::warn!(%status, "weights stream refused");
+            return;
+        }
     };
     let mut stream = resp.into_inner();
     while let Ok(Some(w)) = stream.message().await {

@@ -74,6 +74,15 @@ struct ServeArgs {
     /// the paper's sizes).
     #[arg(long, default_value_t = 64, value_parser = clap::value_parser!(u16).range(1..=1024))]
     max_message_mb: u16,
+    /// TCP connections the gRPC port holds at most; more are closed at once, and so is a
+    /// connection silent for 10 s (a worker needs one).
+    #[arg(long, default_value_t = 256, value_parser = clap::value_parser!(u32).range(1..=65536))]
+    max_connections: u32,
+    /// Open `Weights` streams at most: one per worker, so raise it for more than 32 workers.
+    /// Each stream whose client stops reading holds one publication (~3.6 MB of memory at the
+    /// paper's sizes).
+    #[arg(long, default_value_t = 32, value_parser = clap::value_parser!(u32).range(1..=65536))]
+    max_weights_streams: u32,
     /// What trains and what is simulated (`stand-in`: the protocol test double).
     #[arg(long, default_value = uavirs_service::backends::DEFAULT)]
     backend: String,
@@ -143,8 +152,18 @@ async fn serve(a: ServeArgs) -> Result<()> {
         ack_window: a.ack_window as usize,
         max_message_bytes: usize::from(a.max_message_mb) << 20,
         save_replay: a.save_replay,
+        connections: uavirs_service::limits::ConnectionLimits {
+            max_connections: a.max_connections as usize,
+            ..Default::default()
+        },
+        max_weights_streams: a.max_weights_streams as usize,
         ..LearnerOptions::default()
     };
+    // The connection caps, not the descriptor budget, should bound what clients hold.
+    match uavirs_service::limits::raise_fd_limit() {
+        Ok(n) => tracing::info!(open_files = n, "file descriptor limit"),
+        Err(e) => tracing::warn!(error = %e, "could not read the file descriptor limit"),
+    }
     // Before anything slow (resuming loads a checkpoint): a stop during it must be clean.
     let stop = uavirs_cli::args::stop_signal().context("installing signal handlers")?;
     let handle = learner::start(opts, backend, stop).await?;

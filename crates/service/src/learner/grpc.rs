@@ -40,6 +40,16 @@ pub struct LearnerService {
     /// Acknowledgements a stream may have outstanding (queued for the training thread or not
     /// yet read by the client) before the learner stops reading that stream.
     pub ack_window: usize,
+    pub max_weights_streams: usize,
+}
+
+/// Counts an open `Weights` stream for as long as its task lives.
+struct WeightsStreamSlot(Arc<Stats>);
+
+impl Drop for WeightsStreamSlot {
+    fn drop(&mut self) {
+        self.0.weights_streams.fetch_sub(1, Ordering::Relaxed);
+    }
 }
 
 /// Counts an open ingest stream for as long as it lives.
@@ -326,10 +336,31 @@ impl LearnerRpc for Rpc {
         &self,
         req: Request<WeightsRequest>,
     ) -> Result<Response<WeightsStream>, Status> {
-        let mut have = req.into_inner().have_version;
+        let req = req.into_inner();
+        let known = self
+            .registry
+            .lock()
+            .map_err(|_| Status::internal("registry lock poisoned"))?
+            .get(req.worker_id)
+            .is_some();
+        if !known {
+            return Err(Status::invalid_argument(format!(
+                "unknown worker id {}: register first",
+                req.worker_id
+            )));
+        }
+        let open = self.stats.weights_streams.fetch_add(1, Ordering::Relaxed);
+        let slot = WeightsStreamSlot(self.stats.clone());
+        if open >= self.max_weights_streams as u64 {
+            return Err(Status::resource_exhausted(format!(
+                "{open} weights streams are open, the learner's --max-weights-streams"
+            )));
+        }
+        let mut have = req.have_version;
         let mut rx = self.weights.clone();
         let (tx, out) = mpsc::channel(1);
         tokio::spawn(async move {
+            let _slot = slot;
             loop {
                 let latest = rx.borrow_and_update().clone();
                 if latest.version > have || latest.shutdown {
@@ -413,6 +444,7 @@ mod tests {
             run_uid: 1,
             epoch: 1,
             ack_window: WINDOW,
+            max_weights_streams: 4,
         };
         (Arc::new(svc), [(a, 11), (b, 22)])
     }

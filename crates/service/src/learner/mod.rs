@@ -11,6 +11,7 @@ pub mod trainer;
 
 use crate::ServiceError;
 use crate::backend::Backend;
+use crate::limits::{ConnectionLimits, limited_incoming};
 use crate::state::{Registry, Stats};
 use crate::wire::BatchLimits;
 use checkpoint::Counters;
@@ -34,6 +35,9 @@ pub const HTTP2_CONNECTION_WINDOW: u32 = 16 << 20;
 /// publication into ~150 frames per worker).
 pub const HTTP2_MAX_FRAME: u32 = 1 << 20;
 
+/// Concurrent HTTP/2 streams one connection may open.
+pub const MAX_STREAMS_PER_CONNECTION: u32 = 16;
+
 /// Flags of `learner serve` that the service needs.
 #[derive(Debug, Clone)]
 pub struct LearnerOptions {
@@ -56,6 +60,11 @@ pub struct LearnerOptions {
     pub save_replay: bool,
     /// After the run ends, how long to keep serving so workers receive the stop signal.
     pub drain: Duration,
+    /// TCP connections on the gRPC port.
+    pub connections: ConnectionLimits,
+    /// Open `Weights` streams at most (each may hold one encoded publication, ~3.6 MB of
+    /// memory at the paper's sizes, while its client does not read).
+    pub max_weights_streams: usize,
 }
 
 impl Default for LearnerOptions {
@@ -73,6 +82,8 @@ impl Default for LearnerOptions {
             ack_window: 64,
             save_replay: false,
             drain: Duration::from_secs(5),
+            connections: ConnectionLimits::default(),
+            max_weights_streams: 32,
         }
     }
 }
@@ -282,6 +293,7 @@ pub async fn start(
         run_uid,
         epoch,
         ack_window: opts.ack_window,
+        max_weights_streams: opts.max_weights_streams,
     });
     let rt = tokio::runtime::Handle::current();
     let (exit_tx, exit_rx) = oneshot::channel();
@@ -339,11 +351,17 @@ async fn serve(
     let grpc = LearnerServer::new(grpc::Rpc(service))
         .max_decoding_message_size(opts.max_message_bytes)
         .max_encoding_message_size(opts.max_message_bytes);
-    let incoming = tonic::transport::server::TcpIncoming::from(listener).with_nodelay(Some(true));
+    let incoming = limited_incoming(listener, opts.connections, stats.clone());
     let (stop_server_tx, stop_server_rx) = oneshot::channel::<()>();
     let server = tokio::spawn(
         tonic::transport::Server::builder()
             .http2_keepalive_interval(Some(Duration::from_secs(10)))
+            // A peer that stops answering pings is gone: close its connection (and free its
+            // worker name) instead of holding it until TCP gives up.
+            .http2_keepalive_timeout(Some(Duration::from_secs(20)))
+            // A worker needs three streams (Ingest, Weights, a unary call); a few more for
+            // reconnect overlap, and no client can open thousands on one connection.
+            .max_concurrent_streams(Some(MAX_STREAMS_PER_CONNECTION))
             // HTTP/2's default 64 KiB windows turn a 2.4 MB weight push into dozens of
             // WINDOW_UPDATE round trips per worker; size them for whole publications.
             .initial_stream_window_size(Some(HTTP2_STREAM_WINDOW))

@@ -34,7 +34,7 @@ fn swarm(n: usize, side: f64, seed: u64) -> Vec<[f64; 3]> {
 
 /// `n` UAVs nearly on a line along ŷ: 2 m apart with ±10 cm errors, ±7 cm lateral jitter.
 /// The main lobe is long across the line and narrow along it, with near-grating lobes close
-/// to u_0 (SPEC §2's star-shaped main lobe matters here).
+/// to u_0 (docs/model.md §2's star-shaped main lobe matters here).
 fn near_line(n: usize, seed: u64) -> Vec<[f64; 3]> {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     (0..n)

@@ -1,5 +1,5 @@
 //! IRS array response and the UAV→IRS→ground / UAV→ground channels, gains, rates and the
-//! secrecy rate (SPEC §3).
+//! secrecy rate (docs/model.md §3).
 
 use num_complex::Complex64;
 use rand::Rng;

@@ -1,5 +1,5 @@
-//! The scenario configuration: every default of SPEC §1–7 in one serde struct, loadable from
-//! TOML, with validation that names the offending field.
+//! The scenario configuration: every default of docs/model.md §1–7 in one serde struct, loadable
+//! from TOML, with validation that names the offending field.
 
 use serde::{Deserialize, Serialize};
 
@@ -34,7 +34,7 @@ pub struct ObservationConfig {
     pub velocity: bool,
 }
 
-/// UAV swarm: count, flyable box, separation, power and speed limits (SPEC §1, §5).
+/// UAV swarm: count, flyable box, separation, power and speed limits (docs/model.md §1, §5).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct UavConfig {
@@ -56,11 +56,11 @@ pub struct UavConfig {
     pub l_max: f64,
     /// Attempts at drawing a start with all pairs ≥ D_min apart before giving up.
     pub start_attempts: usize,
-    /// How the network's horizontal outputs become a velocity (SPEC §5) **[choice]**.
+    /// How the network's horizontal outputs become a velocity (docs/model.md §5) **[choice]**.
     pub action_mapping: ActionMapping,
 }
 
-/// How the two horizontal action coordinates map onto a horizontal velocity (SPEC §5).
+/// How the two horizontal action coordinates map onto a horizontal velocity (docs/model.md §5).
 ///
 /// Both describe the same action set; they differ in where an untrained policy (outputs ≈ 0)
 /// flies and where the heading wraps around.
@@ -93,7 +93,7 @@ impl Default for UavConfig {
     }
 }
 
-/// Small-scale fading of the ground links (SPEC §3).
+/// Small-scale fading of the ground links (docs/model.md §3).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum FadingMode {
@@ -108,14 +108,14 @@ pub enum FadingMode {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum DirectLink {
-    /// h_Ag as SPEC §3 defines it.
+    /// h_Ag as docs/model.md §3 defines it.
     #[default]
     On,
-    /// h_Ag = 0 for every ground node: the IRS-only link (beyond SPEC, for the IRS tests).
+    /// h_Ag = 0 for every ground node: the IRS-only link (not in the paper; for the IRS tests).
     Blocked,
 }
 
-/// Carrier, bandwidth, noise, path loss (SPEC §1, §3).
+/// Carrier, bandwidth, noise, path loss (docs/model.md §1, §3).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RadioConfig {
@@ -179,7 +179,7 @@ pub fn dbm_to_w(dbm: f64) -> f64 {
     10f64.powf((dbm - 30.0) / 10.0)
 }
 
-/// How the IRS chooses its phases inside the environment (SPEC §4).
+/// How the IRS chooses its phases inside the environment (docs/model.md §4).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum IrsPolicyKind {
@@ -194,7 +194,7 @@ pub enum IrsPolicyKind {
     Secrecy,
 }
 
-/// IRS placement, layout and control (SPEC §1, §4).
+/// IRS placement, layout and control (docs/model.md §1, §4).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct IrsConfig {
@@ -238,7 +238,8 @@ impl Default for IrsConfig {
     }
 }
 
-/// Ground region, starts and Gauss-Markov mobility of the user and eavesdroppers (SPEC §1, §6).
+/// Ground region, starts and Gauss-Markov mobility of the user and eavesdroppers (docs/model.md §1,
+/// §6).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct GroundConfig {
@@ -277,7 +278,7 @@ impl Default for GroundConfig {
     }
 }
 
-/// Episode length and slot duration (SPEC §1).
+/// Episode length and slot duration (docs/model.md §1).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct EpisodeConfig {
@@ -296,7 +297,7 @@ impl Default for EpisodeConfig {
     }
 }
 
-/// Reward weights (SPEC §7, Eqs. (22)–(23)).
+/// Reward weights (docs/model.md §7, Eqs. (22)–(23)).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RewardConfig {
@@ -314,11 +315,11 @@ pub struct RewardConfig {
     pub direction_weight: f64,
     /// ζ_2: distance-from-box-centre cost.
     pub centre_weight: f64,
-    /// In which space the heading incentive's cosine is taken (SPEC §7) **[choice]**.
+    /// In which space the heading incentive's cosine is taken (docs/model.md §7) **[choice]**.
     pub direction_term: DirectionTerm,
 }
 
-/// The space of the heading incentive ζ_1 cos(w_mR, d_m) (SPEC §7).
+/// The space of the heading incentive ζ_1 cos(w_mR, d_m) (docs/model.md §7).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 pub enum DirectionTerm {
     /// Both vectors projected on the horizontal plane: the IRS lies 55–75 m below the
@@ -346,7 +347,7 @@ impl Default for RewardConfig {
     }
 }
 
-/// Rotary-wing propulsion model (SPEC §5, Eq. (18), Zeng, Xu & Zhang 2019).
+/// Rotary-wing propulsion model (docs/model.md §5, Eq. (18), Zeng, Xu & Zhang 2019).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PropulsionConfig {
@@ -398,7 +399,7 @@ pub enum BudgetName {
     Thorough,
 }
 
-/// Effort of the max-SLL estimator (SPEC §2).
+/// Effort of the max-SLL estimator (docs/model.md §2).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SllBudget {
@@ -408,7 +409,7 @@ pub struct SllBudget {
     pub ascents: usize,
     /// Newton/gradient iterations per ascent.
     pub ascent_iterations: usize,
-    /// Azimuthal cuts walked to find the main-lobe half-width (SPEC default 16; ≥ 8 accepted).
+    /// Azimuthal cuts walked to find the main-lobe half-width (default 16; ≥ 8 accepted).
     pub cuts: usize,
     /// Refinement rounds of each cut's first minimum (each narrows the bracket 4.5x).
     pub refine_iterations: usize,

@@ -1,6 +1,6 @@
-//! IRS phase-control policies (SPEC §4): geometric (the paper's Eq. (21)), Wu & Zhang's CSI
-//! alignment (continuous and b-bit by element-wise alternating optimisation), random, and a
-//! secrecy-aware coordinate ascent on R_U − max_e R_E. Beyond SPEC, [`CsiEstimator`] gives
+//! IRS phase-control policies (docs/model.md §4): geometric (the paper's Eq. (21)), Wu & Zhang's
+//! CSI alignment (continuous and b-bit by element-wise alternating optimisation), random, and a
+//! secrecy-aware coordinate ascent on R_U − max_e R_E. [`CsiEstimator`] gives
 //! the CSI policy an imperfect view of the channel: estimation error and delay.
 
 use num_complex::Complex64;

@@ -1,5 +1,5 @@
 //! Physics and decision process of the UAV-swarm VAA + IRS secure-communication scenario
-//! (SPEC §1–7 and the `physics` snapshot of §10). No learning, no networking.
+//! (docs/model.md §1–7 and the `physics` snapshot of §10). No learning, no networking.
 //!
 //! * [`config`]: every scenario default in one serde struct ([`ScenarioConfig`]).
 //! * [`vaa`]: array factor, radiated-power integral, main-lobe width, max side-lobe level.
@@ -7,7 +7,7 @@
 //! * [`power`], [`mobility`]: propulsion energy, UAV motion, Gauss-Markov ground mobility.
 //! * [`mdp`], [`vec_env`]: one environment copy and K copies stepped together ([`VecEnv`]).
 //! * [`heuristic`]: the scripted controller every learner must beat.
-//! * [`physics_io`]: one JSON snapshot in, every model quantity out (SPEC §10).
+//! * [`physics_io`]: one JSON snapshot in, every model quantity out (docs/model.md §10).
 
 // Numeric kernels walk several parallel arrays by index; iterator zips would obscure them.
 #![allow(clippy::needless_range_loop)]

@@ -1,5 +1,5 @@
-//! The decision process of one environment copy (SPEC §7): state, action mapping, one slot of
-//! physics, rewards with penalties and incentives, per-slot and per-episode metrics.
+//! The decision process of one environment copy (docs/model.md §7): state, action mapping, one slot
+//! of physics, rewards with penalties and incentives, per-slot and per-episode metrics.
 
 use num_complex::Complex64;
 use rand::SeedableRng;
@@ -190,7 +190,7 @@ impl Env {
         self.slot
     }
 
-    /// The normalised state (SPEC §7): UAV x, y by the box, z by the altitude band, ground
+    /// The normalised state (docs/model.md §7): UAV x, y by the box, z by the altitude band, ground
     /// nodes by the ground region; all in [−1, 1].
     pub fn observe(&self, out: &mut [f32]) {
         let u = &self.cfg.uav;
@@ -449,7 +449,7 @@ impl Env {
 
 /// cos(w_mR, d_m) of the heading incentive (Eq. (23)): w_mR from where the UAV started the
 /// slot to the IRS, d_m its displacement; 0 when either vanishes. `Horizontal` drops the z
-/// components first (SPEC §7).
+/// components first (docs/model.md §7).
 pub fn heading_cosine(irs: V3, from: V3, to: V3, term: DirectionTerm) -> f64 {
     let mut to_irs = sub(irs, from);
     let mut moved = sub(to, from);

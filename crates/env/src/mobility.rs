@@ -1,5 +1,5 @@
-//! UAV motion with box clipping and collision flags (SPEC §5), and Gauss-Markov ground
-//! mobility with reflection at the region boundary (SPEC §6).
+//! UAV motion with box clipping and collision flags (docs/model.md §5), and Gauss-Markov ground
+//! mobility with reflection at the region boundary (docs/model.md §6).
 
 use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -23,7 +23,7 @@ pub struct UavAction {
 impl UavAction {
     /// Map a normalised action (I, h_1, h_2, l) ∈ [−1, 1]⁴ (clamped) onto the physical
     /// ranges. I and l map affinely; (h_1, h_2) map onto the horizontal velocity by
-    /// `uav.action_mapping` (SPEC §5).
+    /// `uav.action_mapping` (docs/model.md §5).
     pub fn from_normalised(a: &[f32], uav: &UavConfig) -> Self {
         let c = |x: f32| f64::from(x).clamp(-1.0, 1.0);
         let (speed, heading) = match uav.action_mapping {

@@ -1,6 +1,6 @@
-//! The `physics` snapshot (SPEC §10): one JSON object in, every model quantity out, so other
-//! implementations can be checked against this one. Always the `mean` fading mode, always the
-//! thorough SLL budget. Field names follow SPEC §10 to the letter.
+//! The `physics` snapshot (docs/model.md §10): one JSON object in, every model quantity out, so
+//! other implementations can be checked against this one. Always the `mean` fading mode, always the
+//! thorough SLL budget. Field names follow docs/model.md §10 to the letter.
 
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
@@ -13,7 +13,7 @@ use crate::math::{V3, norm, sub};
 use crate::power::PowerModel;
 use crate::vaa::{SllWorkspace, Vaa};
 
-/// The input object. Optional fields default to the scenario of SPEC §1.
+/// The input object. Optional fields default to the scenario of docs/model.md §1.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PhysicsInput {
@@ -69,7 +69,7 @@ pub struct MoveInput {
     pub dt: Option<f64>,
 }
 
-/// The output object of SPEC §10.
+/// The output object of docs/model.md §10.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PhysicsOutput {
     pub af_peak: f64,
@@ -94,7 +94,7 @@ pub enum SnapshotPolicy {
     Csi {
         bits: u32,
     },
-    /// Beyond SPEC §10's list: the secrecy-aware ascent of SPEC §4.
+    /// Beyond docs/model.md §10's list: the secrecy-aware ascent of docs/model.md §4.
     Secrecy,
     Phases(Vec<f64>),
 }

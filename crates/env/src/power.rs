@@ -1,4 +1,4 @@
-//! Rotary-wing propulsion power (SPEC §5, Eq. (18), Zeng, Xu & Zhang, TWC 2019) and the
+//! Rotary-wing propulsion power (docs/model.md §5, Eq. (18), Zeng, Xu & Zhang, TWC 2019) and the
 //! per-slot energy of Eq. (19).
 
 use crate::config::PropulsionConfig;

@@ -1,6 +1,6 @@
-//! The virtual antenna array (SPEC §2): steered array factor, the closed-form radiated-power
-//! integral and its quadrature check, the main-lobe half-width cut walk and the max-SLL
-//! estimator R_SL.
+//! The virtual antenna array (docs/model.md §2): steered array factor, the closed-form
+//! radiated-power integral and its quadrature check, the main-lobe half-width cut walk and the
+//! max-SLL estimator R_SL.
 //!
 //! Internally every radiating UAV is stored as `q_m = k (p_m − c)` so a direction's phase is
 //! one dot product: `AF(u) = Σ_m I_m exp(j (q_m·u − q_m·u_0))`.
@@ -253,7 +253,8 @@ impl Vaa {
         total
     }
 
-    /// Cut-walk step: at most λ / (8 D_max) = π / (4 k D_max) (SPEC §2), and at most 0.05 rad.
+    /// Cut-walk step: at most λ / (8 D_max) = π / (4 k D_max) (docs/model.md §2), and at most 0.05
+    /// rad.
     fn cut_step(&self) -> f64 {
         if self.k_dmax > 0.0 {
             (std::f64::consts::PI / (4.0 * self.k_dmax)).min(0.05)
@@ -362,8 +363,8 @@ impl Vaa {
     }
 
     /// Whether the cut towards `e` has passed its first minimum at angle `t`, i.e.
-    /// `t > cut_first_minimum(e, refine_rounds).0`, the main-lobe rule of SPEC §2. Walks no
-    /// further than `t` plus two steps, so a point just past a narrow cut's minimum is cheap.
+    /// `t > cut_first_minimum(e, refine_rounds).0`, the main-lobe rule of docs/model.md §2. Walks
+    /// no further than `t` plus two steps, so a point just past a narrow cut's minimum is cheap.
     pub fn cut_passed_minimum(&self, e: V3, t: f64, refine_rounds: usize) -> bool {
         let h = self.cut_step();
         let f0 = self.peak * self.peak;
@@ -391,7 +392,7 @@ impl Vaa {
         Some((tm, fm.sqrt() / self.peak))
     }
 
-    /// Two orthonormal tangent vectors at u_0 as SPEC §2 defines them.
+    /// Two orthonormal tangent vectors at u_0 as docs/model.md §2 defines them.
     pub fn cut_basis(&self) -> (V3, V3) {
         let u0 = self.u0;
         let up = if u0[2].abs() > 0.99 {
@@ -403,7 +404,7 @@ impl Vaa {
         (e1, cross(u0, e1))
     }
 
-    /// Largest first-minimum angle over `cuts` equally spaced azimuthal cuts (SPEC §2).
+    /// Largest first-minimum angle over `cuts` equally spaced azimuthal cuts (docs/model.md §2).
     pub fn mainlobe_halfwidth(&self, cuts: usize, refine_iterations: usize) -> f64 {
         if self.q.len() <= 1 || self.k_dmax == 0.0 {
             return 0.0;
@@ -411,7 +412,7 @@ impl Vaa {
         MainLobe::new(self, cuts, refine_iterations, LobeRule::Star).widest
     }
 
-    /// R_SL with the given budget (SPEC §2). `ws` holds reusable buffers.
+    /// R_SL with the given budget (docs/model.md §2). `ws` holds reusable buffers.
     pub fn max_sll(&self, budget: &SllBudget, ws: &mut SllWorkspace) -> SllResult {
         self.max_sll_with(budget, ws, LobeRule::Star)
     }
@@ -542,8 +543,8 @@ unsafe fn batch_avx2(v: &Vaa, d: &Batch, out: &mut [f64; BATCH]) {
 /// Which directions count as the main lobe.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum LobeRule {
-    /// SPEC §2: u is in the main lobe iff its own cut from u_0 has not yet passed its first
-    /// minimum when it reaches u.
+    /// docs/model.md §2: u is in the main lobe iff its own cut from u_0 has not yet passed its
+    /// first minimum when it reaches u.
     Star,
     /// The cap of radius `widest` around u_0: the rule before 2026-12-15, kept so that tests
     /// can show what it throws away.

@@ -1,11 +1,12 @@
-//! Training configuration (SPEC §8 defaults) and the run config that pairs it with a scenario.
+//! Training configuration (docs/model.md §8 defaults) and the run config that pairs it with a
+//! scenario.
 //!
 //! [`RunConfig`] is what the learner sends to workers on registration and what its hash
 //! identifies, so every number that changes what a worker does lives here.
 
 use serde::{Deserialize, Serialize};
 
-/// The algorithms of SPEC §8, selectable by name.
+/// The algorithms of docs/model.md §8, selectable by name.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Algo {
@@ -117,7 +118,7 @@ pub enum NextActions {
     Current,
 }
 
-/// Hyper-parameters of SPEC §8 (paper §V-A), all overridable from TOML.
+/// Hyper-parameters of docs/model.md §8 (paper §V-A), all overridable from TOML.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct TrainConfig {

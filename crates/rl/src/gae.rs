@@ -8,9 +8,10 @@
 //! Rows with `episode_end` set are never linked, so GAE segments stop at episode ends.
 //!
 //! [`gae`] then runs the λ-recursion backwards over arrival order. Every row bootstraps with
-//! V(s'): an episode end is a time limit, not a terminal (SPEC §8, pitfall §7.1 of the research
-//! notes), and a row whose successor never arrived (the rollout was cut) is truncated the same
-//! way — its advantage is the one-step TD error, which is exact in expectation given V.
+//! V(s'): an episode end is a time limit, not a terminal (docs/model.md §8; treating it as
+//! terminal would bias every value towards zero near the end of an episode), and a row whose
+//! successor never arrived (the rollout was cut) is truncated the same way — its advantage is the
+//! one-step TD error, which is exact in expectation given V.
 
 use std::collections::HashMap;
 

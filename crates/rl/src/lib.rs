@@ -1,4 +1,4 @@
-//! Learning for uavirs: networks, replay, and the multi-agent algorithms of SPEC §8.
+//! Learning for uavirs: networks, replay, and the multi-agent algorithms of docs/model.md §8.
 //!
 //! The crate knows nothing of networking. Its boundary is [`api`]: a [`api::Learner`] eats
 //! packed joint transitions and produces [`api::PolicyWeights`]; a [`api::Policy`] turns

@@ -1,7 +1,8 @@
-//! MAPPO (Yu et al. 2022; reference `marlbenchmark/on-policy`), the on-policy baseline of SPEC §8:
-//! per-agent Gaussian actors with a state-independent log σ ([`GaussianActorArch`], the
-//! reference's `DiagGaussian`; the environment clips the raw samples into the action box), one
-//! shared centralised value network with normalised targets, GAE, clipped surrogate.
+//! MAPPO (Yu et al. 2022; reference `marlbenchmark/on-policy`), the on-policy baseline of
+//! docs/model.md §8: per-agent Gaussian actors with a state-independent log σ
+//! ([`GaussianActorArch`], the reference's `DiagGaussian`; the environment clips the raw samples
+//! into the action box), one shared centralised value network with normalised targets, GAE, clipped
+//! surrogate.
 //!
 //! Data flow. Workers sample with the actor of some version `v` and send rows tagged with `v`;
 //! [`MappoLearner::insert`] keeps rows with `updates − v ≤ mappo_max_staleness` (the importance
@@ -10,9 +11,9 @@
 //! to `state` of the next). Once `mappo_rollout` rows are held, [`MappoLearner::update`] runs
 //! `mappo_epochs` passes of shuffled minibatches over everything held, then clears it.
 //!
-//! Value function. The state is global (SPEC §7), so one centralised V(s) serves every agent,
-//! but rewards are per agent (the incentive b_m and the constraint penalties differ by UAV), so
-//! the value network has one output per agent: V(s) ∈ R^agents, a shared trunk with per-agent
+//! Value function. The state is global (docs/model.md §7), so one centralised V(s) serves every
+//! agent, but rewards are per agent (the incentive b_m and the constraint penalties differ by UAV),
+//! so the value network has one output per agent: V(s) ∈ R^agents, a shared trunk with per-agent
 //! heads. A single scalar V would be a wrong baseline for every agent whose reward differs
 //! from the mean.
 //!
@@ -1026,9 +1027,9 @@ mod tests {
     fn mappo_learns_a_multi_agent_bandit() {
         let mut cfg = small_config(256);
         // lr 3e-3: at 3e-4 the σ = 1 start leaves the signal-to-noise ratio of this bandit so
-        // low that 40 updates only reach an error of 0.6 (0.4 at 1e-3). With the earlier
-        // tanh-Gaussian actor and its state-dependent log σ, 3e-3 collapsed σ and blew up the
-        // ratios (clip fraction 0.6); the state-independent σ stays at ≈ 0.1 here.
+        // low that 40 updates only reach an error of 0.6 (0.4 at 1e-3). 3e-3 is safe because log σ
+        // is state-independent: it stays at σ ≈ 0.1 here, where a state-dependent log σ (a
+        // tanh-Gaussian head) collapses σ at this rate and blows up the ratios (clip fraction 0.6).
         cfg.train.lr = 3e-3;
         let mut learner = MappoLearner::new(&cfg, LAYOUT).unwrap();
         let mut rng = ChaCha8Rng::seed_from_u64(3);
@@ -1096,8 +1097,9 @@ mod tests {
         }
     }
 
-    /// The rollout side is the RL lead's `ActorPolicy`: loading our export must make its
-    /// behaviour log-probs agree with ours on its own samples (importance ratio 1).
+    /// The rollout side is `ActorPolicy`, a separate implementation of the same actor: loading
+    /// our export must make its behaviour log-probs agree with ours on its own samples
+    /// (importance ratio 1), or every importance ratio would be off by the difference.
     #[test]
     fn actor_policy_loads_export_and_its_logp_matches_ours() {
         let mut cfg = small_config(64);
@@ -1265,9 +1267,10 @@ mod tests {
     /// The trainer end to end on the small scenario of `tests/learns.rs` (2 UAVs, 25-slot
     /// episodes, 4 copies, 1200 episodes = 150 updates of 200 rows): MAPPO's deterministic
     /// policy must beat uniform random by a margin. Measured (seed 3): −2.25 against −3.11
-    /// (seeds 1–7: margins 0.60–1.25); about 3–4 s in release. With the earlier tanh-Gaussian
-    /// actor (state-dependent log σ) it scored −3.67 here although its stochastic training
-    /// reward had reached −2.05 (see docs/notes/mappo.md).
+    /// (seeds 1–7: margins 0.60–1.25); about 3–4 s in release. The test scores the deterministic
+    /// policy because a good stochastic training reward alone does not imply it: a tanh-Gaussian
+    /// actor with a state-dependent log σ scored −3.67 here at a training reward of −2.05 (see
+    /// docs/notes/mappo.md).
     #[test]
     fn mappo_beats_random_on_a_small_scenario() {
         use crate::trainer::{MeanMetrics, Trainer, TrainerOptions, evaluate};

@@ -1,5 +1,5 @@
 //! Stacked per-agent networks (candle, CPU): tanh-squashed Gaussian actors, the self-attention
-//! critic of SPEC §8 and MLP critics.
+//! critic of docs/model.md §8 and MLP critics.
 //!
 //! Every network kind holds the weights of all its copies stacked, `[copies, in, out]`, and runs
 //! one batched matmul per layer for all of them. A copy is an agent, or (critics) an agent of one
@@ -454,7 +454,7 @@ pub fn gaussian_entropy(log_std: &Tensor) -> candle_core::Result<Tensor> {
         .squeeze(1)
 }
 
-/// The self-attention critic of SPEC §8 (Eq. (28)), `twins` stacked copies per agent.
+/// The self-attention critic of docs/model.md §8 (Eq. (28)), `twins` stacked copies per agent.
 ///
 /// e_m = ReLU(g_m([s, a_m])); q_m = e_m W_q; k_n = a_n W_k; v_n = a_n W_v (W_q, W_k, W_v shared
 /// by the agents of one twin); x_m = Σ_{n≠m} softmax(q_m·k_n/√d_k) v_n;

@@ -1,4 +1,5 @@
-//! The off-policy learners of SPEC §8: HMCA, MASAC, SAL (soft actor-critic family) and MADDPG.
+//! The off-policy learners of docs/model.md §8: HMCA, MASAC, SAL (soft actor-critic family) and
+//! MADDPG.
 //!
 //! They differ only in the critic and the actor head:
 //! * `hmca`: self-attention critic (twin), tanh-Gaussian actors (gravity exploration is the

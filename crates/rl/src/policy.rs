@@ -4,7 +4,7 @@
 //! (deterministic actors + Gaussian noise) and MAPPO (a plain Gaussian with a
 //! state-independent σ, [`GaussianActorArch`]; its raw samples are clipped by the
 //! environment). Version 0 of an off-policy algorithm means "untrained": `Explore` then acts
-//! uniformly at random in [−1, 1] (SPEC §8 warm-up).
+//! uniformly at random in [−1, 1] (docs/model.md §8 warm-up).
 
 use candle_core::{Device, Tensor};
 use rand::{Rng, SeedableRng};

@@ -52,7 +52,7 @@ pub fn write_record(w: &mut impl Write, r: &EpisodeRecord) -> std::io::Result<()
     w.flush()
 }
 
-/// Mean SPEC §7 figures over a set of episodes (`summary.json`, `uavirs eval --json`).
+/// Mean docs/model.md §7 figures over a set of episodes (`summary.json`, `uavirs eval --json`).
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct MeanMetrics {
     pub episodes: u64,

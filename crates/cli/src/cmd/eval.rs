@@ -1,5 +1,5 @@
 //! `uavirs eval`: run the deterministic policy of a checkpoint (or the random policy) and print
-//! the mean SPEC §7 metrics; `--json` prints one JSON object.
+//! the mean docs/model.md §7 metrics; `--json` prints one JSON object.
 
 use std::path::PathBuf;
 
@@ -32,7 +32,7 @@ pub struct Args {
     /// Print one JSON object instead of text.
     #[arg(long)]
     pub json: bool,
-    /// Max-SLL estimator budget for the per-slot metrics: `thorough` (SPEC §2's evaluation
+    /// Max-SLL estimator budget for the per-slot metrics: `thorough` (docs/model.md §2's evaluation
     /// budget, within 0.5 dB of a dense search; ~0.1–0.5 s per slot at 8 UAVs) or `fast`
     /// (the training reward's budget; under-reports R_SL by 1–3 dB, ~0.03 ms per slot).
     #[arg(long, value_enum, default_value_t = SllBudgetArg::Thorough)]
@@ -98,7 +98,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         (None, None) => anyhow::bail!("give --checkpoint DIR, or --algo random|heuristic"),
     };
     // The policy was trained on the fast budget's reward; evaluation reports R_SL (and the
-    // reward, which contains it) with the budget asked for, thorough by default (SPEC §2).
+    // reward, which contains it) with the budget asked for, thorough by default (docs/model.md §2).
     let mut cfg = cfg;
     cfg.scenario.sll.reward_budget = args.sll_budget.into();
     let episodes = evaluate(&cfg, policy.as_mut(), args.episodes, args.seed, args.envs)?;

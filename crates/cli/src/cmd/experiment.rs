@@ -1,4 +1,4 @@
-//! `uavirs experiment NAME`: reproduce one of the paper's figures (SPEC §9) through the
+//! `uavirs experiment NAME`: reproduce one of the paper's figures (docs/model.md §9) through the
 //! training service, writing raw CSVs and a PNG into `--out` and printing a short table.
 
 use crate::experiments::context::{Context, Outputs};

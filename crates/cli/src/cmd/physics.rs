@@ -1,5 +1,5 @@
 //! `uavirs physics [--input FILE]`: one JSON snapshot in (file or stdin), every model quantity
-//! out (SPEC §10). Bad input: a message on stderr, nothing on stdout, exit status 2.
+//! out (docs/model.md §10). Bad input: a message on stderr, nothing on stdout, exit status 2.
 
 use std::io::Read;
 use std::path::PathBuf;
@@ -14,7 +14,7 @@ pub struct Args {
     pub input: Option<PathBuf>,
 }
 
-/// Refuse the input: clear message, nothing on stdout, exit status 2 (SPEC §10).
+/// Refuse the input: clear message, nothing on stdout, exit status 2 (docs/model.md §10).
 fn refuse(msg: &str) -> ! {
     eprintln!("uavirs physics: {msg}");
     std::process::exit(2);

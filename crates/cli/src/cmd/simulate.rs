@@ -11,7 +11,7 @@ use uavirs_env::{ACTION_DIM, EpisodeMetrics, ScenarioConfig, SlotMetrics, StepOu
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// Scenario TOML: a run config with a `[scenario]` table (as `uavirs config` prints) or a
-    /// bare scenario. Default: the built-in scenario of SPEC §1–7.
+    /// bare scenario. Default: the built-in scenario of docs/model.md §1–7.
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
     /// Seed of the environment and of the random policy.

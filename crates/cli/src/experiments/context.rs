@@ -32,7 +32,8 @@ pub struct Outputs {
 }
 
 impl Context {
-    /// The preset's run config for `algo` and `seed` (scenario and the rest at SPEC defaults).
+    /// The preset's run config for `algo` and `seed` (scenario and the rest at the defaults of
+    /// docs/model.md).
     pub fn config(&self, algo: Algo, seed: u64) -> RunConfig {
         let mut cfg = self.preset.run_config();
         cfg.train.algo = algo;

@@ -1,5 +1,5 @@
-//! `convergence` (paper Fig. 7, SPEC §9 claim 1): the average episode reward of every method
-//! against episodes, mean and spread over seeds, and each method's episodes to stable.
+//! `convergence` (paper Fig. 7, docs/model.md §9 claim 1): the average episode reward of every
+//! method against episodes, mean and spread over seeds, and each method's episodes to stable.
 
 use super::context::{Context, CurveSummary, Outputs};
 use super::draw::{Corner, Figure, Panel};

@@ -1,4 +1,4 @@
-//! `hyper` (paper Fig. 5, SPEC §9 claim 5): HMCA's convergence for learning rates
+//! `hyper` (paper Fig. 5, docs/model.md §9 claim 5): HMCA's convergence for learning rates
 //! {1e-4, 3e-4, 1e-3} (γ = 0.95) and discount factors {0.9, 0.95, 0.99} (lr = 3e-4).
 
 use super::context::{Context, CurveSummary, Outputs};

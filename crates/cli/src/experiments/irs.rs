@@ -1,4 +1,4 @@
-//! `irs` (paper Fig. 8, SPEC §9 claim 3): secrecy rate of the IRS control policies for
+//! `irs` (paper Fig. 8, docs/model.md §9 claim 3): secrecy rate of the IRS control policies for
 //! N_S ∈ {16, 36, 60, 100, 144}, with the UAVs flown by trained HMCA and MAPPO policies.
 //!
 //! Training always uses the geometric IRS (HMCA's IRS agent, shared by the baselines); the

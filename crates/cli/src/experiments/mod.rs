@@ -1,4 +1,4 @@
-//! The paper's evaluation (SPEC §9, paper §V) as commands: reading run directories,
+//! The paper's evaluation (docs/model.md §9, paper §V) as commands: reading run directories,
 //! statistics over seeds, figures, and one module per experiment.
 //!
 //! Every training goes through the training service ([`service`]): an experiment writes a

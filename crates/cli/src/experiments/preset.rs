@@ -1,5 +1,5 @@
-//! Experiment sizes. `paper` is the paper's setting (SPEC §8 defaults: N_E = 2000 episodes of
-//! 100 slots, one update per inserted transition, hidden 256, batch 256); `quick` scales it
+//! Experiment sizes. `paper` is the paper's setting (docs/model.md §8 defaults: N_E = 2000 episodes
+//! of 100 slots, one update per inserted transition, hidden 256, batch 256); `quick` scales it
 //! down so that all five experiments finish in minutes on a 2-core machine, `medium` in ~40; `tiny`
 //! (hidden from `--help`) only checks that every experiment produces well-formed output.
 
@@ -19,7 +19,7 @@ pub enum PresetName {
     Tiny,
 }
 
-/// Everything a preset changes; the rest of the run config stays at the SPEC defaults.
+/// Everything a preset changes; the rest of the run config stays at the defaults of docs/model.md.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Preset {
     pub name: PresetName,
@@ -49,7 +49,7 @@ pub struct Preset {
     pub scaling_seeds: u64,
 }
 
-/// The paper's sweeps (SPEC §9, issue #6).
+/// The paper's sweeps (docs/model.md §9, issue #6).
 pub const PAPER_UAVS: [usize; 4] = [4, 8, 12, 16];
 
 impl Preset {
@@ -124,7 +124,8 @@ impl Preset {
         }
     }
 
-    /// The run config of one training at this preset: SPEC defaults, then the preset's sizes.
+    /// The run config of one training at this preset: the defaults of docs/model.md, then the
+    /// preset's sizes.
     pub fn run_config(&self) -> RunConfig {
         let mut cfg = RunConfig::default();
         cfg.scenario.episode.slots = self.slots;

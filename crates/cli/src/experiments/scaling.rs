@@ -1,4 +1,4 @@
-//! `scaling` (paper Fig. 6, SPEC §9 claim 2): mean secrecy rate, mean max-SLL and total
+//! `scaling` (paper Fig. 6, docs/model.md §9 claim 2): mean secrecy rate, mean max-SLL and total
 //! energy per episode of every method for N_M ∈ {4, 8, 12, 16}, from deterministic
 //! evaluation episodes of each trained policy; spread over seeds.
 

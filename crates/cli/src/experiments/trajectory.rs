@@ -1,4 +1,4 @@
-//! `trajectory` (paper Fig. 9, SPEC §9 claim 4): the UAVs' paths in one deterministic
+//! `trajectory` (paper Fig. 9, docs/model.md §9 claim 4): the UAVs' paths in one deterministic
 //! episode of a trained HMCA policy, with the IRS, the user and the eavesdroppers, as a top
 //! view and a side view. The claim "UAVs drift towards the IRS" is measured as the horizontal
 //! distance from the swarm centre to the IRS at the first and last slot, over every

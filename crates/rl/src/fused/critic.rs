@@ -1,4 +1,4 @@
-//! The twin self-attention critics (SPEC §8, Eq. (28)) by hand: forward with stored
+//! The twin self-attention critics (docs/model.md §8, Eq. (28)) by hand: forward with stored
 //! activations, full backward to the weights (critic step) and backward to the own actions
 //! only (policy step, critic weights constant).
 //!

@@ -20,6 +20,10 @@ pub mod bf16;
 pub mod critic;
 pub mod gemm;
 pub mod simd;
+mod timing;
+
+use timing::Lap;
+pub use timing::PhaseTimes;
 
 /// The attention kernels keep per-agent scores on the stack: at most this many agents.
 pub const MAX_AGENTS: usize = 64;
@@ -81,25 +85,6 @@ pub fn flat_to_params(flat: &[f32], offsets: &[usize], p: &ParamSet) -> Result<(
         update_in_place(v.as_tensor(), |dst| dst.copy_from_slice(src))?;
     }
     Ok(())
-}
-
-/// Wall time of each phase of the updates so far, milliseconds (summed over updates).
-#[derive(Debug, Clone, Copy, Default, serde::Serialize)]
-pub struct PhaseTimes {
-    pub updates: u64,
-    /// Target actors + target critics + TD target.
-    pub target: f64,
-    pub critic_fwd: f64,
-    pub critic_bwd: f64,
-    pub critic_adam: f64,
-    pub actor_fwd: f64,
-    /// Critic forward with the fresh actions (updated weights).
-    pub actor_critic_fwd: f64,
-    /// Backward through the critic to the actions.
-    pub actor_critic_bwd: f64,
-    pub actor_bwd: f64,
-    pub actor_adam: f64,
-    pub polyak: f64,
 }
 
 /// What one fused update reports (the caller adds the temperature).
@@ -193,14 +178,14 @@ impl FusedHmca {
         };
         let actor_off = offsets(&actor.shapes());
         let critic_off = offsets(&critic.shapes());
-        let (na, nb, nd) = (ad.agents, batch, ad.action);
         let an = *actor_off.last().unwrap_or(&0);
         let cn = *critic_off.last().unwrap_or(&0);
         let threads = rayon::current_num_threads();
-        Ok(Self {
+        // The batch-sized workspace starts empty; `resize` allocates it, here and later.
+        let mut fused = Self {
             ad,
             cd,
-            batch_size: batch,
+            batch_size: 0,
             al: ActorLayout::from_offsets(&actor_off),
             cl: CriticLayout::from_offsets(&critic_off),
             actor_off,
@@ -213,22 +198,22 @@ impl FusedHmca {
             g_actor: vec![0.0; an],
             g_critic: vec![0.0; cn],
             batch: FusedBatch {
-                size: batch,
-                s: vec![0.0; nb * ad.state],
-                s2: vec![0.0; nb * ad.state],
-                a: vec![0.0; na * nb * nd],
-                r: vec![0.0; na * nb],
+                size: 0,
+                s: Vec::new(),
+                s2: Vec::new(),
+                a: Vec::new(),
+                r: Vec::new(),
             },
-            aw: ActorAct::new(ad, batch),
-            cw: CriticAct::new(cd, batch),
-            aw_t: ActorAct::new(ad, batch),
-            cw_t: CriticAct::new(cd, batch),
-            eps_t: vec![0.0; na * nb * nd],
-            eps: vec![0.0; na * nb * nd],
-            y: vec![0.0; na * nb],
-            dqv: vec![0.0; cd.copies() * nb],
-            dact: vec![0.0; na * nb * nd],
-            dlogp: vec![0.0; na],
+            aw: ActorAct::new(ad, 0),
+            cw: CriticAct::new(cd, 0),
+            aw_t: ActorAct::new(ad, 0),
+            cw_t: CriticAct::new(cd, 0),
+            eps_t: Vec::new(),
+            eps: Vec::new(),
+            y: Vec::new(),
+            dqv: Vec::new(),
+            dact: Vec::new(),
+            dlogp: vec![0.0; ad.agents],
             par: if threads > 1 {
                 Parallelism::Rayon(threads)
             } else {
@@ -236,7 +221,9 @@ impl FusedHmca {
             },
             times: PhaseTimes::default(),
             bf16: None,
-        })
+        };
+        fused.resize(batch);
+        Ok(fused)
     }
 
     /// Choose the GEMM precision. `Bf16` takes the AMX kernel where the machine has it and
@@ -273,7 +260,7 @@ impl FusedHmca {
         self.bf16
     }
 
-    /// Reallocate the workspace for another batch size (parameters kept).
+    /// (Re)allocate the batch-sized workspace for `batch` rows (parameters kept).
     pub fn resize(&mut self, batch: usize) {
         let (na, nd) = (self.ad.agents, self.ad.action);
         self.batch_size = batch;
@@ -529,82 +516,6 @@ impl FusedHmca {
             mean_logp,
         }
     }
-
-    /// The TD target into `self.y` from the noise in `self.eps_t` (tests).
-    #[cfg(test)]
-    fn td_target(&mut self, alphas: &[f32], gamma: f32) {
-        let cx = self.ctx();
-        td_target(
-            cx,
-            &self.actor_target,
-            &self.critic_target,
-            &self.batch,
-            &self.eps_t,
-            &mut self.aw_t,
-            &mut self.cw_t,
-            alphas,
-            gamma,
-            &mut self.y,
-        );
-    }
-
-    /// Critic loss and its gradient into `g_critic` (tests). Returns (loss, mean Q).
-    #[cfg(test)]
-    fn critic_grad(&mut self) -> (f32, f32) {
-        let cx = self.ctx();
-        let b = &self.batch;
-        critic::forward(
-            cx.cd,
-            &cx.cl,
-            &self.critic,
-            &b.s,
-            &b.a,
-            &b.a,
-            &mut self.cw,
-            cx.par,
-        );
-        let out = critic_dq(cx, &self.cw, &self.y, &mut self.dqv);
-        critic::backward(
-            cx.cd,
-            &cx.cl,
-            &self.critic,
-            &b.a,
-            &self.dqv,
-            &mut self.cw,
-            &mut self.g_critic,
-            cx.par,
-        );
-        out
-    }
-
-    /// Policy loss and its gradient into `g_actor` from the noise in `self.eps` (tests).
-    #[cfg(test)]
-    fn actor_grad(&mut self, alphas: &[f32]) -> (f32, Vec<f32>) {
-        let cx = self.ctx();
-        actor::forward(
-            cx.ad,
-            &cx.al,
-            &self.actor,
-            &self.batch.s,
-            &self.eps,
-            &mut self.aw,
-            cx.par,
-        );
-        let mut pg = PolicyGrad {
-            actor: &self.actor,
-            critic: &self.critic,
-            batch: &self.batch,
-            eps: &self.eps,
-            aw: &mut self.aw,
-            cw: &mut self.cw,
-            dqv: &mut self.dqv,
-            dact: &mut self.dact,
-            dlogp: &mut self.dlogp,
-            g_actor: &mut self.g_actor,
-        };
-        let (mut t, mut l) = (PhaseTimes::default(), Lap(Instant::now()));
-        policy_grad(cx, &mut pg, alphas, &mut t, &mut l)
-    }
 }
 
 /// Sizes, layouts and GEMM parallelism of one update.
@@ -745,15 +656,4 @@ fn policy_grad(
     );
     lap.lap(&mut times.actor_bwd);
     (actor_loss, mean_logp)
-}
-
-/// Adds the time since the last lap to a phase slot.
-struct Lap(Instant);
-
-impl Lap {
-    fn lap(&mut self, slot: &mut f64) {
-        let now = Instant::now();
-        *slot += (now - self.0).as_secs_f64() * 1e3;
-        self.0 = now;
-    }
 }

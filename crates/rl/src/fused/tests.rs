@@ -453,3 +453,79 @@ fn one_and_two_threads_give_bit_identical_updates() {
     let b = run(Parallelism::Rayon(2));
     assert!(a == b, "the two-thread schedule changed the numbers");
 }
+
+/// Entry points into single phases of the update, to compare each with the candle path.
+impl FusedHmca {
+    /// The TD target into `self.y` from the noise in `self.eps_t` (tests).
+    fn td_target(&mut self, alphas: &[f32], gamma: f32) {
+        let cx = self.ctx();
+        td_target(
+            cx,
+            &self.actor_target,
+            &self.critic_target,
+            &self.batch,
+            &self.eps_t,
+            &mut self.aw_t,
+            &mut self.cw_t,
+            alphas,
+            gamma,
+            &mut self.y,
+        );
+    }
+
+    /// Critic loss and its gradient into `g_critic` (tests). Returns (loss, mean Q).
+    fn critic_grad(&mut self) -> (f32, f32) {
+        let cx = self.ctx();
+        let b = &self.batch;
+        critic::forward(
+            cx.cd,
+            &cx.cl,
+            &self.critic,
+            &b.s,
+            &b.a,
+            &b.a,
+            &mut self.cw,
+            cx.par,
+        );
+        let out = critic_dq(cx, &self.cw, &self.y, &mut self.dqv);
+        critic::backward(
+            cx.cd,
+            &cx.cl,
+            &self.critic,
+            &b.a,
+            &self.dqv,
+            &mut self.cw,
+            &mut self.g_critic,
+            cx.par,
+        );
+        out
+    }
+
+    /// Policy loss and its gradient into `g_actor` from the noise in `self.eps` (tests).
+    fn actor_grad(&mut self, alphas: &[f32]) -> (f32, Vec<f32>) {
+        let cx = self.ctx();
+        actor::forward(
+            cx.ad,
+            &cx.al,
+            &self.actor,
+            &self.batch.s,
+            &self.eps,
+            &mut self.aw,
+            cx.par,
+        );
+        let mut pg = PolicyGrad {
+            actor: &self.actor,
+            critic: &self.critic,
+            batch: &self.batch,
+            eps: &self.eps,
+            aw: &mut self.aw,
+            cw: &mut self.cw,
+            dqv: &mut self.dqv,
+            dact: &mut self.dact,
+            dlogp: &mut self.dlogp,
+            g_actor: &mut self.g_actor,
+        };
+        let (mut t, mut l) = (PhaseTimes::default(), Lap(Instant::now()));
+        policy_grad(cx, &mut pg, alphas, &mut t, &mut l)
+    }
+}

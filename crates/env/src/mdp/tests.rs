@@ -1,0 +1,237 @@
+use super::*;
+use crate::config::FadingMode;
+
+fn env_with(positions: &[V3]) -> Env {
+    let mut cfg = ScenarioConfig::default();
+    cfg.uav.count = positions.len();
+    let mut env = Env::new(&cfg, 3, 0);
+    env.uavs.copy_from_slice(positions);
+    env
+}
+
+/// Action (I, v, φ, l) in normalised coordinates that hovers with full weight.
+const HOVER: [f32; 4] = [1.0, 0.0, 0.0, 0.0];
+
+#[test]
+fn penalties_replace_the_reward_of_offenders() {
+    // UAV 0 flies east out of the box, UAVs 1 and 2 hover 0.3 m apart, UAV 3 is fine.
+    let mut env = env_with(&[
+        [99.0, 50.0, 85.0],
+        [20.0, 20.0, 80.0],
+        [20.3, 20.0, 80.0],
+        [60.0, 70.0, 90.0],
+    ]);
+    let mut actions = HOVER.repeat(4);
+    actions[1] = 1.0; // full speed, heading φ = 0 (east)
+    let mut rewards = vec![0.0; 4];
+    let mut obs = vec![0.0; env.cfg.state_dim()];
+    let (m, _) = env.step(&actions, &mut rewards, &mut obs);
+    assert_eq!((m.boundary_violations, m.collisions), (1, 1));
+    assert_eq!(env.uavs[0][0], 100.0);
+    assert_eq!(rewards[0], -5.0);
+    assert_eq!(rewards[1], -5.0);
+    assert_eq!(rewards[2], -5.0);
+    assert!(rewards[3] > -5.0 && rewards[3] != 0.0);
+    let mean = rewards.iter().map(|&r| f64::from(r)).sum::<f64>() / 4.0;
+    assert!((m.mean_reward - mean).abs() < 1e-5);
+}
+
+#[test]
+fn heading_cosine_is_horizontal_by_default() {
+    let irs = [110.0, 50.0, 20.0];
+    let from = [50.0, 50.0, 80.0];
+    // Level flight straight at the IRS's bearing: 1 horizontally, cos(atan(60/60)) in 3-D.
+    let level = [60.0, 50.0, 80.0];
+    let h = heading_cosine(irs, from, level, DirectionTerm::Horizontal);
+    let d3 = heading_cosine(irs, from, level, DirectionTerm::ThreeD);
+    assert!((h - 1.0).abs() < 1e-12);
+    assert!((d3 - std::f64::consts::FRAC_1_SQRT_2).abs() < 1e-12);
+    // Pure descent earns nothing horizontally; in 3-D it pays.
+    let down = [50.0, 50.0, 75.0];
+    assert_eq!(
+        heading_cosine(irs, from, down, DirectionTerm::Horizontal),
+        0.0
+    );
+    assert!(heading_cosine(irs, from, down, DirectionTerm::ThreeD) > 0.7);
+    assert_eq!(heading_cosine(irs, from, from, DirectionTerm::ThreeD), 0.0);
+}
+
+#[test]
+fn velocity_observation_appends_the_last_displacement() {
+    let mut cfg = ScenarioConfig::default();
+    cfg.uav.count = 2;
+    cfg.observation.velocity = true;
+    let mut env = Env::new(&cfg, 3, 0);
+    env.uavs
+        .copy_from_slice(&[[20.0, 20.0, 80.0], [60.0, 70.0, 90.0]]);
+    assert_eq!(cfg.state_dim(), 3 * 2 + 2 + 2 + 3 * 2);
+    let mut obs = vec![9.0; cfg.state_dim()];
+    env.observe(&mut obs);
+    assert!(obs[10..].iter().all(|&v| v == 0.0), "at rest after reset");
+    // UAV 0 flies east at 10 m/s and climbs at 2.5 m/s; UAV 1 hovers.
+    let actions = [1.0, 0.5, 0.0, 0.5, 1.0, 0.0, 0.0, 0.0];
+    let mut rewards = vec![0.0; 2];
+    env.step(&actions, &mut rewards, &mut obs);
+    assert_eq!(&obs[10..], &[0.5, 0.0, 0.5, 0.0, 0.0, 0.0]);
+}
+
+#[test]
+fn hovering_costs_hover_energy() {
+    let mut env = env_with(&[[20.0, 20.0, 80.0], [60.0, 70.0, 90.0]]);
+    let mut rewards = vec![0.0; 2];
+    let mut obs = vec![0.0; env.cfg.state_dim()];
+    let (m, _) = env.step(&HOVER.repeat(2), &mut rewards, &mut obs);
+    assert!((m.energy_j - 2.0 * env.hover_power).abs() < 1e-9);
+    assert_eq!((m.boundary_violations, m.collisions), (0, 0));
+}
+
+/// An Env over `positions` with `edit` applied to its scenario, fading draws included.
+fn env_for(positions: &[V3], edit: impl FnOnce(&mut ScenarioConfig)) -> Env {
+    let mut cfg = ScenarioConfig::default();
+    cfg.uav.count = positions.len();
+    edit(&mut cfg);
+    let mut env = Env::new(&cfg, 3, 0);
+    env.uavs.copy_from_slice(positions);
+    env
+}
+
+/// One slot's rates for the current positions (no motion, so no action mapping involved).
+fn rates_now(env: &mut Env) -> SecrecyRates {
+    let (uavs, weights, target, k) = (&env.uavs, &env.weights, env.irs.position, env.params.k);
+    env.scratch.vaa.update(uavs, weights, target, k).unwrap();
+    env.link_rates()
+}
+
+const SWARM: [V3; 4] = [
+    [20.0, 20.0, 80.0],
+    [60.0, 70.0, 90.0],
+    [40.0, 55.0, 85.0],
+    [75.0, 30.0, 78.0],
+];
+
+#[test]
+fn blocked_direct_link_leaves_the_cascade_only() {
+    // One UAV, a 1 x 2 IRS, mean fading, geometric phases: every cascaded path arrives in
+    // phase, so G_U = (N_S sqrt(ρ d_AR^−α_AR) sqrt(ρ d_RU^−α_r) sqrt(β/(1+β)))² / 1 (D_int
+    // = 4π for one radiator cancels the 4π of Eq. (9)).
+    let p = [[30.0, 40.0, 85.0]];
+    let tiny = |c: &mut ScenarioConfig| {
+        c.irs.rows = 1;
+        c.irs.cols = 2;
+        c.radio.fading = FadingMode::Mean;
+    };
+    let mut env = env_for(&p, |c| {
+        tiny(c);
+        c.radio.direct_link = DirectLink::Blocked;
+    });
+    let r = rates_now(&mut env);
+    let pr = &env.params;
+    let (d_ar, d_ru) = (
+        norm(sub(p[0], env.irs.position)),
+        norm(sub(env.user.position(), env.irs.position)),
+    );
+    let amp = 2.0
+        * (pr.rho * d_ar.powf(-pr.alpha_ar)).sqrt()
+        * (pr.rho * d_ru.powf(-pr.alpha_r)).sqrt()
+        * (pr.beta / (1.0 + pr.beta)).sqrt();
+    let expected = pr.rate(amp * amp);
+    assert!(
+        (r.rate_user - expected).abs() < 1e-9 * expected,
+        "{} vs {expected}",
+        r.rate_user
+    );
+    // With the direct path the rate differs; csi on the blocked link matches geometric
+    // (no direct path to align to, no scatter in the mean mode).
+    let mut open = env_for(&p, tiny);
+    assert!((rates_now(&mut open).rate_user - expected).abs() > 1e-6 * expected);
+    let mut csi = env_for(&p, |c| {
+        tiny(c);
+        c.radio.direct_link = DirectLink::Blocked;
+        c.irs.policy = IrsPolicyKind::Csi;
+    });
+    let rc = rates_now(&mut csi).rate_user;
+    assert!(
+        (rc - expected).abs() < 1e-9 * expected,
+        "{rc} vs {expected}"
+    );
+}
+
+#[test]
+fn perfect_csi_estimate_reproduces_full_csi_bit_for_bit() {
+    for bits in [0, 2] {
+        let mut env = env_for(&SWARM, |c| {
+            c.irs.policy = IrsPolicyKind::Csi;
+            c.irs.phase_bits = bits;
+        });
+        for slot in 0..5 {
+            env.slot = slot;
+            let r = rates_now(&mut env);
+            let s = &env.scratch;
+            let mut phases = vec![0.0; s.phases.len()];
+            irs::csi_discrete(&s.channels, 0, bits, &mut phases);
+            assert_eq!(phases, s.phases);
+            let p = &env.params;
+            let d_int = s.vaa.directivity_integral();
+            let user = p.rate(s.channels.gain(0, &phases, p.eta, d_int));
+            assert_eq!(user.to_bits(), r.rate_user.to_bits());
+        }
+    }
+}
+
+#[test]
+fn csi_estimation_error_lowers_the_rate() {
+    let mut perfect = env_for(&SWARM, |c| c.irs.policy = IrsPolicyKind::Csi);
+    let mut noisy = env_for(&SWARM, |c| {
+        c.irs.policy = IrsPolicyKind::Csi;
+        c.irs.csi_error_variance = 1.0;
+    });
+    let (mut sum_p, mut sum_n) = (0.0, 0.0);
+    for slot in 0..100 {
+        perfect.slot = slot;
+        noisy.slot = slot;
+        let (rp, rn) = (rates_now(&mut perfect), rates_now(&mut noisy));
+        // Same fading draws (the errors have their own stream); co-phasing with the true
+        // channel is optimal, so the noisy estimate can only lose.
+        assert_eq!(
+            perfect.scratch.channels.direct(0),
+            noisy.scratch.channels.direct(0)
+        );
+        assert!(rn.rate_user <= rp.rate_user * (1.0 + 1e-12));
+        sum_p += rp.rate_user;
+        sum_n += rn.rate_user;
+    }
+    assert!(sum_n < 0.95 * sum_p, "noisy {sum_n} vs perfect {sum_p}");
+}
+
+#[test]
+fn delayed_csi_uses_the_channel_of_d_slots_ago() {
+    let mut env = env_for(&SWARM, |c| {
+        c.irs.policy = IrsPolicyKind::Csi;
+        c.irs.csi_delay_slots = 2;
+    });
+    let mut seen: Vec<Channels> = Vec::new();
+    for episode in 0..2u64 {
+        env.episode = episode;
+        seen.clear();
+        for slot in 0..6 {
+            env.slot = slot;
+            rates_now(&mut env);
+            seen.push(env.scratch.channels.clone());
+            // Slots 0 and 1 have no channel two slots back: the episode's first stands in.
+            let source = &seen[slot.saturating_sub(2)];
+            let mut phases = vec![0.0; env.scratch.phases.len()];
+            irs::csi_continuous(source, 0, &mut phases);
+            assert_eq!(phases, env.scratch.phases, "episode {episode} slot {slot}");
+        }
+    }
+}
+
+#[test]
+fn silent_swarm_gets_no_rate() {
+    let mut env = env_with(&[[20.0, 20.0, 80.0], [60.0, 70.0, 90.0]]);
+    let mut rewards = vec![0.0; 2];
+    let mut obs = vec![0.0; env.cfg.state_dim()];
+    let silent = [-1.0, 0.0, 0.0, 0.0].repeat(2);
+    let (m, _) = env.step(&silent, &mut rewards, &mut obs);
+    assert_eq!((m.rate_user, m.max_sll), (0.0, 1.0));
+}

@@ -1,0 +1,113 @@
+use super::*;
+use rand::Rng;
+
+fn policies(algo: Algo) -> (ActorPolicy, ActorPolicy, TransitionLayout) {
+    let mut cfg = RunConfig::default();
+    cfg.train.algo = algo;
+    cfg.train.hidden = 64;
+    cfg.scenario.uav.count = 3;
+    let layout = crate::layout_of(&cfg.scenario);
+    let shapes = match algo {
+        Algo::Mappo => mappo_actor_arch(&cfg, layout).shapes(),
+        _ => actor_arch(&cfg, layout).shapes(),
+    };
+    // Plain init (log σ of MAPPO uniform in ±1), version 1: the trained path.
+    let bytes = ParamSet::init(&shapes, 77)
+        .unwrap()
+        .to_safetensors(None)
+        .unwrap();
+    let weights = PolicyWeights {
+        version: 1,
+        algo: algo.name().into(),
+        bytes,
+    };
+    let mut host = ActorPolicy::new(&cfg, layout).unwrap();
+    let mut candle = ActorPolicy::new(&cfg, layout).unwrap();
+    candle.candle_only = true;
+    for p in [&mut host, &mut candle] {
+        p.load(&weights).unwrap();
+        p.set_seed(9);
+    }
+    (host, candle, layout)
+}
+
+/// The batch-1 host forward agrees with candle's within 1e-6 (the mat-vec sums in another
+/// order) and draws the same noise in the same order, for every actor kind and mode.
+#[test]
+fn batch1_host_path_matches_candle() {
+    let mut rng = ChaCha8Rng::seed_from_u64(4);
+    for algo in [Algo::Hmca, Algo::Masac, Algo::Maddpg, Algo::Mappo] {
+        let (mut host, mut candle, l) = policies(algo);
+        let (mut worst_a, mut worst_lp) = (0.0f32, 0.0f32);
+        for step in 0..50 {
+            let obs: Vec<f32> = (0..l.state_dim)
+                .map(|_| rng.random_range(-1.0..1.0))
+                .collect();
+            let mode = if step % 2 == 0 {
+                ActMode::Explore { progress: 0.3 }
+            } else {
+                ActMode::Deterministic
+            };
+            let n_act = l.agents * l.action_dim;
+            let (mut a1, mut a2) = (vec![0.0; n_act], vec![0.0; n_act]);
+            let (mut p1, mut p2) = (vec![0.0; l.agents], vec![0.0; l.agents]);
+            host.act(&obs, 1, mode, &mut a1, &mut p1).unwrap();
+            candle.act(&obs, 1, mode, &mut a2, &mut p2).unwrap();
+            for (x, y) in a1.iter().zip(&a2) {
+                worst_a = worst_a.max((x - y).abs());
+            }
+            for (x, y) in p1.iter().zip(&p2) {
+                worst_lp = worst_lp.max((x - y).abs() / y.abs().max(1.0));
+            }
+        }
+        assert!(
+            worst_a < 1e-6 && worst_lp < 1e-6,
+            "{algo:?}: max |Δaction| {worst_a:e}, max relative |Δlogp| {worst_lp:e}"
+        );
+        println!("{algo:?}: max |Δaction| {worst_a:e}, max relative |Δlogp| {worst_lp:e}");
+    }
+}
+
+/// Batch-1 `act` latency at paper size, host path against candle (µs; min and median of
+/// 20 blocks of 200 calls). A measurement, not a check:
+/// `RAYON_NUM_THREADS=1 cargo test --release -p uavirs-rl batch1_latency -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn batch1_latency() {
+    for algo in [Algo::Hmca, Algo::Mappo] {
+        let mut cfg = RunConfig::default();
+        cfg.train.algo = algo;
+        let layout = crate::layout_of(&cfg.scenario);
+        let learner = crate::make_learner(&cfg, layout).unwrap();
+        let mut w = learner.export_policy().unwrap();
+        w.version = 1;
+        for candle_only in [false, true] {
+            let mut p = ActorPolicy::new(&cfg, layout).unwrap();
+            p.load(&w).unwrap();
+            p.candle_only = candle_only;
+            let obs = vec![0.1f32; layout.state_dim];
+            let mut act = vec![0.0; layout.agents * layout.action_dim];
+            let mut lp = vec![0.0; layout.agents];
+            for (name, mode) in [
+                ("explore", ActMode::Explore { progress: 0.5 }),
+                ("deterministic", ActMode::Deterministic),
+            ] {
+                let mut blocks = Vec::new();
+                for _ in 0..20 {
+                    let t = std::time::Instant::now();
+                    for _ in 0..200 {
+                        p.act(&obs, 1, mode, &mut act, &mut lp).unwrap();
+                    }
+                    blocks.push(t.elapsed().as_secs_f64() * 1e6 / 200.0);
+                }
+                blocks.sort_by(f64::total_cmp);
+                println!(
+                    "{algo:?} {name} {}: min {:.1} µs, median {:.1} µs",
+                    if candle_only { "candle" } else { "host" },
+                    blocks[0],
+                    blocks[10]
+                );
+            }
+        }
+    }
+}

@@ -1,6 +1,8 @@
-//! Glue for the `uavirs`, `learner` and `worker` programs: flags, logging, progress, plots.
-//! Every subcommand lives in its own module under [`cmd`]; the libraries do the work.
+//! Glue for the `uavirs`, `learner` and `worker` programs: flags, logging, progress.
+//! Every subcommand lives in its own module under [`cmd`]; the libraries do the work (the
+//! experiments and benchmarks: `uavirs-lab`).
 
 pub mod cmd;
-pub mod experiments;
 pub mod logging;
+
+pub use uavirs_lab::experiments;

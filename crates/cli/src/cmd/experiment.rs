@@ -1,14 +1,14 @@
 //! `uavirs experiment NAME`: reproduce one of the paper's figures (docs/model.md §9) through the
 //! training service, writing raw CSVs and a PNG into `--out` and printing a short table.
 
-use crate::experiments::context::{Context, Outputs};
-use crate::experiments::plan::{self, Experiment};
-use crate::experiments::preset::{Preset, PresetName};
-use crate::experiments::service::Backend;
-use crate::experiments::{ablation, convergence, hyper, irs, reward, scaling, trajectory};
 use anyhow::{Context as _, Result};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
+use uavirs_lab::experiments::context::Context;
+use uavirs_lab::experiments::plan::{self, Experiment};
+use uavirs_lab::experiments::preset::{Preset, PresetName};
+use uavirs_lab::experiments::service::Backend;
+use uavirs_lab::experiments::{check_variants, run_one};
 use uavirs_rl::config::Algo;
 
 #[derive(Debug, clap::Args)]
@@ -65,15 +65,7 @@ pub fn run(args: Args) -> Result<()> {
         preset,
         variants: args.variants.clone(),
     };
-    if args.name == Experiment::Ablation {
-        let known = crate::experiments::ablation::names(&ctx);
-        if let Some(bad) = ctx.variants.iter().find(|v| !known.contains(v)) {
-            anyhow::bail!(
-                "unknown ablation variant '{bad}' (known: {})",
-                known.join(", ")
-            );
-        }
-    }
+    check_variants(&ctx, args.name)?;
     println!("{}", ctx.preset.describe());
     let configs = plan::distinct(plan::runs(&ctx, args.name));
     announce(
@@ -101,19 +93,6 @@ pub fn run(args: Args) -> Result<()> {
         started.elapsed().as_secs_f64() / 60.0
     );
     Ok(())
-}
-
-pub fn run_one(ctx: &Context, e: Experiment) -> Result<Outputs> {
-    match e {
-        Experiment::Convergence => convergence::run(ctx),
-        Experiment::Scaling => scaling::run(ctx),
-        Experiment::Irs => irs::run(ctx),
-        Experiment::Trajectory => trajectory::run(ctx),
-        Experiment::Hyper => hyper::run(ctx),
-        Experiment::Reward => reward::run(ctx),
-        Experiment::Ablation => ablation::run(ctx),
-        Experiment::All => anyhow::bail!("`all` is not a single experiment"),
-    }
 }
 
 /// Say how many runs will be trained and, when asked, how long that takes here.

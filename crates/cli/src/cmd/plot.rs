@@ -1,9 +1,9 @@
 //! `uavirs plot RUN_DIR`: draw the training curves of a run directory (finished or still
 //! training) as one 2×2 PNG: reward, secrecy rate, max-SLL and energy against episodes.
 
-use crate::experiments::{curves, records};
 use anyhow::{Result, bail};
 use std::path::PathBuf;
+use uavirs_lab::experiments::{curves, records};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {

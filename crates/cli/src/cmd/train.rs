@@ -71,7 +71,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     // candle gains nothing from a second thread at these sizes (docs/notes/rl.md): pin to one
     // unless the user chose otherwise.
     if std::env::var_os("RAYON_NUM_THREADS").is_none() {
-        super::bench_update::pin_threads(1);
+        uavirs_lab::bench::update::pin_threads(1);
     }
     uavirs_rl::tune_allocator();
     let cfg = if args.resume {

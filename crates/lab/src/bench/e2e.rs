@@ -1,9 +1,9 @@
-//! `uavirs bench e2e`: the whole training service on loopback, env steps/s against workers.
+//! The whole training service on loopback: env steps/s against workers.
 //!
 //! For each worker count N: an in-process learner (the real HMCA stack unless `--backend`)
 //! and N `worker` processes on 127.0.0.1; after a warm-up (the learner ready and updating,
 //! every worker connected), the learner's `/metrics` counters are read twice, `--seconds`
-//! apart, and turned into rates. Progress goes to stderr, the table (or `--json`) to stdout.
+//! apart, and turned into rates. Progress goes to stderr.
 
 use anyhow::{Context, Result, bail};
 use serde::Serialize;
@@ -16,37 +16,26 @@ use std::time::{Duration, Instant};
 use uavirs_rl::config::{Algo, RunConfig};
 use uavirs_service::learner::{self, LearnerOptions};
 
-#[derive(Debug, clap::Args)]
-pub struct Args {
-    /// Worker process counts to measure (comma-separated).
-    #[arg(long, value_delimiter = ',', default_value = "1,2,4")]
-    workers: Vec<usize>,
+/// What to run and measure.
+#[derive(Debug, Clone)]
+pub struct E2eOptions {
+    /// Worker process counts to measure.
+    pub workers: Vec<usize>,
     /// Environment copies per worker (K).
-    #[arg(long, default_value_t = 4)]
-    envs: usize,
+    pub envs: usize,
     /// Seconds measured per worker count, after the warm-up.
-    #[arg(long, default_value_t = 10.0)]
-    seconds: f64,
+    pub seconds: f64,
     /// Seconds to keep running after the learner is ready and every worker is connected,
     /// before measuring.
-    #[arg(long, default_value_t = 2.0)]
-    warmup: f64,
+    pub warmup: f64,
     /// Give up if the warm-up has not completed after this many seconds.
-    #[arg(long, default_value_t = 300.0)]
-    warmup_timeout: f64,
+    pub warmup_timeout: f64,
     /// Algorithm (overrides the config's).
-    #[arg(long)]
-    algo: Option<Algo>,
-    /// Run config TOML; default: the built-in defaults (8 UAVs, hidden 256, batch 256,
-    /// replay ratio 1).
-    #[arg(long)]
-    config: Option<PathBuf>,
-    /// What trains and what is simulated (`stand-in`: no networks, protocol only).
-    #[arg(long, default_value = uavirs_service::backends::DEFAULT)]
-    backend: String,
-    /// Print JSON on stdout.
-    #[arg(long)]
-    json: bool,
+    pub algo: Option<Algo>,
+    /// Run config TOML; default: the built-in defaults.
+    pub config: Option<PathBuf>,
+    /// What trains and what is simulated (a name of `uavirs_service::backends`).
+    pub backend: String,
 }
 
 /// One worker count's rates.
@@ -101,7 +90,9 @@ fn counter(m: &HashMap<String, f64>, name: &str) -> Result<f64> {
         .with_context(|| format!("/metrics has no {name}"))
 }
 
-fn load_config(a: &Args) -> Result<RunConfig> {
+/// The run config of the bench: the file or the defaults, `algo` applied, and a run that
+/// outlasts the measurement.
+pub fn load_config(a: &E2eOptions) -> Result<RunConfig> {
     let mut cfg = match &a.config {
         Some(path) => {
             let text = std::fs::read_to_string(path)
@@ -156,7 +147,7 @@ fn spawn_workers(n: usize, envs: usize, addr: SocketAddr, backend: &str) -> Resu
     Ok(workers)
 }
 
-async fn measure(a: &Args, cfg: &RunConfig, n: usize) -> Result<Point> {
+async fn measure(a: &E2eOptions, cfg: &RunConfig, n: usize) -> Result<Point> {
     let out = std::env::temp_dir().join(format!("uavirs-bench-e2e-{}-{n}", std::process::id()));
     let _ = std::fs::remove_dir_all(&out);
     let opts = LearnerOptions {
@@ -245,8 +236,9 @@ async fn measure(a: &Args, cfg: &RunConfig, n: usize) -> Result<Point> {
     })
 }
 
-pub fn run(a: Args) -> Result<()> {
-    let cfg = load_config(&a)?;
+/// Measure every worker count of `a.workers` under `cfg` (see [`load_config`]); the setup
+/// and progress go to stderr.
+pub fn measure_all(a: &E2eOptions, cfg: &RunConfig) -> Result<Vec<Point>> {
     cfg.validate()?;
     let rt = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
@@ -264,49 +256,8 @@ pub fn run(a: Args) -> Result<()> {
     );
     let mut points = Vec::new();
     for &n in &a.workers {
-        let p = rt.block_on(measure(&a, &cfg, n.max(1)))?;
+        let p = rt.block_on(measure(a, cfg, n.max(1)))?;
         points.push(p);
     }
-    if a.json {
-        println!(
-            "{}",
-            serde_json::json!({
-                "bench": "e2e",
-                "algo": t.algo.name(),
-                "backend": a.backend,
-                "uavs": cfg.scenario.uav.count,
-                "hidden": t.hidden,
-                "batch": t.batch,
-                "replay_ratio": t.replay_ratio,
-                "envs_per_worker": a.envs,
-                "points": points,
-            })
-        );
-        return Ok(());
-    }
-    println!(
-        "{:>7} {:>6} {:>12} {:>12} {:>10} {:>9} {:>11} {:>8}",
-        "workers",
-        "envs",
-        "env steps/s",
-        "ingested/s",
-        "updates/s",
-        "upd/trans",
-        "learner idle",
-        "limit"
-    );
-    for p in &points {
-        println!(
-            "{:>7} {:>6} {:>12.0} {:>12.0} {:>10.1} {:>9.2} {:>11.0}% {:>8}",
-            p.workers,
-            p.workers * p.envs_per_worker,
-            p.env_steps_per_s,
-            p.transitions_ingested_per_s,
-            p.updates_per_s,
-            p.updates_per_transition,
-            100.0 * p.learner_idle_fraction,
-            p.limit
-        );
-    }
-    Ok(())
+    Ok(points)
 }

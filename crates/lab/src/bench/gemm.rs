@@ -1,78 +1,33 @@
-//! `uavirs bench gemm`: GFLOP/s of the learner update's GEMM shapes on one thread, f32
-//! (`gemm` crate) against bf16 × bf16 → f32 on AMX tiles (or, without AMX, the portable tile
-//! kernel, which only checks the path and is not meant to be fast). Best of `--runs` runs,
-//! as the machine may be shared. `--json` prints one object.
+//! GFLOP/s of the learner update's GEMM shapes on one thread, f32 (`gemm` crate) against
+//! bf16 × bf16 → f32 on AMX tiles (or, without AMX, the portable tile kernel, which only
+//! checks the path and is not meant to be fast). Best of `runs` runs, as the machine may be
+//! shared.
 
 use serde::Serialize;
 use uavirs_rl::bench::{GemmRate, gemm_rates, paper_gemm_shapes};
 
-#[derive(Debug, clap::Args)]
-pub struct Args {
-    /// Runs per shape and variant; the best is reported.
-    #[arg(long, default_value_t = 5)]
-    pub runs: usize,
-    /// Milliseconds per run.
-    #[arg(long, default_value_t = 200.0)]
-    pub run_ms: f64,
-    #[arg(long)]
-    pub json: bool,
-}
-
+/// The rates of every paper GEMM shape, and how they were taken.
 #[derive(Debug, Serialize)]
-struct Out {
+pub struct GemmReport {
     /// What the CPU offers: `amx`, `avx512-bf16` or `none`.
-    backend: &'static str,
-    runs: usize,
-    run_ms: f64,
-    rates: Vec<GemmRate>,
+    pub backend: &'static str,
+    pub runs: usize,
+    pub run_ms: f64,
+    pub rates: Vec<GemmRate>,
 }
 
-pub fn run(args: Args) -> anyhow::Result<()> {
-    anyhow::ensure!(args.runs > 0, "--runs must be at least 1");
+/// Time every shape `runs` times for `run_ms` milliseconds each.
+pub fn measure(runs: usize, run_ms: f64) -> anyhow::Result<GemmReport> {
+    anyhow::ensure!(runs > 0, "--runs must be at least 1");
     anyhow::ensure!(
-        args.run_ms.is_finite() && args.run_ms >= 0.0,
+        run_ms.is_finite() && run_ms >= 0.0,
         "--run-ms must be a non-negative number"
     );
-    let rates = gemm_rates(&paper_gemm_shapes(), args.runs, args.run_ms);
-    let out = Out {
+    let rates = gemm_rates(&paper_gemm_shapes(), runs, run_ms);
+    Ok(GemmReport {
         backend: uavirs_rl::fused::bf16::backend().name(),
-        runs: args.runs,
-        run_ms: args.run_ms,
+        runs,
+        run_ms,
         rates,
-    };
-    if args.json {
-        println!("{}", serde_json::to_string(&out)?);
-        return Ok(());
-    }
-    println!(
-        "bf16 backend: {} (best of {} runs of {} ms, 1 thread; GFLOP/s)",
-        out.backend, out.runs, out.run_ms
-    );
-    println!(
-        "{:<22} {:>16} {:>8} {:>8} {:>12} {:>12} {:>9} {:>9}  kernel",
-        "shape",
-        "count×m×k×n",
-        "f32",
-        "bf16",
-        "bf16 B-pack",
-        "bf16 kernel",
-        "pack A µs",
-        "pack B µs"
-    );
-    for r in &out.rates {
-        let s = &r.shape;
-        println!(
-            "{:<22} {:>16} {:>8.1} {:>8.1} {:>12.1} {:>12.1} {:>9.1} {:>9.1}  {}",
-            s.name,
-            format!("{}×{}×{}×{}", s.count, s.m, s.k, s.n),
-            r.f32_gflops,
-            r.bf16_gflops,
-            r.bf16_prepacked_b_gflops,
-            r.bf16_kernel_gflops,
-            r.pack_a_us,
-            r.pack_b_us,
-            r.bf16_kernel
-        );
-    }
-    Ok(())
+    })
 }

@@ -1,42 +1,32 @@
-//! `uavirs bench ingest` and `uavirs bench broadcast`: the training service on loopback.
+//! The training service on loopback: ingest throughput against sender count, and the weight
+//! broadcast's latency.
 
 use anyhow::Result;
 use std::time::Duration;
-use uavirs_service::bench;
+use uavirs_service::bench::{self, BroadcastPoint, IngestPoint};
 
-#[derive(Debug, clap::Args)]
-pub struct IngestArgs {
-    /// Sender counts to measure (comma-separated).
-    #[arg(long, value_delimiter = ',', default_value = "1,2,4")]
-    senders: Vec<usize>,
-    /// Transitions per batch (a worker sends K copies × slots per batch).
-    #[arg(long, default_value_t = 256)]
-    rows: usize,
+/// What `ingest` measures.
+#[derive(Debug, Clone)]
+pub struct IngestOptions {
+    /// Sender counts to measure.
+    pub senders: Vec<usize>,
+    /// Transitions per batch.
+    pub rows: usize,
     /// UAVs (sets the row width as in the paper's state: 3 N_M + 4).
-    #[arg(long, default_value_t = 8)]
-    agents: usize,
+    pub agents: usize,
     /// Seconds per measurement.
-    #[arg(long, default_value_t = 3.0)]
-    seconds: f64,
-    /// Print JSON on stdout.
-    #[arg(long)]
-    json: bool,
+    pub seconds: f64,
 }
 
-#[derive(Debug, clap::Args)]
-pub struct BroadcastArgs {
+/// What `broadcast` measures.
+#[derive(Debug, Clone)]
+pub struct BroadcastOptions {
     /// Receiving workers.
-    #[arg(long, default_value_t = 8)]
-    workers: usize,
-    /// Bytes per publication; default: the paper's 8 actors,
-    /// 8 × (28·256 + 256·256 + 256·8) f32 ≈ 2.4 MB.
-    #[arg(long, default_value_t = 8 * (28 * 256 + 256 * 256 + 256 * 8) * 4)]
-    bytes: usize,
+    pub workers: usize,
+    /// Bytes per publication.
+    pub bytes: usize,
     /// Publications to time.
-    #[arg(long, default_value_t = 100)]
-    publications: usize,
-    #[arg(long)]
-    json: bool,
+    pub publications: usize,
 }
 
 fn runtime() -> Result<tokio::runtime::Runtime> {
@@ -45,50 +35,29 @@ fn runtime() -> Result<tokio::runtime::Runtime> {
         .build()?)
 }
 
-pub fn run_ingest(args: IngestArgs) -> Result<()> {
+/// One point per sender count, each handed to `each` as soon as it is measured.
+pub fn ingest(o: &IngestOptions, mut each: impl FnMut(&IngestPoint)) -> Result<Vec<IngestPoint>> {
     let rt = runtime()?;
     let mut points = Vec::new();
-    for &n in &args.senders {
+    for &n in &o.senders {
         let p = rt.block_on(bench::ingest(
             n.max(1),
-            args.rows.max(1),
-            args.agents.max(1),
-            Duration::from_secs_f64(args.seconds),
+            o.rows.max(1),
+            o.agents.max(1),
+            Duration::from_secs_f64(o.seconds),
         ))?;
-        if !args.json {
-            println!(
-                "{} sender(s): {:>10.0} transitions/s ({:.1} MB/s, {} rows × {} B per batch)",
-                p.senders, p.transitions_per_s, p.megabytes_per_s, p.rows_per_batch, p.row_bytes
-            );
-        }
+        each(&p);
         points.push(p);
     }
-    if args.json {
-        println!(
-            "{}",
-            serde_json::json!({ "bench": "ingest", "points": points })
-        );
-    }
-    Ok(())
+    Ok(points)
 }
 
-pub fn run_broadcast(args: BroadcastArgs) -> Result<()> {
+/// Publication latency to `o.workers` receivers.
+pub fn broadcast(o: &BroadcastOptions) -> Result<BroadcastPoint> {
     let rt = runtime()?;
-    let p = rt.block_on(bench::broadcast(
-        args.workers.max(1),
-        args.bytes.max(8),
-        args.publications.max(1),
-    ))?;
-    if args.json {
-        println!(
-            "{}",
-            serde_json::json!({ "bench": "broadcast", "result": p })
-        );
-    } else {
-        println!(
-            "{} workers, {} B weights, {} publications: p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms",
-            p.workers, p.weight_bytes, p.publications, p.p50_ms, p.p99_ms, p.max_ms
-        );
-    }
-    Ok(())
+    Ok(rt.block_on(bench::broadcast(
+        o.workers.max(1),
+        o.bytes.max(8),
+        o.publications.max(1),
+    ))?)
 }

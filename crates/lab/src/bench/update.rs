@@ -1,5 +1,5 @@
-//! `uavirs bench update`: milliseconds per full learner update of all agents (critics, actors,
-//! targets) at chosen sizes, on this machine. `--json` prints one object.
+//! Milliseconds per full learner update of all agents (critics, actors, targets) at chosen
+//! sizes, on this machine.
 //!
 //! `--algo mappo` measures one on-policy update instead: GAE over a rollout of `--rollout`
 //! rows (default `mappo_rollout` = 2000) and `--epochs` passes of `--minibatch`-row Adam steps
@@ -11,76 +11,63 @@ use std::time::Instant;
 use serde::Serialize;
 use uavirs_rl::config::{Algo, RunConfig};
 
-#[derive(Debug, clap::Args)]
-pub struct Args {
-    #[arg(long, default_value = "hmca")]
+/// What to measure; `None` takes the config's (MAPPO) or the bench's default (`iters`).
+#[derive(Debug, Clone)]
+pub struct UpdateOptions {
+    /// Algorithm name (`hmca`, `masac`, `maddpg`, `sal`, `mappo`).
     pub algo: String,
     /// Number of UAVs (agents); the state has one eavesdropper as in the default scenario.
-    #[arg(long, default_value_t = 8)]
     pub uavs: usize,
     /// Off-policy minibatch (the replay sample of one update).
-    #[arg(long, default_value_t = 256)]
     pub batch: usize,
-    /// MAPPO: rows per update (default: the config's `mappo_rollout`, 2000).
-    #[arg(long)]
+    /// MAPPO: rows per update.
     pub rollout: Option<usize>,
-    /// MAPPO: rows per Adam step (default: the config's `mappo_minibatch`, 500).
-    #[arg(long)]
+    /// MAPPO: rows per Adam step.
     pub minibatch: Option<usize>,
-    /// MAPPO: passes over the rollout per update (default: the config's `mappo_epochs`, 5).
-    #[arg(long)]
+    /// MAPPO: passes over the rollout per update.
     pub epochs: Option<usize>,
-    #[arg(long, default_value_t = 256)]
     pub hidden: usize,
-    /// Threads for candle's matmuls (sets RAYON_NUM_THREADS; default 1, the fastest here).
-    #[arg(long, default_value_t = 1)]
+    /// Threads for candle's matmuls (sets RAYON_NUM_THREADS).
     pub threads: usize,
-    /// HMCA update engine: `fused` (hand-written forward/backward over flat buffers) or
-    /// `candle` (autograd; the reference implementation).
-    #[arg(long, default_value = "fused", value_parser = ["fused", "candle"])]
+    /// HMCA update engine: `fused` or `candle`.
     pub engine: String,
-    /// Fused engine GEMMs: `fp32` or `bf16` (AMX tiles; without AMX the engine stays f32,
-    /// reported in `gemm`).
-    #[arg(long, default_value = "fp32", value_parser = ["fp32", "bf16"])]
+    /// Fused engine GEMMs: `fp32` or `bf16`.
     pub precision: String,
-    /// Timed updates, after 3 warm-up updates (MAPPO: 1). Default 20 (MAPPO: 5, as one
-    /// paper-size MAPPO update takes seconds).
-    #[arg(long)]
+    /// Timed updates, after the warm-up (default 20; MAPPO 5).
     pub iters: Option<usize>,
-    #[arg(long)]
-    pub json: bool,
 }
 
+/// One measurement, as `uavirs bench update --json` prints it.
 #[derive(Debug, Serialize)]
-struct BenchOut {
-    algo: String,
-    engine: String,
+pub struct UpdateReport {
+    pub algo: String,
+    pub engine: String,
     /// The precision asked for.
-    precision: String,
+    pub precision: String,
     /// What the large GEMMs ran as: `bf16-amx` or `fp32`.
-    gemm: &'static str,
-    uavs: usize,
-    batch: usize,
-    hidden: usize,
-    threads: usize,
-    iters: usize,
-    ms_per_update: f64,
-    ms_min: f64,
-    updates_per_s: f64,
+    pub gemm: &'static str,
+    pub uavs: usize,
+    pub batch: usize,
+    pub hidden: usize,
+    pub threads: usize,
+    pub iters: usize,
+    pub ms_per_update: f64,
+    pub ms_min: f64,
+    pub updates_per_s: f64,
     /// Multiply-adds × 2 of the matmuls of one update, counted from the layer shapes.
-    gflop_per_update: f64,
-    gflop_per_s: f64,
+    pub gflop_per_update: f64,
+    pub gflop_per_s: f64,
     /// MAPPO: rows consumed per update (the rollout).
     #[serde(skip_serializing_if = "Option::is_none")]
-    rows_per_update: Option<usize>,
+    pub rows_per_update: Option<usize>,
     /// MAPPO: `ms_per_update / rows_per_update`.
     #[serde(skip_serializing_if = "Option::is_none")]
-    ms_per_row: Option<f64>,
+    pub ms_per_row: Option<f64>,
     /// MAPPO: rows per Adam step and passes per update.
     #[serde(skip_serializing_if = "Option::is_none")]
-    minibatch: Option<usize>,
+    pub minibatch: Option<usize>,
     #[serde(skip_serializing_if = "Option::is_none")]
-    epochs: Option<usize>,
+    pub epochs: Option<usize>,
 }
 
 /// Set the matmul thread count before candle's first matmul reads it.
@@ -89,48 +76,16 @@ pub fn pin_threads(threads: usize) {
     unsafe { std::env::set_var("RAYON_NUM_THREADS", threads.max(1).to_string()) };
 }
 
-pub fn run(args: Args) -> anyhow::Result<()> {
-    pin_threads(args.threads);
+/// Pin the matmul threads, tune the allocator, and time updates of `o.algo`.
+pub fn measure(o: &UpdateOptions) -> anyhow::Result<UpdateReport> {
+    pin_threads(o.threads);
     uavirs_rl::tune_allocator();
-    let algo: Algo = args.algo.parse()?;
-    let out = if algo == Algo::Mappo {
-        measure_mappo(&args)?
+    let algo: Algo = o.algo.parse()?;
+    if algo == Algo::Mappo {
+        measure_mappo(o)
     } else {
-        measure_off_policy(&args, algo)?
-    };
-    if args.json {
-        println!("{}", serde_json::to_string(&out)?);
-    } else if let (Some(rows), Some(ms_row)) = (out.rows_per_update, out.ms_per_row) {
-        println!(
-            "mappo update, {} agents, rollout {rows}, minibatch {}, {} epochs, hidden {}, {} thread(s): {:.1} ms median ({:.1} min) = {:.3} ms per row; {:.2} GFLOP/update, {:.1} GFLOP/s",
-            out.uavs,
-            out.batch,
-            out.epochs.unwrap_or(0),
-            out.hidden,
-            out.threads,
-            out.ms_per_update,
-            out.ms_min,
-            ms_row,
-            out.gflop_per_update,
-            out.gflop_per_s
-        );
-    } else {
-        println!(
-            "{} update ({} GEMMs), {} agents, batch {}, hidden {}, {} thread(s): {:.1} ms median ({:.1} min) = {:.1} updates/s; {:.2} GFLOP/update, {:.1} GFLOP/s",
-            out.algo,
-            out.gemm,
-            out.uavs,
-            out.batch,
-            out.hidden,
-            out.threads,
-            out.ms_per_update,
-            out.ms_min,
-            out.updates_per_s,
-            out.gflop_per_update,
-            out.gflop_per_s
-        );
+        measure_off_policy(o, algo)
     }
-    Ok(())
 }
 
 /// Median and minimum of `times` (ms).
@@ -139,7 +94,7 @@ fn median_min(mut times: Vec<f64>) -> (f64, f64) {
     (times[times.len() / 2], times[0])
 }
 
-fn measure_off_policy(args: &Args, algo: Algo) -> anyhow::Result<BenchOut> {
+fn measure_off_policy(args: &UpdateOptions, algo: Algo) -> anyhow::Result<UpdateReport> {
     anyhow::ensure!(
         algo.learns(),
         "bench update measures the learners (hmca, masac, maddpg, sal, mappo)"
@@ -170,7 +125,7 @@ fn measure_off_policy(args: &Args, algo: Algo) -> anyhow::Result<BenchOut> {
     }
     let (median, min) = median_min(times);
     let gflop = uavirs_rl::bench::update_flops(&cfg, layout) / 1e9;
-    Ok(BenchOut {
+    Ok(UpdateReport {
         algo: algo.name().into(),
         // Only HMCA has a fused engine; the others always run on candle.
         engine: if algo == Algo::Hmca {
@@ -206,7 +161,7 @@ fn measure_off_policy(args: &Args, algo: Algo) -> anyhow::Result<BenchOut> {
 }
 
 /// One MAPPO update per iteration on a fresh rollout of random rows (inserting is not timed).
-fn measure_mappo(args: &Args) -> anyhow::Result<BenchOut> {
+fn measure_mappo(args: &UpdateOptions) -> anyhow::Result<UpdateReport> {
     let mut cfg = RunConfig::default();
     cfg.scenario.uav.count = args.uavs;
     cfg.train.algo = Algo::Mappo;
@@ -245,7 +200,7 @@ fn measure_mappo(args: &Args) -> anyhow::Result<BenchOut> {
     }
     let (median, min) = median_min(times);
     let gflop = mappo_update_flops(&cfg, layout) / 1e9;
-    Ok(BenchOut {
+    Ok(UpdateReport {
         algo: Algo::Mappo.name().into(),
         engine: "candle".into(),
         precision: "fp32".into(),
@@ -290,8 +245,8 @@ fn mappo_update_flops(cfg: &RunConfig, layout: uavirs_rl::api::TransitionLayout)
 mod tests {
     use super::*;
 
-    fn args(algo: &str) -> Args {
-        Args {
+    fn args(algo: &str) -> UpdateOptions {
+        UpdateOptions {
             algo: algo.into(),
             uavs: 2,
             batch: 8,
@@ -303,7 +258,6 @@ mod tests {
             engine: "fused".into(),
             precision: "fp32".into(),
             iters: Some(2),
-            json: true,
         }
     }
 

@@ -1,4 +1,4 @@
-//! The paper's evaluation (docs/model.md §9, paper §V) as commands: reading run directories,
+//! The paper's evaluation (docs/model.md §9, paper §V): reading run directories,
 //! statistics over seeds, figures, and one module per experiment.
 //!
 //! Every training goes through the training service ([`service`]): an experiment writes a
@@ -23,3 +23,35 @@ pub mod stats;
 pub mod synthetic;
 pub mod table;
 pub mod trajectory;
+
+use anyhow::Result;
+use context::{Context, Outputs};
+use plan::Experiment;
+
+/// Run one experiment (every one but `All`, which is a list of them) and return what it wrote.
+pub fn run_one(ctx: &Context, e: Experiment) -> Result<Outputs> {
+    match e {
+        Experiment::Convergence => convergence::run(ctx),
+        Experiment::Scaling => scaling::run(ctx),
+        Experiment::Irs => irs::run(ctx),
+        Experiment::Trajectory => trajectory::run(ctx),
+        Experiment::Hyper => hyper::run(ctx),
+        Experiment::Reward => reward::run(ctx),
+        Experiment::Ablation => ablation::run(ctx),
+        Experiment::All => anyhow::bail!("`all` is not a single experiment"),
+    }
+}
+
+/// Refuse `ctx.variants` that name no ablation variant (only `ablation` reads them).
+pub fn check_variants(ctx: &Context, e: Experiment) -> Result<()> {
+    if e == Experiment::Ablation {
+        let known = ablation::names(ctx);
+        if let Some(bad) = ctx.variants.iter().find(|v| !known.contains(v)) {
+            anyhow::bail!(
+                "unknown ablation variant '{bad}' (known: {})",
+                known.join(", ")
+            );
+        }
+    }
+    Ok(())
+}

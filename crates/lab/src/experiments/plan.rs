@@ -10,7 +10,8 @@ use std::time::Instant;
 use uavirs_rl::config::{Algo, RunConfig};
 
 /// The experiments, named as on the command line.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum Experiment {
     Convergence,
     Scaling,

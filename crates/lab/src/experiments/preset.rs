@@ -5,7 +5,8 @@
 
 use uavirs_rl::config::RunConfig;
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum PresetName {
     Quick,
     /// 300 episodes at replay ratio 0.5: ~14 500 updates per run (7 % of the paper's), about
@@ -15,7 +16,7 @@ pub enum PresetName {
     /// The ablation's budget: 200 episodes at replay ratio 0.5 (~9 500 updates per run),
     /// hidden/batch 64, 3 seeds, 10 evaluation episodes.
     Ablation,
-    #[value(hide = true)]
+    #[cfg_attr(feature = "clap", value(hide = true))]
     Tiny,
 }
 

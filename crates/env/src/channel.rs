@@ -167,11 +167,11 @@ impl Channels {
     pub fn elements(&self) -> usize {
         self.n_s
     }
-    pub fn nodes(&self) -> usize {
+    pub(crate) fn nodes(&self) -> usize {
         self.direct.len()
     }
     /// h_AR,s · h_Rg,s for node g.
-    pub fn cascade(&self, g: usize) -> &[Complex64] {
+    pub(crate) fn cascade(&self, g: usize) -> &[Complex64] {
         &self.cascade[g * self.n_s..(g + 1) * self.n_s]
     }
     /// h_Ag.
@@ -180,12 +180,12 @@ impl Channels {
     }
 
     /// Remove every node's direct UAV→ground path (h_Ag = 0): the IRS-only link.
-    pub fn block_direct(&mut self) {
+    pub(crate) fn block_direct(&mut self) {
         self.direct.fill(Complex64::new(0.0, 0.0));
     }
 
     /// The received amplitude Σ_s cascade_s e^{j w_s} + direct.
-    pub fn combined(&self, g: usize, phases: &[f64]) -> Complex64 {
+    pub(crate) fn combined(&self, g: usize, phases: &[f64]) -> Complex64 {
         let mut sum = self.direct[g];
         for (h, &w) in self.cascade(g).iter().zip(phases) {
             let (c, s) = cis(w);
@@ -218,7 +218,10 @@ pub struct SecrecyRates {
 }
 
 impl SecrecyRates {
-    pub fn from_rates(rate_user: f64, eavesdropper_rates: impl Iterator<Item = f64>) -> Self {
+    pub(crate) fn from_rates(
+        rate_user: f64,
+        eavesdropper_rates: impl Iterator<Item = f64>,
+    ) -> Self {
         let worst = eavesdropper_rates.fold(f64::NEG_INFINITY, f64::max);
         let worst_or_zero = if worst.is_finite() { worst } else { 0.0 };
         let secrecy = if worst.is_finite() {
@@ -234,7 +237,8 @@ impl SecrecyRates {
     }
 
     /// [R_sec]⁺.
-    pub fn secrecy_rate_positive(&self) -> f64 {
+    #[cfg(test)]
+    pub(crate) fn secrecy_rate_positive(&self) -> f64 {
         self.secrecy_rate.max(0.0)
     }
 }

@@ -14,7 +14,7 @@ use crate::math::{V3, cis};
 const TWO_PI: f64 = 2.0 * std::f64::consts::PI;
 
 /// Wrap an angle into [0, 2π).
-pub fn wrap_phase(w: f64) -> f64 {
+pub(crate) fn wrap_phase(w: f64) -> f64 {
     let r = w.rem_euclid(TWO_PI);
     if r >= TWO_PI { 0.0 } else { r }
 }
@@ -37,7 +37,7 @@ pub fn csi_continuous(ch: &Channels, node: usize, out: &mut [f64]) {
 }
 
 /// [`csi_continuous`] on given (e.g. estimated) direct and cascade coefficients.
-pub fn csi_continuous_for(direct: Complex64, cascade: &[Complex64], out: &mut [f64]) {
+pub(crate) fn csi_continuous_for(direct: Complex64, cascade: &[Complex64], out: &mut [f64]) {
     let direct = direct.arg();
     for (w, h) in out.iter_mut().zip(cascade) {
         *w = wrap_phase(direct - h.arg());
@@ -46,12 +46,17 @@ pub fn csi_continuous_for(direct: Complex64, cascade: &[Complex64], out: &mut [f
 
 /// b-bit CSI: round the continuous solution to the 2^b levels {2πi/2^b}, then set each
 /// element in turn to its best level with the others fixed, until a sweep changes nothing.
-pub fn csi_discrete(ch: &Channels, node: usize, bits: u32, out: &mut [f64]) {
+pub(crate) fn csi_discrete(ch: &Channels, node: usize, bits: u32, out: &mut [f64]) {
     csi_discrete_for(ch.direct(node), ch.cascade(node), bits, out);
 }
 
 /// [`csi_discrete`] on given (e.g. estimated) direct and cascade coefficients.
-pub fn csi_discrete_for(direct: Complex64, cascade: &[Complex64], bits: u32, out: &mut [f64]) {
+pub(crate) fn csi_discrete_for(
+    direct: Complex64,
+    cascade: &[Complex64],
+    bits: u32,
+    out: &mut [f64],
+) {
     csi_continuous_for(direct, cascade, out);
     if bits == 0 {
         return;
@@ -101,7 +106,7 @@ pub fn random<R: Rng + ?Sized>(rng: &mut R, out: &mut [f64]) {
 /// per element, `sweeps` sweeps, starting from `out` (the caller passes the geometric
 /// solution). Only moves that raise the objective are kept, so the result is never worse
 /// than the start. `sums` is scratch space of one amplitude per node.
-pub fn secrecy_ascent(
+pub(crate) fn secrecy_ascent(
     ch: &Channels,
     p: &LinkParams,
     d_int: f64,

@@ -7,7 +7,7 @@ pub fn dot(a: V3, b: V3) -> f64 {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
 #[inline]
-pub fn sub(a: V3, b: V3) -> V3 {
+pub(crate) fn sub(a: V3, b: V3) -> V3 {
     [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
 }
 #[inline]
@@ -42,7 +42,8 @@ pub fn unit(a: V3) -> Option<V3> {
 }
 /// Angle between two unit vectors, accurate also for tiny angles.
 #[inline]
-pub fn angle_between(a: V3, b: V3) -> f64 {
+#[cfg(test)]
+pub(crate) fn angle_between(a: V3, b: V3) -> f64 {
     let s = norm(cross(a, b));
     let c = dot(a, b);
     s.atan2(c)
@@ -50,7 +51,7 @@ pub fn angle_between(a: V3, b: V3) -> f64 {
 
 /// `sinc(x) = sin(x)/x`, `sinc(0) = 1`.
 #[inline]
-pub fn sinc(x: f64) -> f64 {
+pub(crate) fn sinc(x: f64) -> f64 {
     if x.abs() < 1e-8 {
         1.0 - x * x / 6.0
     } else {
@@ -67,7 +68,7 @@ const ROUND_MAGIC: f64 = 6_755_399_441_055_744.0;
 /// UAVs vectorise: reduce to [−π, π], evaluate Taylor series at x/4 (|x/4| ≤ π/4), then double
 /// the angle twice. libm's `sin_cos` costs ~4x more and dominates the side-lobe search.
 #[inline(always)]
-pub fn cis(x: f64) -> (f64, f64) {
+pub(crate) fn cis(x: f64) -> (f64, f64) {
     let n = (x * INV_TWO_PI + ROUND_MAGIC) - ROUND_MAGIC;
     let r = (x - n * TWO_PI) * 0.25;
     let r2 = r * r;

@@ -24,7 +24,7 @@ impl UavAction {
     /// Map a normalised action (I, h_1, h_2, l) ∈ [−1, 1]⁴ (clamped) onto the physical
     /// ranges. I and l map affinely; (h_1, h_2) map onto the horizontal velocity by
     /// `uav.action_mapping` (docs/model.md §5).
-    pub fn from_normalised(a: &[f32], uav: &UavConfig) -> Self {
+    pub(crate) fn from_normalised(a: &[f32], uav: &UavConfig) -> Self {
         let c = |x: f32| f64::from(x).clamp(-1.0, 1.0);
         let (speed, heading) = match uav.action_mapping {
             ActionMapping::Cartesian => {
@@ -50,7 +50,7 @@ impl UavAction {
 /// Rewrite the horizontal coordinates of one normalised action so that it asks for speed `v`
 /// (clamped to [0, v_max]) with the heading it already had. Under the Cartesian mapping an
 /// action with u = 0 has no heading and takes `fallback_heading`; the result lies in [−1, 1].
-pub fn set_speed(a: &mut [f32], v: f64, fallback_heading: f64, uav: &UavConfig) {
+pub(crate) fn set_speed(a: &mut [f32], v: f64, fallback_heading: f64, uav: &UavConfig) {
     let frac = if uav.v_max > 0.0 {
         (v / uav.v_max).clamp(0.0, 1.0)
     } else {
@@ -73,7 +73,7 @@ pub fn set_speed(a: &mut [f32], v: f64, fallback_heading: f64, uav: &UavConfig) 
 
 /// Move one UAV for Δt (Eq. (15)) and clip it to the flyable box. Returns the new position
 /// and whether clipping happened (Z¹_m).
-pub fn move_uav(p: V3, a: &UavAction, uav: &UavConfig, dt: f64) -> (V3, bool) {
+pub(crate) fn move_uav(p: V3, a: &UavAction, uav: &UavConfig, dt: f64) -> (V3, bool) {
     let target = [
         p[0] + a.speed * a.heading.cos() * dt,
         p[1] + a.speed * a.heading.sin() * dt,
@@ -88,7 +88,7 @@ pub fn move_uav(p: V3, a: &UavAction, uav: &UavConfig, dt: f64) -> (V3, bool) {
 }
 
 /// Z²: count pairs closer than D_min, and set `flags[m]` to the number of close neighbours.
-pub fn collision_pairs(positions: &[V3], d_min: f64, flags: &mut [u32]) -> u32 {
+pub(crate) fn collision_pairs(positions: &[V3], d_min: f64, flags: &mut [u32]) -> u32 {
     flags.iter_mut().for_each(|f| *f = 0);
     let mut pairs = 0;
     for a in 0..positions.len() {
@@ -104,7 +104,7 @@ pub fn collision_pairs(positions: &[V3], d_min: f64, flags: &mut [u32]) -> u32 {
 }
 
 /// Uniform positions in the flyable box, redrawn until all pairs are ≥ D_min apart.
-pub fn sample_start<R: Rng + ?Sized>(uav: &UavConfig, rng: &mut R, out: &mut Vec<V3>) {
+pub(crate) fn sample_start<R: Rng + ?Sized>(uav: &UavConfig, rng: &mut R, out: &mut Vec<V3>) {
     out.clear();
     let mut attempts = 0;
     while out.len() < uav.count {

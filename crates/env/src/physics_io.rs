@@ -189,7 +189,7 @@ fn snapshot_config(
 }
 
 /// Interpret `irs_policy`: "geometric" | "csi" | {"csi_bits": b} | {"phases": [...]}.
-pub fn parse_policy(v: Option<&Value>, elements: usize) -> Result<SnapshotPolicy, EnvError> {
+pub(crate) fn parse_policy(v: Option<&Value>, elements: usize) -> Result<SnapshotPolicy, EnvError> {
     let Some(v) = v else {
         return Ok(SnapshotPolicy::Geometric);
     };

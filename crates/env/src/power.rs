@@ -28,7 +28,13 @@ impl PowerModel {
     }
 
     /// Eq. (19): E = P(v̄) Δt + ½ m (v̄² − v̄_prev²) + m g Δz.
-    pub fn slot_energy(&self, mean_speed: f64, prev_mean_speed: f64, dz: f64, dt: f64) -> f64 {
+    pub(crate) fn slot_energy(
+        &self,
+        mean_speed: f64,
+        prev_mean_speed: f64,
+        dz: f64,
+        dt: f64,
+    ) -> f64 {
         let m = self.p.mass_kg;
         self.power(mean_speed) * dt
             + 0.5 * m * (mean_speed * mean_speed - prev_mean_speed * prev_mean_speed)
@@ -41,13 +47,14 @@ impl PowerModel {
     }
 
     /// The range-maximising speed argmin P(v)/v.
-    pub fn max_range_speed(&self) -> f64 {
+    #[cfg(test)]
+    pub(crate) fn max_range_speed(&self) -> f64 {
         golden_min(|v| self.power(v) / v, 1e-3, 0.4 * self.p.tip_speed)
     }
 }
 
 /// Golden-section minimisation of a unimodal function on [a, b] to ~1e-10 relative.
-pub fn golden_min(f: impl Fn(f64) -> f64, mut a: f64, mut b: f64) -> f64 {
+pub(crate) fn golden_min(f: impl Fn(f64) -> f64, mut a: f64, mut b: f64) -> f64 {
     const INV_PHI: f64 = 0.618_033_988_749_894_9;
     let mut c = b - INV_PHI * (b - a);
     let mut d = a + INV_PHI * (b - a);

@@ -12,8 +12,3 @@ pub mod physics;
 pub mod plot;
 pub mod simulate;
 pub mod train;
-
-/// The error of a subcommand that a later change will provide.
-pub fn not_yet(what: &str) -> anyhow::Result<()> {
-    anyhow::bail!("`{what}` is not implemented in this build yet")
-}

@@ -8,7 +8,7 @@ use crate::EnvError;
 mod validate;
 
 /// Speed of light used to turn the carrier into a wavelength (m/s).
-pub const SPEED_OF_LIGHT: f64 = 299_792_458.0;
+pub(crate) const SPEED_OF_LIGHT: f64 = 299_792_458.0;
 
 /// The whole scenario: geometry, radio, IRS, UAVs, ground nodes, episode, reward, SLL budgets.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
@@ -160,24 +160,24 @@ impl Default for RadioConfig {
 }
 
 impl RadioConfig {
-    pub fn wavelength(&self) -> f64 {
+    pub(crate) fn wavelength(&self) -> f64 {
         SPEED_OF_LIGHT / self.carrier_hz
     }
     pub fn wavenumber(&self) -> f64 {
         2.0 * std::f64::consts::PI / self.wavelength()
     }
     /// σ² = N_0 · B (W).
-    pub fn noise_power_w(&self) -> f64 {
+    pub(crate) fn noise_power_w(&self) -> f64 {
         dbm_to_w(self.noise_dbm_per_hz) * self.bandwidth_hz
     }
     /// ρ as a linear power ratio.
-    pub fn rho_linear(&self) -> f64 {
+    pub(crate) fn rho_linear(&self) -> f64 {
         10f64.powf(self.rho_db / 10.0)
     }
 }
 
 /// dBm → W: `W = 10^((dBm − 30)/10)`.
-pub fn dbm_to_w(dbm: f64) -> f64 {
+pub(crate) fn dbm_to_w(dbm: f64) -> f64 {
     10f64.powf((dbm - 30.0) / 10.0)
 }
 
@@ -531,12 +531,12 @@ impl ScenarioConfig {
         crate::power::PowerModel::new(&self.propulsion).min_power_speed()
     }
 
-    pub fn wavelength(&self) -> f64 {
+    pub(crate) fn wavelength(&self) -> f64 {
         self.radio.wavelength()
     }
 
     /// IRS element spacing in metres.
-    pub fn irs_spacing_m(&self) -> f64 {
+    pub(crate) fn irs_spacing_m(&self) -> f64 {
         self.irs.spacing_wavelengths * self.wavelength()
     }
 }

@@ -77,7 +77,7 @@ struct EpisodeSums {
 }
 
 /// Derive the RNG of copy `copy` from the run seed alone: one ChaCha key, one stream per copy.
-pub fn copy_rng(seed: u64, copy: u64) -> ChaCha8Rng {
+pub(crate) fn copy_rng(seed: u64, copy: u64) -> ChaCha8Rng {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     rng.set_stream(copy);
     rng
@@ -450,7 +450,7 @@ impl Env {
 /// cos(w_mR, d_m) of the heading incentive (Eq. (23)): w_mR from where the UAV started the
 /// slot to the IRS, d_m its displacement; 0 when either vanishes. `Horizontal` drops the z
 /// components first (docs/model.md §7).
-pub fn heading_cosine(irs: V3, from: V3, to: V3, term: DirectionTerm) -> f64 {
+pub(crate) fn heading_cosine(irs: V3, from: V3, to: V3, term: DirectionTerm) -> f64 {
     let mut to_irs = sub(irs, from);
     let mut moved = sub(to, from);
     if term == DirectionTerm::Horizontal {

@@ -14,7 +14,7 @@ mod sll;
 #[cfg(test)]
 mod tests;
 
-pub use sll::{SllWorkspace, fibonacci_point};
+pub use sll::SllWorkspace;
 
 /// Phase (rad) below which a swarm's extent off a line / plane counts as exactly zero.
 const DEGENERATE_PHASE_TOL: f64 = 1e-9;
@@ -57,7 +57,7 @@ pub struct SllResult {
 }
 
 /// `20 log10(x)`, floored so that 0 stays finite.
-pub fn amplitude_db(x: f64) -> f64 {
+pub(crate) fn amplitude_db(x: f64) -> f64 {
     if x > 0.0 {
         (20.0 * x.log10()).max(DB_FLOOR)
     } else {
@@ -88,7 +88,7 @@ impl Vaa {
     }
 
     /// Refill with an explicit main-lobe direction `u0` (unit), e.g. for textbook arrays.
-    pub fn update_with_direction(
+    pub(crate) fn update_with_direction(
         &mut self,
         positions: &[V3],
         weights: &[f64],
@@ -155,19 +155,16 @@ impl Vaa {
         self.centre
     }
     /// Main-lobe direction u_0.
-    pub fn steering(&self) -> V3 {
+    #[cfg(test)]
+    pub(crate) fn steering(&self) -> V3 {
         self.u0
     }
     /// AF(u_0) = Σ I_m.
-    pub fn peak(&self) -> f64 {
+    pub(crate) fn peak(&self) -> f64 {
         self.peak
     }
-    pub fn radiating(&self) -> usize {
-        self.q.len()
-    }
-
     /// AF(u) for a unit direction u.
-    pub fn af(&self, u: V3) -> Complex64 {
+    pub(crate) fn af(&self, u: V3) -> Complex64 {
         let (mut re, mut im) = (0.0, 0.0);
         for ((q, w), p0) in self.q.iter().zip(&self.w).zip(&self.phi0) {
             let (c, s) = cis(dot(*q, u) - p0);
@@ -179,7 +176,7 @@ impl Vaa {
 
     /// |AF(u)|², the hot function of the side-lobe search.
     #[inline]
-    pub fn af_abs2(&self, u: V3) -> f64 {
+    pub(crate) fn af_abs2(&self, u: V3) -> f64 {
         let (mut re, mut im) = (0.0, 0.0);
         self.for_each_phasor(u, |_, c, s| {
             re += c;
@@ -212,7 +209,7 @@ impl Vaa {
 
     /// |AF|² at [`BATCH`] directions given by components, vectorised across the directions.
     #[inline]
-    pub fn af_abs2_batch(&self, dirs: &Batch, out: &mut [f64; BATCH]) {
+    pub(crate) fn af_abs2_batch(&self, dirs: &Batch, out: &mut [f64; BATCH]) {
         #[cfg(target_arch = "x86_64")]
         {
             if std::arch::is_x86_feature_detected!("avx2") {
@@ -260,7 +257,7 @@ impl Vaa {
 }
 
 /// Directions evaluated together by the batched kernel.
-pub const BATCH: usize = 8;
+pub(crate) const BATCH: usize = 8;
 
 /// [`BATCH`] unit directions as separate component arrays.
 #[derive(Debug, Clone, Copy, Default)]
@@ -302,7 +299,7 @@ fn batch_kernel(v: &Vaa, d: &Batch, out: &mut [f64; BATCH]) {
 
 /// `(cos, sin)` of [`BATCH`] phases at once (AVX2 when the CPU has it; same rounding).
 #[inline]
-pub fn cis_lanes(ph: &[f64; BATCH], c: &mut [f64; BATCH], s: &mut [f64; BATCH]) {
+pub(crate) fn cis_lanes(ph: &[f64; BATCH], c: &mut [f64; BATCH], s: &mut [f64; BATCH]) {
     #[inline(always)]
     fn lanes(ph: &[f64; BATCH], c: &mut [f64; BATCH], s: &mut [f64; BATCH]) {
         for j in 0..BATCH {
@@ -333,7 +330,7 @@ unsafe fn batch_avx2(v: &Vaa, d: &Batch, out: &mut [f64; BATCH]) {
 }
 
 /// Gauss-Legendre nodes and weights on [−1, 1] by Newton iteration on P_n.
-pub fn gauss_legendre(n: usize) -> (Vec<f64>, Vec<f64>) {
+pub(crate) fn gauss_legendre(n: usize) -> (Vec<f64>, Vec<f64>) {
     let mut nodes = vec![0.0; n];
     let mut weights = vec![0.0; n];
     for i in 0..n {

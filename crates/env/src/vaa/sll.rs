@@ -109,7 +109,7 @@ impl Vaa {
 
     /// First minimum of |AF| along the cut towards `e`: walk outward until |AF| stops
     /// decreasing, then refine. Returns (angle, |AF|²).
-    pub fn cut_first_minimum(&self, e: V3, refine_rounds: usize) -> (f64, f64) {
+    pub(crate) fn cut_first_minimum(&self, e: V3, refine_rounds: usize) -> (f64, f64) {
         let h = self.cut_step();
         let f0 = self.peak * self.peak;
         match self.walk(e, 0.0, f0, h, false, std::f64::consts::PI) {
@@ -121,7 +121,7 @@ impl Vaa {
     /// Whether the cut towards `e` has passed its first minimum at angle `t`, i.e.
     /// `t > cut_first_minimum(e, refine_rounds).0`, the main-lobe rule of docs/model.md §2. Walks
     /// no further than `t` plus two steps, so a point just past a narrow cut's minimum is cheap.
-    pub fn cut_passed_minimum(&self, e: V3, t: f64, refine_rounds: usize) -> bool {
+    pub(crate) fn cut_passed_minimum(&self, e: V3, t: f64, refine_rounds: usize) -> bool {
         let h = self.cut_step();
         let f0 = self.peak * self.peak;
         // Still decreasing at every step up to t + 2h: the run ends at t' > t + h and the
@@ -140,7 +140,8 @@ impl Vaa {
 
     /// The first side lobe along the cut towards `e`: past the first minimum, walk while |AF|
     /// rises, then refine the maximum. Returns (angle, |AF| / AF(u_0)).
-    pub fn cut_first_sidelobe(&self, e: V3, refine_rounds: usize) -> Option<(f64, f64)> {
+    #[cfg(test)]
+    pub(crate) fn cut_first_sidelobe(&self, e: V3, refine_rounds: usize) -> Option<(f64, f64)> {
         let h = self.cut_step();
         let (t_min, f_min) = self.cut_first_minimum(e, refine_rounds);
         let (t, ft) = self.walk(e, t_min, f_min, h, true, std::f64::consts::PI)?;
@@ -149,7 +150,7 @@ impl Vaa {
     }
 
     /// Two orthonormal tangent vectors at u_0 as docs/model.md §2 defines them.
-    pub fn cut_basis(&self) -> (V3, V3) {
+    pub(crate) fn cut_basis(&self) -> (V3, V3) {
         let u0 = self.u0;
         let up = if u0[2].abs() > 0.99 {
             [1.0, 0.0, 0.0]
@@ -544,7 +545,7 @@ fn tangent_basis(u: V3) -> (V3, V3) {
 
 /// Point i of an n-point Fibonacci lattice on the unit sphere (quasi-uniform).
 #[inline]
-pub fn fibonacci_point(i: usize, n: usize) -> V3 {
+pub(crate) fn fibonacci_point(i: usize, n: usize) -> V3 {
     const GOLDEN_ANGLE: f64 = 2.399_963_229_728_653;
     let z = 1.0 - (2 * i + 1) as f64 / n as f64;
     let rho = (1.0 - z * z).max(0.0).sqrt();

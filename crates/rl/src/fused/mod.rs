@@ -320,20 +320,6 @@ impl FusedHmca {
         params_to_flat(critic_target, &self.critic_off, &mut self.critic_target)
     }
 
-    /// `ParamSet`s ← flat.
-    pub fn push(
-        &self,
-        actor: &ParamSet,
-        actor_target: &ParamSet,
-        critic: &ParamSet,
-        critic_target: &ParamSet,
-    ) -> Result<(), RlError> {
-        flat_to_params(&self.actor, &self.actor_off, actor)?;
-        flat_to_params(&self.actor_target, &self.actor_off, actor_target)?;
-        flat_to_params(&self.critic, &self.critic_off, critic)?;
-        flat_to_params(&self.critic_target, &self.critic_off, critic_target)
-    }
-
     fn ctx(&self) -> Ctx {
         Ctx {
             ad: self.ad,

@@ -24,8 +24,8 @@
 //! * entropy bonus: the closed-form Gaussian entropy Σ_d (log σ_d + ½ log 2πe), averaged over
 //!   agents (it only acts on log σ);
 //! * value: MSE to the λ-returns in [`ValueNorm`] units (running mean/std of the returns, per
-//!   agent), optionally PPO-clipped around the pre-update values
-//!   ([`MappoLearner::set_value_clip`]; off by default, see research notes §7.3).
+//!   agent). PPO value clipping around the pre-update values is off: nothing sets it, and
+//!   the checkpoint field that could (`value_clip`) is kept so existing checkpoints load.
 //!
 //! Actor and value have separate Adam optimisers over disjoint parameters, so one backward pass
 //! of the summed loss serves both and a value-loss coefficient would be a no-op under Adam's
@@ -164,12 +164,6 @@ impl MappoLearner {
     /// Diagnostics of the last update (zeros before the first).
     pub fn diagnostics(&self) -> MappoDiagnostics {
         self.last
-    }
-
-    /// Clip the value prediction to within `clip` of its pre-update value (PPO2 value
-    /// clipping); `None` (the default) is plain MSE.
-    pub fn set_value_clip(&mut self, clip: Option<f32>) {
-        self.value_clip = clip.filter(|c| c.is_finite() && *c > 0.0);
     }
 
     /// The actor architecture (the rollout policy must use the same one).

@@ -17,10 +17,10 @@ use rand_chacha::ChaCha8Rng;
 use crate::RlError;
 
 mod io;
-#[cfg(test)]
-mod tests;
 
 pub use io::safetensors_metadata;
+#[cfg(test)]
+mod tests;
 
 /// log σ is clamped into this range (Spinning Up's bounds) so σ never collapses or explodes.
 pub const LOG_STD_MIN: f32 = -20.0;
@@ -78,19 +78,6 @@ impl ParamSet {
             names: self.names.clone(),
             vars,
         })
-    }
-
-    /// Copy all values of `other` (same shapes) into self, in place.
-    pub fn assign(&self, other: &ParamSet) -> Result<(), RlError> {
-        self.check_same(other)?;
-        for (d, s) in self.vars.iter().zip(&other.vars) {
-            d.set(s.as_tensor())?;
-        }
-        Ok(())
-    }
-
-    pub fn numel(&self) -> usize {
-        self.vars.iter().map(|v| v.elem_count()).sum()
     }
 
     pub fn check_same(&self, other: &ParamSet) -> Result<(), RlError> {

@@ -1,10 +1,7 @@
 //! `uavirs bench env`: environment steps per second on this machine (random actions, default
 //! scenario, SLL on its default budget). Progress goes to stderr; `--json` prints one object.
 
-use std::time::Instant;
-
-use uavirs_env::mdp::UniformActions;
-use uavirs_env::{ACTION_DIM, ScenarioConfig, StepOut, VecEnv};
+use uavirs_lab::bench::env::{EnvOptions, measure};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -26,28 +23,13 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let mut cfg = ScenarioConfig::default();
-    cfg.uav.count = args.uavs;
-    let mut env = VecEnv::new(&cfg, 1, args.envs)?;
-    env.set_threads(args.threads);
-    let mut out = StepOut::new(&env);
-    let mut policy = UniformActions::new(7);
-    let mut actions = vec![0.0f32; env.copies() * env.agents() * ACTION_DIM];
-    eprintln!(
-        "bench env: {} UAVs x {} copies, {} steps on {} thread(s), SLL budget {:?}",
-        args.uavs, args.envs, args.steps, args.threads, cfg.sll.reward_budget
-    );
-    for _ in 0..args.steps.min(200) / 10 {
-        policy.fill(&mut actions);
-        env.step(&actions, &mut out)?; // warm-up
-    }
-    let start = Instant::now();
-    for _ in 0..args.steps {
-        policy.fill(&mut actions);
-        env.step(&actions, &mut out)?;
-    }
-    let seconds = start.elapsed().as_secs_f64();
-    let steps_per_second = (args.steps * args.envs) as f64 / seconds;
+    let rate = measure(&EnvOptions {
+        uavs: args.uavs,
+        envs: args.envs,
+        steps: args.steps,
+        threads: args.threads,
+    })?;
+    let (steps_per_second, seconds) = (rate.steps_per_second, rate.seconds);
     if args.json {
         let report = serde_json::json!({
             "steps_per_second": steps_per_second,
@@ -56,7 +38,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "envs": args.envs,
             "steps": args.steps,
             "seconds": seconds,
-            "sll_budget": format!("{:?}", cfg.sll.reward_budget).to_lowercase(),
+            "sll_budget": rate.sll_budget,
         });
         println!("{report}");
     } else {

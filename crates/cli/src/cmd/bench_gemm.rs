@@ -3,9 +3,6 @@
 //! kernel, which only checks the path and is not meant to be fast). Best of `--runs` runs,
 //! as the machine may be shared. `--json` prints one object.
 
-use serde::Serialize;
-use uavirs_rl::bench::{GemmRate, gemm_rates, paper_gemm_shapes};
-
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// Runs per shape and variant; the best is reported.
@@ -18,28 +15,8 @@ pub struct Args {
     pub json: bool,
 }
 
-#[derive(Debug, Serialize)]
-struct Out {
-    /// What the CPU offers: `amx`, `avx512-bf16` or `none`.
-    backend: &'static str,
-    runs: usize,
-    run_ms: f64,
-    rates: Vec<GemmRate>,
-}
-
 pub fn run(args: Args) -> anyhow::Result<()> {
-    anyhow::ensure!(args.runs > 0, "--runs must be at least 1");
-    anyhow::ensure!(
-        args.run_ms.is_finite() && args.run_ms >= 0.0,
-        "--run-ms must be a non-negative number"
-    );
-    let rates = gemm_rates(&paper_gemm_shapes(), args.runs, args.run_ms);
-    let out = Out {
-        backend: uavirs_rl::fused::bf16::backend().name(),
-        runs: args.runs,
-        run_ms: args.run_ms,
-        rates,
-    };
+    let out = uavirs_lab::bench::gemm::measure(args.runs, args.run_ms)?;
     if args.json {
         println!("{}", serde_json::to_string(&out)?);
         return Ok(());

@@ -1,8 +1,7 @@
 //! `uavirs bench ingest` and `uavirs bench broadcast`: the training service on loopback.
 
 use anyhow::Result;
-use std::time::Duration;
-use uavirs_service::bench;
+use uavirs_lab::bench::net::{self, BroadcastOptions, IngestOptions};
 
 #[derive(Debug, clap::Args)]
 pub struct IngestArgs {
@@ -39,30 +38,21 @@ pub struct BroadcastArgs {
     json: bool,
 }
 
-fn runtime() -> Result<tokio::runtime::Runtime> {
-    Ok(tokio::runtime::Builder::new_multi_thread()
-        .enable_all()
-        .build()?)
-}
-
 pub fn run_ingest(args: IngestArgs) -> Result<()> {
-    let rt = runtime()?;
-    let mut points = Vec::new();
-    for &n in &args.senders {
-        let p = rt.block_on(bench::ingest(
-            n.max(1),
-            args.rows.max(1),
-            args.agents.max(1),
-            Duration::from_secs_f64(args.seconds),
-        ))?;
+    let opts = IngestOptions {
+        senders: args.senders.clone(),
+        rows: args.rows,
+        agents: args.agents,
+        seconds: args.seconds,
+    };
+    let points = net::ingest(&opts, |p| {
         if !args.json {
             println!(
                 "{} sender(s): {:>10.0} transitions/s ({:.1} MB/s, {} rows × {} B per batch)",
                 p.senders, p.transitions_per_s, p.megabytes_per_s, p.rows_per_batch, p.row_bytes
             );
         }
-        points.push(p);
-    }
+    })?;
     if args.json {
         println!(
             "{}",
@@ -73,12 +63,11 @@ pub fn run_ingest(args: IngestArgs) -> Result<()> {
 }
 
 pub fn run_broadcast(args: BroadcastArgs) -> Result<()> {
-    let rt = runtime()?;
-    let p = rt.block_on(bench::broadcast(
-        args.workers.max(1),
-        args.bytes.max(8),
-        args.publications.max(1),
-    ))?;
+    let p = net::broadcast(&BroadcastOptions {
+        workers: args.workers,
+        bytes: args.bytes,
+        publications: args.publications,
+    })?;
     if args.json {
         println!(
             "{}",

@@ -6,10 +6,7 @@
 //! (defaults 5 and 500, the config's), i.e. what the learner pays per `mappo_rollout` collected
 //! rows; `ms_per_row` divides by the rollout.
 
-use std::time::Instant;
-
-use serde::Serialize;
-use uavirs_rl::config::{Algo, RunConfig};
+use uavirs_lab::bench::update::{UpdateOptions, measure};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -51,53 +48,20 @@ pub struct Args {
     pub json: bool,
 }
 
-#[derive(Debug, Serialize)]
-struct BenchOut {
-    algo: String,
-    engine: String,
-    /// The precision asked for.
-    precision: String,
-    /// What the large GEMMs ran as: `bf16-amx` or `fp32`.
-    gemm: &'static str,
-    uavs: usize,
-    batch: usize,
-    hidden: usize,
-    threads: usize,
-    iters: usize,
-    ms_per_update: f64,
-    ms_min: f64,
-    updates_per_s: f64,
-    /// Multiply-adds × 2 of the matmuls of one update, counted from the layer shapes.
-    gflop_per_update: f64,
-    gflop_per_s: f64,
-    /// MAPPO: rows consumed per update (the rollout).
-    #[serde(skip_serializing_if = "Option::is_none")]
-    rows_per_update: Option<usize>,
-    /// MAPPO: `ms_per_update / rows_per_update`.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    ms_per_row: Option<f64>,
-    /// MAPPO: rows per Adam step and passes per update.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    minibatch: Option<usize>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    epochs: Option<usize>,
-}
-
-/// Set the matmul thread count before candle's first matmul reads it.
-pub fn pin_threads(threads: usize) {
-    // SAFETY: called at the start of a command, before this process starts other threads.
-    unsafe { std::env::set_var("RAYON_NUM_THREADS", threads.max(1).to_string()) };
-}
-
 pub fn run(args: Args) -> anyhow::Result<()> {
-    pin_threads(args.threads);
-    uavirs_rl::tune_allocator();
-    let algo: Algo = args.algo.parse()?;
-    let out = if algo == Algo::Mappo {
-        measure_mappo(&args)?
-    } else {
-        measure_off_policy(&args, algo)?
-    };
+    let out = measure(&UpdateOptions {
+        algo: args.algo.clone(),
+        uavs: args.uavs,
+        batch: args.batch,
+        rollout: args.rollout,
+        minibatch: args.minibatch,
+        epochs: args.epochs,
+        hidden: args.hidden,
+        threads: args.threads,
+        engine: args.engine.clone(),
+        precision: args.precision.clone(),
+        iters: args.iters,
+    })?;
     if args.json {
         println!("{}", serde_json::to_string(&out)?);
     } else if let (Some(rows), Some(ms_row)) = (out.rows_per_update, out.ms_per_row) {
@@ -131,206 +95,4 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         );
     }
     Ok(())
-}
-
-/// Median and minimum of `times` (ms).
-fn median_min(mut times: Vec<f64>) -> (f64, f64) {
-    times.sort_by(f64::total_cmp);
-    (times[times.len() / 2], times[0])
-}
-
-fn measure_off_policy(args: &Args, algo: Algo) -> anyhow::Result<BenchOut> {
-    anyhow::ensure!(
-        algo.learns(),
-        "bench update measures the learners (hmca, masac, maddpg, sal, mappo)"
-    );
-    let mut cfg = RunConfig::default();
-    cfg.scenario.uav.count = args.uavs;
-    cfg.train.algo = algo;
-    cfg.train.batch = args.batch;
-    cfg.train.hidden = args.hidden;
-    cfg.train.learning_starts = args.batch;
-    cfg.train.replay_capacity = 4 * args.batch;
-    cfg.train.fused_update = args.engine == "fused";
-    cfg.train.precision = args.precision.parse()?;
-    cfg.validate()?;
-    let layout = uavirs_rl::layout_of(&cfg.scenario);
-    let mut learner = uavirs_rl::make_learner(&cfg, layout)?;
-    let rows = uavirs_rl::bench::random_rows(layout, 4 * args.batch, 1);
-    learner.insert(&rows, 0)?;
-    for _ in 0..3 {
-        learner.update()?;
-    }
-    let iters = args.iters.unwrap_or(20).max(1);
-    let mut times = Vec::with_capacity(iters);
-    for _ in 0..iters {
-        let t = Instant::now();
-        learner.update()?;
-        times.push(t.elapsed().as_secs_f64() * 1e3);
-    }
-    let (median, min) = median_min(times);
-    let gflop = uavirs_rl::bench::update_flops(&cfg, layout) / 1e9;
-    Ok(BenchOut {
-        algo: algo.name().into(),
-        // Only HMCA has a fused engine; the others always run on candle.
-        engine: if algo == Algo::Hmca {
-            args.engine.clone()
-        } else {
-            "candle".into()
-        },
-        precision: args.precision.clone(),
-        gemm: if algo == Algo::Hmca
-            && cfg.train.fused_update
-            && cfg.train.precision == uavirs_rl::config::Precision::Bf16
-            && uavirs_rl::fused::bf16::backend() == uavirs_rl::fused::bf16::Backend::Amx
-        {
-            "bf16-amx"
-        } else {
-            "fp32"
-        },
-        uavs: args.uavs,
-        batch: args.batch,
-        hidden: args.hidden,
-        threads: args.threads,
-        iters,
-        ms_per_update: median,
-        ms_min: min,
-        updates_per_s: 1e3 / median,
-        gflop_per_update: gflop,
-        gflop_per_s: gflop / (median / 1e3),
-        rows_per_update: None,
-        ms_per_row: None,
-        minibatch: None,
-        epochs: None,
-    })
-}
-
-/// One MAPPO update per iteration on a fresh rollout of random rows (inserting is not timed).
-fn measure_mappo(args: &Args) -> anyhow::Result<BenchOut> {
-    let mut cfg = RunConfig::default();
-    cfg.scenario.uav.count = args.uavs;
-    cfg.train.algo = Algo::Mappo;
-    cfg.train.hidden = args.hidden;
-    if let Some(r) = args.rollout {
-        cfg.train.mappo_rollout = r;
-    }
-    if let Some(m) = args.minibatch {
-        cfg.train.mappo_minibatch = m;
-    }
-    if let Some(e) = args.epochs {
-        cfg.train.mappo_epochs = e;
-    }
-    cfg.validate()?;
-    let t = &cfg.train;
-    let (rollout, minibatch, epochs) = (t.mappo_rollout, t.mappo_minibatch, t.mappo_epochs);
-    let layout = uavirs_rl::layout_of(&cfg.scenario);
-    let mut learner = uavirs_rl::make_learner(&cfg, layout)?;
-    let rows = uavirs_rl::bench::random_rows(layout, rollout, 1);
-    let update = |learner: &mut Box<dyn uavirs_rl::api::Learner>| -> anyhow::Result<f64> {
-        let kept = learner.insert(&rows, learner.updates())?;
-        anyhow::ensure!(
-            kept == rollout,
-            "mappo refused {} bench rows",
-            rollout - kept
-        );
-        let start = Instant::now();
-        anyhow::ensure!(learner.update()?.is_some(), "mappo was not ready");
-        Ok(start.elapsed().as_secs_f64() * 1e3)
-    };
-    update(&mut learner)?; // warm-up
-    let iters = args.iters.unwrap_or(5).max(1);
-    let mut times = Vec::with_capacity(iters);
-    for _ in 0..iters {
-        times.push(update(&mut learner)?);
-    }
-    let (median, min) = median_min(times);
-    let gflop = mappo_update_flops(&cfg, layout) / 1e9;
-    Ok(BenchOut {
-        algo: Algo::Mappo.name().into(),
-        engine: "candle".into(),
-        precision: "fp32".into(),
-        gemm: "fp32",
-        uavs: args.uavs,
-        batch: minibatch,
-        hidden: args.hidden,
-        threads: args.threads,
-        iters,
-        ms_per_update: median,
-        ms_min: min,
-        updates_per_s: 1e3 / median,
-        gflop_per_update: gflop,
-        gflop_per_s: gflop / (median / 1e3),
-        rows_per_update: Some(rollout),
-        ms_per_row: Some(median / rollout as f64),
-        minibatch: Some(minibatch),
-        epochs: Some(epochs),
-    })
-}
-
-/// Matmul FLOPs of one MAPPO update counted from the layer shapes: the value forward over
-/// states and next states for GAE, then per minibatch the actor and value forward and
-/// backward (≈ 3 forwards each), summed over `epochs` passes of the rollout.
-fn mappo_update_flops(cfg: &RunConfig, layout: uavirs_rl::api::TransitionLayout) -> f64 {
-    let t = &cfg.train;
-    let (s, h, m) = (layout.state_dim, t.hidden, layout.agents);
-    let actor = uavirs_rl::policy::mappo_actor_arch(cfg, layout);
-    let actor_per_row: f64 = actor
-        .shapes()
-        .iter()
-        .filter(|(n, sh)| n.ends_with(".w") && sh.len() == 3)
-        .map(|(_, sh)| 2.0 * (sh[0] * sh[1] * sh[2]) as f64)
-        .sum();
-    let value_per_row = 2.0 * (s * h + h * h + h * m) as f64;
-    let n = t.mappo_rollout as f64;
-    let gae = 2.0 * n * value_per_row;
-    gae + t.mappo_epochs as f64 * n * 3.0 * (actor_per_row + value_per_row)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn args(algo: &str) -> Args {
-        Args {
-            algo: algo.into(),
-            uavs: 2,
-            batch: 8,
-            rollout: Some(40),
-            minibatch: Some(16),
-            epochs: Some(2),
-            hidden: 8,
-            threads: 1,
-            engine: "fused".into(),
-            precision: "fp32".into(),
-            iters: Some(2),
-            json: true,
-        }
-    }
-
-    #[test]
-    fn mappo_bench_reports_ms_per_update_and_per_row() {
-        let out = measure_mappo(&args("mappo")).unwrap();
-        let v = serde_json::to_value(&out).unwrap();
-        assert_eq!(
-            (v["algo"].as_str(), v["threads"].as_u64()),
-            (Some("mappo"), Some(1))
-        );
-        let ms = v["ms_per_update"].as_f64().unwrap();
-        assert!(ms > 0.0);
-        assert_eq!(v["rows_per_update"], 40);
-        assert!((v["ms_per_row"].as_f64().unwrap() - ms / 40.0).abs() < 1e-12);
-        assert_eq!(
-            (v["minibatch"].as_u64(), v["epochs"].as_u64()),
-            (Some(16), Some(2))
-        );
-        assert!(v["gflop_per_update"].as_f64().unwrap() > 0.0);
-    }
-
-    #[test]
-    fn off_policy_bench_has_no_mappo_fields_and_random_is_refused() {
-        let out = measure_off_policy(&args("masac"), Algo::Masac).unwrap();
-        let v = serde_json::to_value(&out).unwrap();
-        assert!(v.get("ms_per_row").is_none() && v["ms_per_update"].as_f64().unwrap() > 0.0);
-        assert!(measure_off_policy(&args("random"), Algo::Random).is_err());
-    }
 }

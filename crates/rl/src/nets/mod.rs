@@ -1,5 +1,5 @@
 //! Stacked per-agent networks (candle, CPU): tanh-squashed Gaussian actors, the self-attention
-//! critic of SPEC §8 and MLP critics.
+//! critic of docs/model.md §8 and MLP critics.
 //!
 //! Every network kind holds the weights of all its copies stacked, `[copies, in, out]`, and runs
 //! one batched matmul per layer for all of them. A copy is an agent, or (critics) an agent of one
@@ -15,6 +15,12 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::RlError;
+
+mod io;
+
+pub use io::safetensors_metadata;
+#[cfg(test)]
+mod tests;
 
 /// log σ is clamped into this range (Spinning Up's bounds) so σ never collapses or explodes.
 pub const LOG_STD_MIN: f32 = -20.0;
@@ -74,19 +80,6 @@ impl ParamSet {
         })
     }
 
-    /// Copy all values of `other` (same shapes) into self, in place.
-    pub fn assign(&self, other: &ParamSet) -> Result<(), RlError> {
-        self.check_same(other)?;
-        for (d, s) in self.vars.iter().zip(&other.vars) {
-            d.set(s.as_tensor())?;
-        }
-        Ok(())
-    }
-
-    pub fn numel(&self) -> usize {
-        self.vars.iter().map(|v| v.elem_count()).sum()
-    }
-
     pub fn check_same(&self, other: &ParamSet) -> Result<(), RlError> {
         let same = self.names == other.names
             && self
@@ -100,132 +93,6 @@ impl ParamSet {
             Err(RlError::Shape("parameter sets differ".into()))
         }
     }
-
-    /// safetensors encoding (f32, little endian) of all parameters, with `meta` as metadata.
-    /// Deterministic: the same parameters and metadata always give the same bytes (the
-    /// header's JSON keys are sorted).
-    pub fn to_safetensors(
-        &self,
-        meta: Option<std::collections::HashMap<String, String>>,
-    ) -> Result<Vec<u8>, RlError> {
-        let mut blobs = Vec::with_capacity(self.vars.len());
-        for v in &self.vars {
-            let data = v.as_tensor().flatten_all()?.to_vec1::<f32>()?;
-            let bytes: Vec<u8> = data.iter().flat_map(|x| x.to_le_bytes()).collect();
-            blobs.push((v.dims().to_vec(), bytes));
-        }
-        let views = self
-            .names
-            .iter()
-            .zip(&blobs)
-            .map(|(n, (shape, bytes))| {
-                safetensors::tensor::TensorView::new(safetensors::Dtype::F32, shape.clone(), bytes)
-                    .map(|v| (n.clone(), v))
-            })
-            .collect::<Result<Vec<_>, _>>()
-            .map_err(|e| RlError::Weights(e.to_string()))?;
-        // Without metadata the bytes are already deterministic (tensors sorted by name, the
-        // header's fields in declaration order); the metadata map is a `HashMap`, whose
-        // iteration order changes from run to run, so it is spliced in with sorted keys.
-        let bytes = safetensors::tensor::serialize(views, None)
-            .map_err(|e| RlError::Weights(e.to_string()))?;
-        match meta {
-            Some(meta) if !meta.is_empty() => with_sorted_metadata(&bytes, meta),
-            _ => Ok(bytes),
-        }
-    }
-
-    /// Overwrite all parameters from safetensors bytes; every name and shape must match.
-    pub fn load_safetensors(&self, bytes: &[u8]) -> Result<(), RlError> {
-        let st = safetensors::SafeTensors::deserialize(bytes)
-            .map_err(|e| RlError::Weights(e.to_string()))?;
-        if st.names().len() != self.names.len() {
-            return Err(RlError::Weights(format!(
-                "expected {} tensors, got {}",
-                self.names.len(),
-                st.names().len()
-            )));
-        }
-        for (name, var) in self.names.iter().zip(&self.vars) {
-            let view = st
-                .tensor(name)
-                .map_err(|e| RlError::Weights(format!("{name}: {e}")))?;
-            if view.dtype() != safetensors::Dtype::F32 || view.shape() != var.dims() {
-                return Err(RlError::Weights(format!(
-                    "{name}: expected f32 {:?}, got {:?} {:?}",
-                    var.dims(),
-                    view.dtype(),
-                    view.shape()
-                )));
-            }
-            let data: Vec<f32> = view
-                .data()
-                .chunks_exact(4)
-                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-                .collect();
-            var.set(&Tensor::from_vec(data, var.dims(), &Device::Cpu)?)?;
-        }
-        Ok(())
-    }
-}
-
-/// Rewrite a metadata-free safetensors file with `meta` as its `__metadata__`, every JSON
-/// object of the header with sorted keys (8-byte aligned with trailing spaces, as the crate
-/// writes it). The tensor data is copied unchanged.
-fn with_sorted_metadata(
-    bytes: &[u8],
-    meta: std::collections::HashMap<String, String>,
-) -> Result<Vec<u8>, RlError> {
-    use serde_json::{Map, Value};
-    let bad = |e: String| RlError::Weights(format!("safetensors header: {e}"));
-    let len_bytes: [u8; 8] = bytes
-        .get(..8)
-        .and_then(|b| b.try_into().ok())
-        .ok_or_else(|| bad("too short".into()))?;
-    let n = usize::try_from(u64::from_le_bytes(len_bytes)).map_err(|e| bad(e.to_string()))?;
-    let header = bytes.get(8..8 + n).ok_or_else(|| bad("truncated".into()))?;
-    let mut tensors: Map<String, Value> =
-        serde_json::from_slice(header).map_err(|e| bad(e.to_string()))?;
-    // Insert in sorted order, so the result is sorted whether serde_json's map is a BTreeMap
-    // or (feature `preserve_order`) insertion-ordered.
-    let mut meta: Vec<(String, String)> = meta.into_iter().collect();
-    meta.sort();
-    let meta: Map<String, Value> = meta
-        .into_iter()
-        .map(|(k, v)| (k, Value::String(v)))
-        .collect();
-    let mut names: Vec<String> = tensors.keys().cloned().collect();
-    names.sort();
-    let mut out = Map::new();
-    out.insert("__metadata__".into(), Value::Object(meta));
-    for name in names {
-        let info = tensors.remove(&name).unwrap_or(Value::Null);
-        let info = match info {
-            Value::Object(o) => {
-                let mut keys: Vec<(String, Value)> = o.into_iter().collect();
-                keys.sort_by(|a, b| a.0.cmp(&b.0));
-                Value::Object(keys.into_iter().collect())
-            }
-            other => other,
-        };
-        out.insert(name, info);
-    }
-    let mut head = serde_json::to_vec(&Value::Object(out)).map_err(|e| bad(e.to_string()))?;
-    head.resize(head.len().next_multiple_of(8), b' ');
-    let mut file = Vec::with_capacity(8 + head.len() + bytes.len() - 8 - n);
-    file.extend_from_slice(&(head.len() as u64).to_le_bytes());
-    file.extend_from_slice(&head);
-    file.extend_from_slice(&bytes[8 + n..]);
-    Ok(file)
-}
-
-/// safetensors metadata of a file (empty if none).
-pub fn safetensors_metadata(
-    bytes: &[u8],
-) -> Result<std::collections::HashMap<String, String>, RlError> {
-    let (_, meta) = safetensors::SafeTensors::read_metadata(bytes)
-        .map_err(|e| RlError::Weights(e.to_string()))?;
-    Ok(meta.metadata().clone().unwrap_or_default())
 }
 
 fn linear_shapes(out: &mut Shapes, name: &str, copies: usize, fan_in: usize, fan_out: usize) {
@@ -454,7 +321,7 @@ pub fn gaussian_entropy(log_std: &Tensor) -> candle_core::Result<Tensor> {
         .squeeze(1)
 }
 
-/// The self-attention critic of SPEC §8 (Eq. (28)), `twins` stacked copies per agent.
+/// The self-attention critic of docs/model.md §8 (Eq. (28)), `twins` stacked copies per agent.
 ///
 /// e_m = ReLU(g_m([s, a_m])); q_m = e_m W_q; k_n = a_n W_k; v_n = a_n W_v (W_q, W_k, W_v shared
 /// by the agents of one twin); x_m = Σ_{n≠m} softmax(q_m·k_n/√d_k) v_n;
@@ -700,113 +567,4 @@ pub fn normal_tensor(rng: &mut impl Rng, shape: &[usize]) -> Result<Tensor, RlEr
         .map(|_| rng.sample::<f32, _>(rand_distr::StandardNormal))
         .collect();
     Ok(Tensor::from_vec(data, shape, &Device::Cpu)?)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use std::collections::HashMap;
-
-    fn meta() -> HashMap<String, String> {
-        (0..8)
-            .map(|i| (format!("key{i}"), format!("value {i}")))
-            .collect()
-    }
-
-    /// Same parameters + same metadata ⇒ byte-identical files, whatever the HashMap order; the
-    /// file reloads into equal parameters and keeps its metadata.
-    #[test]
-    fn safetensors_bytes_are_deterministic_and_reload() {
-        let arch = GaussianActorArch {
-            agents: 2,
-            state_dim: 3,
-            hidden: 8,
-            action_dim: 4,
-        };
-        let params = arch.init(5).unwrap();
-        let a = params.to_safetensors(Some(meta())).unwrap();
-        // A map filled in another order (and so, likely, iterated in another order).
-        let mut pairs: Vec<(String, String)> = meta().into_iter().collect();
-        pairs.reverse();
-        let mut reversed = HashMap::with_capacity(64);
-        reversed.extend(pairs);
-        let b = params.to_safetensors(Some(reversed)).unwrap();
-        assert_eq!(a, b);
-        for _ in 0..4 {
-            assert_eq!(a, params.to_safetensors(Some(meta())).unwrap());
-        }
-        let len = u64::from_le_bytes(a[..8].try_into().unwrap()) as usize;
-        assert_eq!(len % 8, 0, "header padded to 8 bytes");
-        assert_eq!(safetensors_metadata(&a).unwrap(), meta());
-
-        let other = arch.init(6).unwrap();
-        other.load_safetensors(&a).unwrap();
-        for (x, y) in params.vars.iter().zip(&other.vars) {
-            let d = (x.as_tensor() - y.as_tensor()).unwrap().abs().unwrap();
-            assert_eq!(d.max_all().unwrap().to_scalar::<f32>().unwrap(), 0.0);
-        }
-        // Without metadata: deterministic too, and readable.
-        let plain = params.to_safetensors(None).unwrap();
-        assert_eq!(plain, params.to_safetensors(Some(HashMap::new())).unwrap());
-        assert!(safetensors_metadata(&plain).unwrap().is_empty());
-        other.load_safetensors(&plain).unwrap();
-    }
-
-    #[test]
-    fn gaussian_logp_and_entropy_match_the_formulas() {
-        let dev = &Device::Cpu;
-        let x = Tensor::from_vec(vec![0.3f32, -1.2, 2.0, 0.0], (1, 2, 2), dev).unwrap();
-        let mean = Tensor::from_vec(vec![0.1f32, -1.0, 1.5, 0.5], (1, 2, 2), dev).unwrap();
-        let log_std = Tensor::from_vec(vec![-0.5f32, 0.2], (1, 1, 2), dev).unwrap();
-        let got = gaussian_logp(&x, &mean, &log_std)
-            .unwrap()
-            .to_vec2::<f32>()
-            .unwrap();
-        let ls = [-0.5f64, 0.2];
-        let lp = |xs: [f64; 2], ms: [f64; 2]| -> f64 {
-            (0..2)
-                .map(|d| {
-                    let z = (xs[d] - ms[d]) / ls[d].exp();
-                    -0.5 * z * z - ls[d] - 0.5 * (2.0 * std::f64::consts::PI).ln()
-                })
-                .sum()
-        };
-        let want = [lp([0.3, -1.2], [0.1, -1.0]), lp([2.0, 0.0], [1.5, 0.5])];
-        for (g, w) in got[0].iter().zip(want) {
-            assert!((f64::from(*g) - w).abs() < 1e-5, "{g} vs {w}");
-        }
-        let h = gaussian_entropy(&log_std)
-            .unwrap()
-            .to_vec1::<f32>()
-            .unwrap();
-        let want_h =
-            ls.iter().sum::<f64>() + (2.0 * std::f64::consts::PI * std::f64::consts::E).ln();
-        assert!((f64::from(h[0]) - want_h).abs() < 1e-5);
-    }
-
-    #[test]
-    fn gaussian_actor_init_is_centred_with_the_initial_sigma() {
-        let arch = GaussianActorArch {
-            agents: 3,
-            state_dim: 5,
-            hidden: 16,
-            action_dim: 4,
-        };
-        let p = arch.init(1).unwrap().tensors();
-        let obs = Tensor::ones((7, 5), DType::F32, &Device::Cpu).unwrap();
-        let mean = arch.mean(&p, &obs).unwrap();
-        assert_eq!(mean.dims(), &[3, 7, 4]);
-        let worst = mean.abs().unwrap().max_all().unwrap();
-        assert!(worst.to_scalar::<f32>().unwrap() < 0.05);
-        let sd = arch
-            .log_std(&p)
-            .unwrap()
-            .exp()
-            .unwrap()
-            .flatten_all()
-            .unwrap();
-        for s in sd.to_vec1::<f32>().unwrap() {
-            assert!((s - GAUSSIAN_LOG_STD_INIT.exp()).abs() < 1e-6);
-        }
-    }
 }

@@ -4,7 +4,7 @@
 //! (deterministic actors + Gaussian noise) and MAPPO (a plain Gaussian with a
 //! state-independent σ, [`GaussianActorArch`]; its raw samples are clipped by the
 //! environment). Version 0 of an off-policy algorithm means "untrained": `Explore` then acts
-//! uniformly at random in [−1, 1] (SPEC §8 warm-up).
+//! uniformly at random in [−1, 1] (docs/model.md §8 warm-up).
 
 use candle_core::{Device, Tensor};
 use rand::{Rng, SeedableRng};
@@ -15,6 +15,12 @@ use crate::api::{ActMode, Policy, PolicyWeights, TransitionLayout};
 use crate::config::{Algo, RunConfig};
 use crate::nets::{self, ActorArch, GaussianActorArch, ParamSet};
 use uavirs_env::config::ActionMapping;
+
+mod host;
+#[cfg(test)]
+mod tests;
+
+use host::{HostActor, softplus};
 
 /// Gravity exploration (Eq. (29)) on the horizontal speed.
 #[derive(Debug, Clone, PartialEq)]
@@ -364,139 +370,6 @@ impl Policy for ActorPolicy {
     }
 }
 
-/// Numerically stable softplus, as [`nets::softplus`]: max(x, 0) + log(1 + exp(−|x|)).
-fn softplus(x: f32) -> f32 {
-    x.max(0.0) + ((-x.abs()).exp() + 1.0).ln()
-}
-
-/// The actor's weights on the host, for the batch-1 forward (three small mat-vecs per agent:
-/// at batch 1 candle's per-op tensor overhead is most of the cost).
-struct HostActor {
-    /// `[agents, in, out]` weights and `[agents, out]` biases of the three layers.
-    layers: [(Vec<f32>, Vec<f32>, usize, usize); 3],
-    /// MAPPO's log σ `[agents, action_dim]`, clamped as the tensor path does (else empty).
-    log_std: Vec<f32>,
-    h1: Vec<f32>,
-    h2: Vec<f32>,
-    out: Vec<f32>,
-    /// The noise of one explore call.
-    eps: Vec<f32>,
-}
-
-impl HostActor {
-    fn new(params: &ParamSet, arch: ActorArch) -> Result<Self, RlError> {
-        let host = |i: usize| -> Result<Vec<f32>, RlError> {
-            Ok(params.vars[i].as_tensor().flatten_all()?.to_vec1::<f32>()?)
-        };
-        let dims = |i: usize| {
-            let d = params.vars[i].dims();
-            (d[1], d[2])
-        };
-        let layer = |i: usize| -> Result<(Vec<f32>, Vec<f32>, usize, usize), RlError> {
-            let (fan_in, fan_out) = dims(i);
-            Ok((host(i)?, host(i + 1)?, fan_in, fan_out))
-        };
-        let log_std = if params.vars.len() > 6 {
-            host(6)?
-                .into_iter()
-                .map(|x| x.clamp(nets::GAUSSIAN_LOG_STD_MIN, nets::GAUSSIAN_LOG_STD_MAX))
-                .collect()
-        } else {
-            Vec::new()
-        };
-        let layers = [layer(0)?, layer(2)?, layer(4)?];
-        let out = layers[2].3;
-        Ok(Self {
-            layers,
-            log_std,
-            h1: vec![0.0; arch.hidden],
-            h2: vec![0.0; arch.hidden],
-            out: vec![0.0; out],
-            eps: Vec::new(),
-        })
-    }
-
-    /// Head output of agent `k` for one observation, into `self.out`.
-    fn forward(&mut self, k: usize, obs: &[f32]) {
-        let [l1, l2, l3] = &self.layers;
-        matvec(l1, k, obs, &mut self.h1, true);
-        matvec(l2, k, &self.h1, &mut self.h2, true);
-        matvec(l3, k, &self.h2, &mut self.out, false);
-    }
-}
-
-/// `y = x W_k + b_k` (optionally ReLU) for copy `k` of a stacked `[copies, in, out]` layer,
-/// summed over the inputs in order (row-major axpys: the inner loop vectorises). Runs an
-/// AVX-512 (or AVX2) compilation of the same loop when the CPU has it: no FMA contraction, the
-/// same order of operations, so every build gives the same bits.
-fn matvec(
-    layer: &(Vec<f32>, Vec<f32>, usize, usize),
-    k: usize,
-    x: &[f32],
-    y: &mut [f32],
-    relu: bool,
-) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            // SAFETY: the CPU supports AVX-512F (checked above).
-            return unsafe { matvec_avx512(layer, k, x, y, relu) };
-        }
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU supports AVX2 (checked above).
-            return unsafe { matvec_avx2(layer, k, x, y, relu) };
-        }
-    }
-    matvec_generic(layer, k, x, y, relu)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-unsafe fn matvec_avx512(
-    layer: &(Vec<f32>, Vec<f32>, usize, usize),
-    k: usize,
-    x: &[f32],
-    y: &mut [f32],
-    relu: bool,
-) {
-    matvec_generic(layer, k, x, y, relu)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn matvec_avx2(
-    layer: &(Vec<f32>, Vec<f32>, usize, usize),
-    k: usize,
-    x: &[f32],
-    y: &mut [f32],
-    relu: bool,
-) {
-    matvec_generic(layer, k, x, y, relu)
-}
-
-#[inline(always)]
-fn matvec_generic(
-    layer: &(Vec<f32>, Vec<f32>, usize, usize),
-    k: usize,
-    x: &[f32],
-    y: &mut [f32],
-    relu: bool,
-) {
-    let (w, b, fan_in, fan_out) = (&layer.0, &layer.1, layer.2, layer.3);
-    let w = &w[k * fan_in * fan_out..(k + 1) * fan_in * fan_out];
-    y.copy_from_slice(&b[k * fan_out..(k + 1) * fan_out]);
-    for (xi, row) in x.iter().zip(w.chunks_exact(fan_out)) {
-        for (yj, wij) in y.iter_mut().zip(row) {
-            *yj += xi * wij;
-        }
-    }
-    if relu {
-        for v in y.iter_mut() {
-            *v = v.max(0.0);
-        }
-    }
-}
-
 /// Uniform random actions in [−1, 1] (the `random` baseline); accepts only `random` weights.
 pub struct RandomPolicy {
     agents: usize,
@@ -625,121 +498,4 @@ impl Policy for HeuristicPolicy {
     }
 
     fn set_seed(&mut self, _seed: u64) {}
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use rand::Rng;
-
-    fn policies(algo: Algo) -> (ActorPolicy, ActorPolicy, TransitionLayout) {
-        let mut cfg = RunConfig::default();
-        cfg.train.algo = algo;
-        cfg.train.hidden = 64;
-        cfg.scenario.uav.count = 3;
-        let layout = crate::layout_of(&cfg.scenario);
-        let shapes = match algo {
-            Algo::Mappo => mappo_actor_arch(&cfg, layout).shapes(),
-            _ => actor_arch(&cfg, layout).shapes(),
-        };
-        // Plain init (log σ of MAPPO uniform in ±1), version 1: the trained path.
-        let bytes = ParamSet::init(&shapes, 77)
-            .unwrap()
-            .to_safetensors(None)
-            .unwrap();
-        let weights = PolicyWeights {
-            version: 1,
-            algo: algo.name().into(),
-            bytes,
-        };
-        let mut host = ActorPolicy::new(&cfg, layout).unwrap();
-        let mut candle = ActorPolicy::new(&cfg, layout).unwrap();
-        candle.candle_only = true;
-        for p in [&mut host, &mut candle] {
-            p.load(&weights).unwrap();
-            p.set_seed(9);
-        }
-        (host, candle, layout)
-    }
-
-    /// The batch-1 host forward agrees with candle's within 1e-6 (the mat-vec sums in another
-    /// order) and draws the same noise in the same order, for every actor kind and mode.
-    #[test]
-    fn batch1_host_path_matches_candle() {
-        let mut rng = ChaCha8Rng::seed_from_u64(4);
-        for algo in [Algo::Hmca, Algo::Masac, Algo::Maddpg, Algo::Mappo] {
-            let (mut host, mut candle, l) = policies(algo);
-            let (mut worst_a, mut worst_lp) = (0.0f32, 0.0f32);
-            for step in 0..50 {
-                let obs: Vec<f32> = (0..l.state_dim)
-                    .map(|_| rng.random_range(-1.0..1.0))
-                    .collect();
-                let mode = if step % 2 == 0 {
-                    ActMode::Explore { progress: 0.3 }
-                } else {
-                    ActMode::Deterministic
-                };
-                let n_act = l.agents * l.action_dim;
-                let (mut a1, mut a2) = (vec![0.0; n_act], vec![0.0; n_act]);
-                let (mut p1, mut p2) = (vec![0.0; l.agents], vec![0.0; l.agents]);
-                host.act(&obs, 1, mode, &mut a1, &mut p1).unwrap();
-                candle.act(&obs, 1, mode, &mut a2, &mut p2).unwrap();
-                for (x, y) in a1.iter().zip(&a2) {
-                    worst_a = worst_a.max((x - y).abs());
-                }
-                for (x, y) in p1.iter().zip(&p2) {
-                    worst_lp = worst_lp.max((x - y).abs() / y.abs().max(1.0));
-                }
-            }
-            assert!(
-                worst_a < 1e-6 && worst_lp < 1e-6,
-                "{algo:?}: max |Δaction| {worst_a:e}, max relative |Δlogp| {worst_lp:e}"
-            );
-            println!("{algo:?}: max |Δaction| {worst_a:e}, max relative |Δlogp| {worst_lp:e}");
-        }
-    }
-
-    /// Batch-1 `act` latency at paper size, host path against candle (µs; min and median of
-    /// 20 blocks of 200 calls). A measurement, not a check:
-    /// `RAYON_NUM_THREADS=1 cargo test --release -p uavirs-rl batch1_latency -- --ignored --nocapture`.
-    #[test]
-    #[ignore]
-    fn batch1_latency() {
-        for algo in [Algo::Hmca, Algo::Mappo] {
-            let mut cfg = RunConfig::default();
-            cfg.train.algo = algo;
-            let layout = crate::layout_of(&cfg.scenario);
-            let learner = crate::make_learner(&cfg, layout).unwrap();
-            let mut w = learner.export_policy().unwrap();
-            w.version = 1;
-            for candle_only in [false, true] {
-                let mut p = ActorPolicy::new(&cfg, layout).unwrap();
-                p.load(&w).unwrap();
-                p.candle_only = candle_only;
-                let obs = vec![0.1f32; layout.state_dim];
-                let mut act = vec![0.0; layout.agents * layout.action_dim];
-                let mut lp = vec![0.0; layout.agents];
-                for (name, mode) in [
-                    ("explore", ActMode::Explore { progress: 0.5 }),
-                    ("deterministic", ActMode::Deterministic),
-                ] {
-                    let mut blocks = Vec::new();
-                    for _ in 0..20 {
-                        let t = std::time::Instant::now();
-                        for _ in 0..200 {
-                            p.act(&obs, 1, mode, &mut act, &mut lp).unwrap();
-                        }
-                        blocks.push(t.elapsed().as_secs_f64() * 1e6 / 200.0);
-                    }
-                    blocks.sort_by(f64::total_cmp);
-                    println!(
-                        "{algo:?} {name} {}: min {:.1} µs, median {:.1} µs",
-                        if candle_only { "candle" } else { "host" },
-                        blocks[0],
-                        blocks[10]
-                    );
-                }
-            }
-        }
-    }
 }

@@ -1,12 +1,14 @@
-//! The scenario configuration: every default of SPEC §1–7 in one serde struct, loadable from
-//! TOML, with validation that names the offending field.
+//! The scenario configuration: every default of docs/model.md §1–7 in one serde struct, loadable
+//! from TOML, with validation that names the offending field.
 
 use serde::{Deserialize, Serialize};
 
 use crate::EnvError;
 
+mod validate;
+
 /// Speed of light used to turn the carrier into a wavelength (m/s).
-pub const SPEED_OF_LIGHT: f64 = 299_792_458.0;
+pub(crate) const SPEED_OF_LIGHT: f64 = 299_792_458.0;
 
 /// The whole scenario: geometry, radio, IRS, UAVs, ground nodes, episode, reward, SLL budgets.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
@@ -34,7 +36,7 @@ pub struct ObservationConfig {
     pub velocity: bool,
 }
 
-/// UAV swarm: count, flyable box, separation, power and speed limits (SPEC §1, §5).
+/// UAV swarm: count, flyable box, separation, power and speed limits (docs/model.md §1, §5).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct UavConfig {
@@ -56,11 +58,11 @@ pub struct UavConfig {
     pub l_max: f64,
     /// Attempts at drawing a start with all pairs ≥ D_min apart before giving up.
     pub start_attempts: usize,
-    /// How the network's horizontal outputs become a velocity (SPEC §5) **[choice]**.
+    /// How the network's horizontal outputs become a velocity (docs/model.md §5) **[choice]**.
     pub action_mapping: ActionMapping,
 }
 
-/// How the two horizontal action coordinates map onto a horizontal velocity (SPEC §5).
+/// How the two horizontal action coordinates map onto a horizontal velocity (docs/model.md §5).
 ///
 /// Both describe the same action set; they differ in where an untrained policy (outputs ≈ 0)
 /// flies and where the heading wraps around.
@@ -93,7 +95,7 @@ impl Default for UavConfig {
     }
 }
 
-/// Small-scale fading of the ground links (SPEC §3).
+/// Small-scale fading of the ground links (docs/model.md §3).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum FadingMode {
@@ -108,14 +110,14 @@ pub enum FadingMode {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum DirectLink {
-    /// h_Ag as SPEC §3 defines it.
+    /// h_Ag as docs/model.md §3 defines it.
     #[default]
     On,
-    /// h_Ag = 0 for every ground node: the IRS-only link (beyond SPEC, for the IRS tests).
+    /// h_Ag = 0 for every ground node: the IRS-only link (not in the paper; for the IRS tests).
     Blocked,
 }
 
-/// Carrier, bandwidth, noise, path loss (SPEC §1, §3).
+/// Carrier, bandwidth, noise, path loss (docs/model.md §1, §3).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RadioConfig {
@@ -158,28 +160,28 @@ impl Default for RadioConfig {
 }
 
 impl RadioConfig {
-    pub fn wavelength(&self) -> f64 {
+    pub(crate) fn wavelength(&self) -> f64 {
         SPEED_OF_LIGHT / self.carrier_hz
     }
     pub fn wavenumber(&self) -> f64 {
         2.0 * std::f64::consts::PI / self.wavelength()
     }
     /// σ² = N_0 · B (W).
-    pub fn noise_power_w(&self) -> f64 {
+    pub(crate) fn noise_power_w(&self) -> f64 {
         dbm_to_w(self.noise_dbm_per_hz) * self.bandwidth_hz
     }
     /// ρ as a linear power ratio.
-    pub fn rho_linear(&self) -> f64 {
+    pub(crate) fn rho_linear(&self) -> f64 {
         10f64.powf(self.rho_db / 10.0)
     }
 }
 
 /// dBm → W: `W = 10^((dBm − 30)/10)`.
-pub fn dbm_to_w(dbm: f64) -> f64 {
+pub(crate) fn dbm_to_w(dbm: f64) -> f64 {
     10f64.powf((dbm - 30.0) / 10.0)
 }
 
-/// How the IRS chooses its phases inside the environment (SPEC §4).
+/// How the IRS chooses its phases inside the environment (docs/model.md §4).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum IrsPolicyKind {
@@ -194,7 +196,7 @@ pub enum IrsPolicyKind {
     Secrecy,
 }
 
-/// IRS placement, layout and control (SPEC §1, §4).
+/// IRS placement, layout and control (docs/model.md §1, §4).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct IrsConfig {
@@ -238,7 +240,8 @@ impl Default for IrsConfig {
     }
 }
 
-/// Ground region, starts and Gauss-Markov mobility of the user and eavesdroppers (SPEC §1, §6).
+/// Ground region, starts and Gauss-Markov mobility of the user and eavesdroppers (docs/model.md §1,
+/// §6).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct GroundConfig {
@@ -277,7 +280,7 @@ impl Default for GroundConfig {
     }
 }
 
-/// Episode length and slot duration (SPEC §1).
+/// Episode length and slot duration (docs/model.md §1).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct EpisodeConfig {
@@ -296,7 +299,7 @@ impl Default for EpisodeConfig {
     }
 }
 
-/// Reward weights (SPEC §7, Eqs. (22)–(23)).
+/// Reward weights (docs/model.md §7, Eqs. (22)–(23)).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RewardConfig {
@@ -314,11 +317,11 @@ pub struct RewardConfig {
     pub direction_weight: f64,
     /// ζ_2: distance-from-box-centre cost.
     pub centre_weight: f64,
-    /// In which space the heading incentive's cosine is taken (SPEC §7) **[choice]**.
+    /// In which space the heading incentive's cosine is taken (docs/model.md §7) **[choice]**.
     pub direction_term: DirectionTerm,
 }
 
-/// The space of the heading incentive ζ_1 cos(w_mR, d_m) (SPEC §7).
+/// The space of the heading incentive ζ_1 cos(w_mR, d_m) (docs/model.md §7).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 pub enum DirectionTerm {
     /// Both vectors projected on the horizontal plane: the IRS lies 55–75 m below the
@@ -346,7 +349,7 @@ impl Default for RewardConfig {
     }
 }
 
-/// Rotary-wing propulsion model (SPEC §5, Eq. (18), Zeng, Xu & Zhang 2019).
+/// Rotary-wing propulsion model (docs/model.md §5, Eq. (18), Zeng, Xu & Zhang 2019).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PropulsionConfig {
@@ -398,7 +401,7 @@ pub enum BudgetName {
     Thorough,
 }
 
-/// Effort of the max-SLL estimator (SPEC §2).
+/// Effort of the max-SLL estimator (docs/model.md §2).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SllBudget {
@@ -408,7 +411,7 @@ pub struct SllBudget {
     pub ascents: usize,
     /// Newton/gradient iterations per ascent.
     pub ascent_iterations: usize,
-    /// Azimuthal cuts walked to find the main-lobe half-width (SPEC default 16; ≥ 8 accepted).
+    /// Azimuthal cuts walked to find the main-lobe half-width (default 16; ≥ 8 accepted).
     pub cuts: usize,
     /// Refinement rounds of each cut's first minimum (each narrows the bracket 4.5x).
     pub refine_iterations: usize,
@@ -472,243 +475,7 @@ impl SllConfig {
     }
 }
 
-fn bad(msg: String) -> Result<(), EnvError> {
-    Err(EnvError::Config(msg))
-}
-
-fn finite(name: &str, v: f64) -> Result<(), EnvError> {
-    if v.is_finite() {
-        Ok(())
-    } else {
-        bad(format!("{name} must be a finite number, got {v}"))
-    }
-}
-
-fn positive(name: &str, v: f64) -> Result<(), EnvError> {
-    finite(name, v)?;
-    if v > 0.0 {
-        Ok(())
-    } else {
-        bad(format!("{name} must be positive, got {v}"))
-    }
-}
-
-fn non_negative(name: &str, v: f64) -> Result<(), EnvError> {
-    finite(name, v)?;
-    if v >= 0.0 {
-        Ok(())
-    } else {
-        bad(format!("{name} must be non-negative, got {v}"))
-    }
-}
-
-fn interval(name_lo: &str, lo: f64, name_hi: &str, hi: f64) -> Result<(), EnvError> {
-    finite(name_lo, lo)?;
-    finite(name_hi, hi)?;
-    if lo < hi {
-        Ok(())
-    } else {
-        bad(format!(
-            "empty range: {name_lo} = {lo} must be below {name_hi} = {hi}"
-        ))
-    }
-}
-
-impl UavConfig {
-    fn validate(&self) -> Result<(), EnvError> {
-        if self.count == 0 {
-            return bad("uav.count (N_M) must be at least 1".into());
-        }
-        interval("uav.area_min", self.area_min, "uav.area_max", self.area_max)?;
-        interval("uav.h_min", self.h_min, "uav.h_max", self.h_max)?;
-        non_negative("uav.d_min", self.d_min)?;
-        positive("uav.power_per_uav_w", self.power_per_uav_w)?;
-        non_negative("uav.v_max", self.v_max)?;
-        non_negative("uav.l_max", self.l_max)?;
-        if self.start_attempts == 0 {
-            return bad("uav.start_attempts must be at least 1".into());
-        }
-        Ok(())
-    }
-}
-
-impl RadioConfig {
-    fn validate(&self) -> Result<(), EnvError> {
-        positive("radio.carrier_hz", self.carrier_hz)?;
-        positive("radio.bandwidth_hz", self.bandwidth_hz)?;
-        finite("radio.noise_dbm_per_hz", self.noise_dbm_per_hz)?;
-        finite("radio.rho_db", self.rho_db)?;
-        non_negative("radio.alpha_ar", self.alpha_ar)?;
-        non_negative("radio.alpha_r", self.alpha_r)?;
-        non_negative("radio.alpha_d", self.alpha_d)?;
-        non_negative("radio.rician_k", self.rician_k)?;
-        positive("radio.efficiency", self.efficiency)
-    }
-}
-
-impl IrsConfig {
-    fn validate(&self) -> Result<(), EnvError> {
-        for (i, v) in self.position.iter().enumerate() {
-            finite(&format!("irs.position[{i}]"), *v)?;
-        }
-        if self.rows == 0 || self.cols == 0 {
-            return bad(format!(
-                "irs.rows and irs.cols must be at least 1, got {} x {}",
-                self.rows, self.cols
-            ));
-        }
-        positive("irs.spacing_wavelengths", self.spacing_wavelengths)?;
-        if self.phase_bits > 16 {
-            return bad(format!(
-                "irs.phase_bits must be at most 16, got {}",
-                self.phase_bits
-            ));
-        }
-        if self.secrecy_levels < 2 {
-            return bad("irs.secrecy_levels must be at least 2".into());
-        }
-        non_negative("irs.csi_error_variance", self.csi_error_variance)
-    }
-}
-
-impl EpisodeConfig {
-    fn validate(&self, irs: &IrsConfig) -> Result<(), EnvError> {
-        if self.slots == 0 {
-            return bad("episode.slots (T) must be at least 1".into());
-        }
-        positive("episode.dt", self.dt)?;
-        if irs.csi_delay_slots >= self.slots {
-            return bad(format!(
-                "irs.csi_delay_slots = {} must be below episode.slots = {}",
-                irs.csi_delay_slots, self.slots
-            ));
-        }
-        Ok(())
-    }
-}
-
-impl GroundConfig {
-    fn validate(&self) -> Result<(), EnvError> {
-        interval("ground.x_min", self.x_min, "ground.x_max", self.x_max)?;
-        interval("ground.y_min", self.y_min, "ground.y_max", self.y_max)?;
-        self.inside("ground.user_start", self.user_start)?;
-        for (i, e) in self.eavesdroppers.iter().enumerate() {
-            self.inside(&format!("ground.eavesdroppers[{i}]"), *e)?;
-        }
-        finite("ground.kappa", self.kappa)?;
-        if !(0.0..=1.0).contains(&self.kappa) {
-            return bad(format!(
-                "ground.kappa must lie in [0, 1], got {}",
-                self.kappa
-            ));
-        }
-        non_negative("ground.mean_speed", self.mean_speed)?;
-        non_negative("ground.sigma_speed", self.sigma_speed)?;
-        non_negative("ground.sigma_heading", self.sigma_heading)
-    }
-
-    fn inside(&self, name: &str, p: [f64; 2]) -> Result<(), EnvError> {
-        finite(name, p[0])?;
-        finite(name, p[1])?;
-        let ok =
-            (self.x_min..=self.x_max).contains(&p[0]) && (self.y_min..=self.y_max).contains(&p[1]);
-        if ok {
-            Ok(())
-        } else {
-            bad(format!(
-                "{name} = ({}, {}) lies outside the ground region",
-                p[0], p[1]
-            ))
-        }
-    }
-}
-
-impl RewardConfig {
-    fn validate(&self) -> Result<(), EnvError> {
-        for (name, v) in [
-            ("reward.secrecy_weight", self.secrecy_weight),
-            ("reward.sll_weight", self.sll_weight),
-            ("reward.energy_weight", self.energy_weight),
-            ("reward.boundary_penalty", self.boundary_penalty),
-            ("reward.collision_penalty", self.collision_penalty),
-            ("reward.direction_weight", self.direction_weight),
-            ("reward.centre_weight", self.centre_weight),
-        ] {
-            finite(name, v)?;
-        }
-        Ok(())
-    }
-}
-
-impl PropulsionConfig {
-    fn validate(&self) -> Result<(), EnvError> {
-        for (name, v) in [
-            ("propulsion.blade_power_w", self.blade_power_w),
-            ("propulsion.induced_power_w", self.induced_power_w),
-            ("propulsion.drag_ratio", self.drag_ratio),
-            ("propulsion.air_density", self.air_density),
-            ("propulsion.solidity", self.solidity),
-            ("propulsion.disc_area", self.disc_area),
-            ("propulsion.mass_kg", self.mass_kg),
-            ("propulsion.gravity", self.gravity),
-        ] {
-            non_negative(name, v)?;
-        }
-        positive("propulsion.tip_speed", self.tip_speed)?;
-        positive(
-            "propulsion.hover_induced_velocity",
-            self.hover_induced_velocity,
-        )
-    }
-}
-
-impl SllBudget {
-    fn validate(&self, name: &str) -> Result<(), EnvError> {
-        if self.samples == 0 {
-            return bad(format!("sll.{name}.samples must be at least 1"));
-        }
-        if self.ascents > self.samples {
-            return bad(format!(
-                "sll.{name}.ascents must not exceed sll.{name}.samples"
-            ));
-        }
-        if self.cuts == 0 {
-            return bad(format!("sll.{name}.cuts must be at least 1"));
-        }
-        Ok(())
-    }
-}
-
 impl ScenarioConfig {
-    /// Checks every field; the error names the first offending one.
-    pub fn validate(&self) -> Result<(), EnvError> {
-        self.uav.validate()?;
-        self.radio.validate()?;
-        self.irs.validate()?;
-        self.ground.validate()?;
-        self.episode.validate(&self.irs)?;
-        self.reward.validate()?;
-        self.propulsion.validate()?;
-        self.sll.fast.validate("fast")?;
-        self.sll.thorough.validate("thorough")?;
-        self.check_start_feasible()
-    }
-
-    /// The start sampler needs room for N_M points D_min apart; refuse hopeless boxes early.
-    fn check_start_feasible(&self) -> Result<(), EnvError> {
-        let u = &self.uav;
-        let side = u.area_max - u.area_min;
-        let volume = side * side * (u.h_max - u.h_min);
-        let ball = std::f64::consts::PI / 6.0 * u.d_min.powi(3);
-        if u.count as f64 * ball > 0.25 * volume {
-            return bad(format!(
-                "uav.count = {} UAVs do not fit {} m apart in the flyable box",
-                u.count, u.d_min
-            ));
-        }
-        Ok(())
-    }
-
     /// Parse TOML (missing fields take the defaults) and validate.
     pub fn from_toml_str(s: &str) -> Result<Self, EnvError> {
         let cfg: Self = toml::from_str(s).map_err(|e| EnvError::Parse(e.to_string()))?;
@@ -764,12 +531,12 @@ impl ScenarioConfig {
         crate::power::PowerModel::new(&self.propulsion).min_power_speed()
     }
 
-    pub fn wavelength(&self) -> f64 {
+    pub(crate) fn wavelength(&self) -> f64 {
         self.radio.wavelength()
     }
 
     /// IRS element spacing in metres.
-    pub fn irs_spacing_m(&self) -> f64 {
+    pub(crate) fn irs_spacing_m(&self) -> f64 {
         self.irs.spacing_wavelengths * self.wavelength()
     }
 }

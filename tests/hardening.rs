@@ -413,13 +413,8 @@ async fn idle_connections_and_unread_streams_do_not_exhaust_the_learner() {
     // 16 of the default 32 weights streams: each unread one holds ~4.7 MB here (measured), so
     // the default's worst case, ~150 MiB, leaves too little margin under 200 MiB for a test
     // (the notes report the default's figure).
-    let mut learner = start_learner_with(
-        &run,
-        &path,
-        0,
-        &["--max-weights-streams", "16"],
-        Some(1024),
-    );
+    let mut learner =
+        start_learner_with(&run, &path, 0, &["--max-weights-streams", "16"], Some(1024));
     let _w = start_worker(&learner.grpc, "w", &["--batch-slots", "1"]);
     wait_metrics(&learner.metrics, "published weights", |x| {
         m(x, "uavirs_policy_version") >= 1.0
@@ -489,4 +484,49 @@ async fn idle_connections_and_unread_streams_do_not_exhaust_the_learner() {
 /// /metrics while idle connections still hold its slots (they time out after 5 s).
 fn scrape_retry(addr: &str) -> std::collections::HashMap<String, f64> {
     wait_metrics(addr, "a /metrics answer", |_| true)
+}
+
+/// With `--auth-token-file`, a worker without the token (or with another) is refused and
+/// exits non-zero; one with it trains. Without a token the learner refuses to listen beyond
+/// loopback unless told `--insecure`.
+#[test]
+fn the_token_keeps_strangers_out() {
+    let dir = scratch("token");
+    let cfg = small_config(&dir, 1_000_000, 0);
+    let token = dir.join("token");
+    std::fs::write(&token, "0123456789abcdef0123456789abcdef\n").unwrap();
+    let wrong = dir.join("wrong");
+    std::fs::write(&wrong, "fedcba9876543210fedcba9876543210\n").unwrap();
+    let token_s = token.display().to_string();
+    let learner = start_learner(&dir.join("run"), &cfg, 0, &["--auth-token-file", &token_s]);
+    for (name, extra) in [
+        ("no-token", vec![]),
+        (
+            "wrong-token",
+            vec!["--auth-token-file", wrong.to_str().unwrap()],
+        ),
+    ] {
+        let mut w = start_worker(&learner.grpc, name, &extra);
+        assert!(!w.wait_exit().success(), "{}", w.log());
+        assert!(w.log().contains("token"), "{}", w.log());
+    }
+    let _good = start_worker(&learner.grpc, "good", &["--auth-token-file", &token_s]);
+    wait_metrics(
+        &learner.metrics,
+        "the worker with the token training",
+        |x| m(x, "uavirs_episodes_total") >= 2.0,
+    );
+
+    let (code, stderr) = run_program(
+        learner_bin(),
+        &[
+            "serve",
+            "--listen",
+            "0.0.0.0:0",
+            "--out",
+            dir.join("open").to_str().unwrap(),
+        ],
+    );
+    assert_eq!(code, Some(1), "{stderr}");
+    assert!(stderr.contains("--auth-token-file"), "{stderr}");
 }

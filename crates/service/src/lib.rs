@@ -8,6 +8,7 @@
 //!
 //! The protocol is `proto/uavirs/v1/learner.proto` (crate `uavirs-proto`).
 
+pub mod auth;
 pub mod backend;
 pub mod backends;
 pub mod bench;

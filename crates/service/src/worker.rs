@@ -10,6 +10,7 @@
 //!   jitter and re-sends them (the learner drops the ones it already applied).
 
 use crate::ServiceError;
+use crate::auth::AttachToken;
 use crate::backend::{Backend, RolloutEnv, RolloutStep};
 use crate::wire;
 use rand::Rng;
@@ -21,6 +22,7 @@ use std::time::Duration;
 use tokio::sync::{mpsc, watch};
 use tokio_stream::wrappers::ReceiverStream;
 use tonic::Code;
+use tonic::service::interceptor::InterceptedService;
 use tonic::transport::{Channel, Endpoint};
 use uavirs_proto::PROTOCOL_VERSION;
 use uavirs_proto::bytes::Bytes;
@@ -32,6 +34,9 @@ use uavirs_proto::v1::{
 use uavirs_rl::api::{ActMode, Policy, PolicyWeights, TransitionLayout};
 use uavirs_rl::config::RunConfig;
 use uavirs_rl::trainer::{RowParts, pack_row_parts};
+
+/// The worker's gRPC client: every call carries the run's token, if any.
+type Client = LearnerClient<InterceptedService<Channel, AttachToken>>;
 
 /// Flags of `worker`.
 #[derive(Debug, Clone)]
@@ -59,6 +64,8 @@ pub struct WorkerOptions {
     /// How long to keep asking while the learner says another live process holds our name
     /// (a restarted worker's old connection may take the learner a keepalive timeout to see).
     pub name_wait: Duration,
+    /// The learner's token (see [`crate::auth`]).
+    pub auth_token: Option<String>,
 }
 
 impl Default for WorkerOptions {
@@ -77,6 +84,7 @@ impl Default for WorkerOptions {
             max_message_bytes: 64 << 20,
             protocol_version: PROTOCOL_VERSION,
             name_wait: Duration::from_secs(60),
+            auth_token: None,
         }
     }
 }
@@ -397,7 +405,7 @@ impl Network {
         }
     }
 
-    async fn connect(&self) -> Result<LearnerClient<Channel>, ServiceError> {
+    async fn connect(&self) -> Result<Client, ServiceError> {
         let addr = if self.opts.learner_addr.contains("://") {
             self.opts.learner_addr.clone()
         } else {
@@ -415,12 +423,13 @@ impl Network {
             .keep_alive_timeout(Duration::from_secs(20))
             .connect()
             .await?;
-        Ok(LearnerClient::new(channel)
+        let token = AttachToken::new(self.opts.auth_token.as_deref())?;
+        Ok(LearnerClient::with_interceptor(channel, token)
             .max_decoding_message_size(self.opts.max_message_bytes)
             .max_encoding_message_size(self.opts.max_message_bytes))
     }
 
-    async fn try_register(&self) -> Result<(LearnerClient<Channel>, RegisterReply), ServiceError> {
+    async fn try_register(&self) -> Result<(Client, RegisterReply), ServiceError> {
         let mut client = self.connect().await?;
         let reply = client
             .register(RegisterRequest {
@@ -432,9 +441,10 @@ impl Network {
             })
             .await
             .map_err(|s| match s.code() {
-                Code::FailedPrecondition | Code::InvalidArgument | Code::ResourceExhausted => {
-                    ServiceError::Refused(s.message().to_string())
-                }
+                Code::FailedPrecondition
+                | Code::InvalidArgument
+                | Code::ResourceExhausted
+                | Code::Unauthenticated => ServiceError::Refused(s.message().to_string()),
                 Code::AlreadyExists => ServiceError::NameInUse(s.message().to_string()),
                 _ => ServiceError::Rpc(s),
             })?
@@ -448,7 +458,7 @@ impl Network {
     async fn register(
         &mut self,
         stop: &mut watch::Receiver<bool>,
-    ) -> Result<Option<(LearnerClient<Channel>, RegisterReply)>, ServiceError> {
+    ) -> Result<Option<(Client, RegisterReply)>, ServiceError> {
         let mut delay = self.opts.backoff_initial;
         let name_deadline = tokio::time::Instant::now() + self.opts.name_wait;
         loop {
@@ -512,7 +522,7 @@ impl Network {
     /// Streams until the run is over or `stop` fires, reconnecting as needed.
     async fn stream(
         &mut self,
-        mut client: LearnerClient<Channel>,
+        mut client: Client,
         mut reply: RegisterReply,
         mut outbox: mpsc::Receiver<Outgoing>,
         weights: watch::Sender<Option<Arc<WeightsUpdate>>>,
@@ -609,7 +619,7 @@ impl Network {
     /// in-flight window.
     async fn session(
         &mut self,
-        client: &mut LearnerClient<Channel>,
+        client: &mut Client,
         outbox: &mut mpsc::Receiver<Outgoing>,
         shared: &Progress,
         stop: &mut watch::Receiver<bool>,
@@ -680,7 +690,7 @@ impl Network {
 
 /// Relays weight publications into the stepping thread's `watch`; flags the end of the run.
 async fn follow_weights(
-    mut client: LearnerClient<Channel>,
+    mut client: Client,
     req: WeightsRequest,
     weights: watch::Sender<Option<Arc<WeightsUpdate>>>,
     run_over: watch::Sender<bool>,

@@ -83,6 +83,14 @@ struct ServeArgs {
     /// paper's sizes).
     #[arg(long, default_value_t = 32, value_parser = clap::value_parser!(u32).range(1..=65536))]
     max_weights_streams: u32,
+    /// File holding the token every worker must present (give workers the same file). Make
+    /// one with `openssl rand -hex 32 > token`. Required to listen beyond loopback.
+    #[arg(long, env = "UAVIRS_AUTH_TOKEN_FILE")]
+    auth_token_file: Option<PathBuf>,
+    /// Listen beyond loopback without a token: anyone who reaches the port can feed the run,
+    /// end it and download the policy. Only on a network you trust.
+    #[arg(long)]
+    insecure: bool,
     /// What trains and what is simulated (`stand-in`: the protocol test double).
     #[arg(long, default_value = uavirs_service::backends::DEFAULT)]
     backend: String,
@@ -140,6 +148,18 @@ fn load_config(a: &ServeArgs) -> Result<Option<RunConfig>> {
 }
 
 async fn serve(a: ServeArgs) -> Result<()> {
+    let auth_token = a
+        .auth_token_file
+        .as_deref()
+        .map(uavirs_service::auth::read_token)
+        .transpose()?;
+    if auth_token.is_none() && !a.listen.ip().is_loopback() && !a.insecure {
+        bail!(
+            "--listen {} is reachable from other hosts: give --auth-token-file (and the same file \
+             to every worker), or --insecure to accept anyone",
+            a.listen
+        );
+    }
     let backend = uavirs_service::backends::by_name(&a.backend)?;
     let opts = LearnerOptions {
         listen: a.listen,
@@ -157,6 +177,7 @@ async fn serve(a: ServeArgs) -> Result<()> {
             ..Default::default()
         },
         max_weights_streams: a.max_weights_streams as usize,
+        auth_token,
         ..LearnerOptions::default()
     };
     // The connection caps, not the descriptor budget, should bound what clients hold.
@@ -171,12 +192,7 @@ async fn serve(a: ServeArgs) -> Result<()> {
     if let Some(m) = handle.metrics_addr {
         eprintln!("metrics on http://{m}/metrics");
     }
-    let mut children = spawn_local_workers(
-        usize::from(a.local_workers),
-        usize::from(a.envs),
-        handle.addr,
-        &a.backend,
-    )?;
+    let mut children = spawn_local_workers(&a, handle.addr)?;
     let progress = tokio::spawn(progress_line(handle.stats.clone()));
     let exit = handle.wait().await;
     progress.abort();
@@ -186,13 +202,8 @@ async fn serve(a: ServeArgs) -> Result<()> {
     Ok(())
 }
 
-fn spawn_local_workers(
-    n: usize,
-    envs: usize,
-    addr: SocketAddr,
-    backend: &str,
-) -> Result<Vec<Child>> {
-    if n == 0 {
+fn spawn_local_workers(a: &ServeArgs, addr: SocketAddr) -> Result<Vec<Child>> {
+    if a.local_workers == 0 {
         return Ok(Vec::new());
     }
     let exe = std::env::current_exe()?.with_file_name("worker");
@@ -203,12 +214,16 @@ fn spawn_local_workers(
         );
     }
     let target = format!("127.0.0.1:{}", addr.port());
-    (0..n)
+    let envs = a.envs.to_string();
+    (0..a.local_workers)
         .map(|i| {
-            Command::new(&exe)
-                .args(["--learner-addr", &target, "--envs", &envs.to_string()])
-                .args(["--id", &format!("local-{i}"), "--backend", backend])
-                .spawn()
+            let mut cmd = Command::new(&exe);
+            cmd.args(["--learner-addr", &target, "--envs", &envs])
+                .args(["--id", &format!("local-{i}"), "--backend", &a.backend]);
+            if let Some(token) = &a.auth_token_file {
+                cmd.arg("--auth-token-file").arg(token);
+            }
+            cmd.spawn()
                 .with_context(|| format!("starting {}", exe.display()))
         })
         .collect()

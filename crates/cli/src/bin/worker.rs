@@ -23,6 +23,9 @@ struct Cli {
     /// Stable worker name: a restarted worker with the same name resumes its sequence numbers.
     #[arg(long)]
     id: Option<String>,
+    /// File holding the learner's token (the learner's --auth-token-file).
+    #[arg(long, env = "UAVIRS_AUTH_TOKEN_FILE")]
+    auth_token_file: Option<PathBuf>,
     /// Refuse to run unless the learner's run config is exactly this one.
     #[arg(long)]
     config: Option<PathBuf>,
@@ -83,6 +86,11 @@ async fn run(cli: Cli) -> Result<WorkerExit> {
         }
         None => None,
     };
+    let auth_token = cli
+        .auth_token_file
+        .as_deref()
+        .map(uavirs_service::auth::read_token)
+        .transpose()?;
     let defaults = WorkerOptions::default();
     let opts = WorkerOptions {
         learner_addr: cli.learner_addr,
@@ -94,6 +102,7 @@ async fn run(cli: Cli) -> Result<WorkerExit> {
         backoff_max: Duration::from_secs_f64(cli.backoff_max_s),
         flush_timeout: Duration::from_secs_f64(cli.flush_timeout_s),
         name_wait: Duration::from_secs_f64(cli.name_wait_s),
+        auth_token,
         max_message_bytes: usize::from(cli.max_message_mb) << 20,
         protocol_version: cli.protocol_version.unwrap_or(defaults.protocol_version),
         ..defaults

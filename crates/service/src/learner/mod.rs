@@ -65,6 +65,8 @@ pub struct LearnerOptions {
     /// Open `Weights` streams at most (each may hold one encoded publication, ~3.6 MB of
     /// memory at the paper's sizes, while its client does not read).
     pub max_weights_streams: usize,
+    /// Calls must carry this token (see [`crate::auth`]); `None` accepts anyone.
+    pub auth_token: Option<String>,
 }
 
 impl Default for LearnerOptions {
@@ -84,6 +86,7 @@ impl Default for LearnerOptions {
             drain: Duration::from_secs(5),
             connections: ConnectionLimits::default(),
             max_weights_streams: 32,
+            auth_token: None,
         }
     }
 }
@@ -351,6 +354,11 @@ async fn serve(
     let grpc = LearnerServer::new(grpc::Rpc(service))
         .max_decoding_message_size(opts.max_message_bytes)
         .max_encoding_message_size(opts.max_message_bytes);
+    // The health service stays open: it is what container probes ask, and it tells nothing.
+    let grpc = tonic::service::interceptor::InterceptedService::new(
+        grpc,
+        crate::auth::RequireToken::new(opts.auth_token.as_deref()),
+    );
     let incoming = limited_incoming(listener, opts.connections, stats.clone());
     let (stop_server_tx, stop_server_rx) = oneshot::channel::<()>();
     let server = tokio::spawn(

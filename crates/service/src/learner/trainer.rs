@@ -120,10 +120,12 @@ fn finite_stats(s: &UpdateStats) -> bool {
         .all(|v| v.is_finite())
 }
 
-/// Whether every f32 tensor in safetensors `bytes` is finite (other dtypes are not checked).
+/// Whether every f32 tensor in safetensors `bytes` is finite. Other dtypes are not checked,
+/// nor are weights that are not safetensors at all (the random policy's are empty): the
+/// worker's `Policy::load` judges the format.
 fn finite_weights(bytes: &[u8]) -> bool {
     let Ok(tensors) = safetensors::SafeTensors::deserialize(bytes) else {
-        return false;
+        return true;
     };
     tensors.iter().all(|(_, t)| {
         t.dtype() != safetensors::Dtype::F32
@@ -546,6 +548,34 @@ mod tests {
         assert!(
             one.should_update(true, true, 10, 60),
             "on-policy: update whenever ready"
+        );
+    }
+
+    #[test]
+    fn non_finite_updates_and_weights_are_recognised() {
+        let good = UpdateStats {
+            critic_loss: 1.0,
+            actor_loss: -2.0,
+            alpha: 0.01,
+            mean_q: -30.0,
+        };
+        assert!(finite_stats(&good));
+        assert!(!finite_stats(&UpdateStats {
+            mean_q: f32::NAN,
+            ..good.clone()
+        }));
+        let tensor = |v: f32| {
+            let data: Vec<u8> = [0.5f32, v].iter().flat_map(|x| x.to_le_bytes()).collect();
+            let view =
+                safetensors::tensor::TensorView::new(safetensors::Dtype::F32, vec![2], &data)
+                    .unwrap();
+            safetensors::serialize([("w", view)], None).unwrap()
+        };
+        assert!(finite_weights(&tensor(1.0)));
+        assert!(!finite_weights(&tensor(f32::INFINITY)));
+        assert!(
+            finite_weights(&[]),
+            "not safetensors: the worker judges the format"
         );
     }
 }

@@ -18,8 +18,10 @@
 # Multi-host:    learner host:  docker-compose -f deploy/docker-compose.yml up -d learner
 #                worker hosts:  LEARNER_ADDR=<learner-host>:50051 \
 #                               docker-compose -f deploy/docker-compose.yml up -d --no-deps --scale worker=4 worker
+# First, once per deployment:  openssl rand -hex 32 > deploy/token   (same file on every host)
 # Every knob is an environment variable (or a line in .env next to this file); see
-# docs/notes/deploy.md for the full list.
+# docs/notes/deploy.md for the full list. Ports: 50051 (gRPC, token-protected) must reach the
+# workers; 9090 (/metrics, no authentication) should reach only your monitoring.
 version: "3.8"
 
 services:
@@ -30,6 +32,9 @@ services:
       - --listen=0.0.0.0:50051
       - --metrics-addr=0.0.0.0:9090
       - --config=/run/secrets/uavirs.toml
+      # Listening on every interface of the container needs a token: every worker must
+      # present the same one (see UAVIRS_AUTH_TOKEN_FILE below).
+      - --auth-token-file=/run/secrets/uavirs_token
       - --out=/data/run
       # Resume from the checkpoint on the volume when there is one (a restarted or
       # rescheduled learner carries on), start fresh otherwise.
@@ -53,6 +58,8 @@ services:
     secrets:
       - source: uavirs_config
         target: uavirs.toml
+      - source: uavirs_token
+        target: uavirs_token
     healthcheck:
       # The standard gRPC health service, asked by the learner binary itself (the image has
       # no shell and no curl).
@@ -88,10 +95,14 @@ services:
     command:
       - --learner-addr=${LEARNER_ADDR:-learner:50051}
       - --envs=${UAVIRS_WORKER_ENVS:-1}
+      - --auth-token-file=/run/secrets/uavirs_token
     # No --config: a worker takes the run config from the learner when it registers, so
     # worker hosts need nothing but the image and the learner's address.
     environment:
       RUST_LOG: ${RUST_LOG:-info}
+    secrets:
+      - source: uavirs_token
+        target: uavirs_token
     depends_on:
       - learner
     restart: always
@@ -110,3 +121,8 @@ volumes:
 secrets:
   uavirs_config:
     file: ${UAVIRS_CONFIG:-./config.example.toml}
+  # The shared token of learner and workers. Make one per deployment, on the learner host,
+  # and copy the same file to every worker host:   openssl rand -hex 32 > deploy/token
+  # (deploy/token is git-ignored). Without the file, compose stops with "secret file not found".
+  uavirs_token:
+    file: ${UAVIRS_AUTH_TOKEN_FILE:-./token}

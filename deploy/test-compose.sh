@@ -31,6 +31,10 @@ started=$SECONDS
 
 export UAVIRS_TAG=${UAVIRS_TAG:-latest}
 export UAVIRS_CONFIG="$test_config"
+# A fresh token for this test run (the compose file requires one).
+token_dir=$(mktemp -d)
+head -c 32 /dev/urandom | od -An -tx1 | tr -d ' \n' > "$token_dir/token"
+export UAVIRS_AUTH_TOKEN_FILE="$token_dir/token"
 export RUST_LOG=${RUST_LOG:-info}
 # Ask for ephemeral host ports: a busy 50051/9090 on the machine must not fail the test.
 export UAVIRS_GRPC_PORT=0 UAVIRS_METRICS_PORT=0

@@ -135,11 +135,13 @@ fn check_report(e: &EpisodeReport, limits: &BatchLimits) -> Result<(), String> {
             e.slots, limits.episode_slots
         ));
     }
-    let uav_slots = e.slots * limits.layout.agents as u64;
-    if e.violations > uav_slots {
+    // Per slot: at most one boundary violation per UAV and one collision per pair (model §5).
+    let n = limits.layout.agents as u64;
+    let most = e.slots * (n + n * n.saturating_sub(1) / 2);
+    if e.violations > most {
         return Err(format!(
-            "with {} violations in {uav_slots} UAV-slots",
-            e.violations
+            "with {} violations in {} slots of {n} UAVs (at most {most})",
+            e.violations, e.slots
         ));
     }
     if e.mean_reward.abs() > bound || e.total_reward.abs() > bound * e.slots as f64 {
@@ -292,5 +294,24 @@ mod tests {
         ] {
             assert!(forged(vec![bad]), "{bad:?}");
         }
+    }
+
+    /// Collisions count per pair, so 4 UAVs can rack up 4 + 6 violations in one slot.
+    #[test]
+    fn violations_count_boundaries_and_colliding_pairs() {
+        let limits = BatchLimits {
+            layout: TransitionLayout {
+                agents: 4,
+                ..LAYOUT
+            },
+            ..LIMITS
+        };
+        let with = |violations| EpisodeReport {
+            slots: 2,
+            violations,
+            ..report()
+        };
+        assert_eq!(check_report(&with(20), &limits), Ok(()));
+        assert!(check_report(&with(21), &limits).is_err());
     }
 }

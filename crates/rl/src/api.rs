@@ -79,9 +79,13 @@ pub enum ActMode {
 /// Scalars reported by one learner update (for logs, metrics and progress bars).
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct UpdateStats {
+    /// Critic (off-policy) or value (MAPPO) loss.
     pub critic_loss: f32,
     pub actor_loss: f32,
+    /// SAC family: the temperature α; MAPPO: its entropy coefficient. (The field names are
+    /// kept: they are keys of logs and `--json` outputs.)
     pub alpha: f32,
+    /// Off-policy: the batch's mean Q; MAPPO: the mean value estimate V.
     pub mean_q: f32,
 }
 

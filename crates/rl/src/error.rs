@@ -10,6 +10,9 @@ pub enum RlError {
     Weights(String),
     #[error("checkpoint {path}: {reason}")]
     Checkpoint { path: String, reason: String },
+    /// The simulator refused (e.g. actions of the wrong shape), with its own error kept.
+    #[error("environment: {0}")]
+    Env(#[from] uavirs_env::EnvError),
     #[error(transparent)]
     Candle(#[from] candle_core::Error),
     #[error(transparent)]

@@ -23,7 +23,7 @@ use rand_chacha::ChaCha8Rng;
 use crate::RlError;
 use crate::api::{Learner, PolicyWeights, TransitionLayout, UpdateStats};
 use crate::config::{Algo, AttentionInput, NextActions, RunConfig, TrainConfig};
-use crate::nets::{self, ActorArch, AttentionCriticArch, MlpCriticArch, ParamSet};
+use crate::nets::{self, AttentionCriticArch, MlpCriticArch, ParamSet, TanhActorArch};
 use crate::optim::{Adam, polyak};
 use crate::replay::{Batch, Replay};
 
@@ -187,7 +187,7 @@ pub struct ActorCritic {
     pub algo: Algo,
     pub cfg: TrainConfig,
     pub layout: TransitionLayout,
-    pub actor_arch: ActorArch,
+    pub actor_arch: TanhActorArch,
     pub critic_arch: CriticArch,
     pub actor: ParamSet,
     pub actor_target: ParamSet,
@@ -377,7 +377,7 @@ impl ActorCritic {
     }
 
     fn sac(&self) -> bool {
-        self.actor_arch.gaussian
+        self.actor_arch.stochastic
     }
 
     fn noise(&mut self, b: usize) -> Result<Tensor, RlError> {
@@ -596,7 +596,7 @@ pub struct OffPolicyLearner {
 impl OffPolicyLearner {
     pub fn new(cfg: &RunConfig, layout: TransitionLayout) -> Result<Self, RlError> {
         cfg.train.validate()?;
-        check_layout(cfg, layout)?;
+        check_layout(layout)?;
         Ok(Self {
             net: ActorCritic::new(cfg, layout)?,
             replay: Replay::new(layout, cfg.train.replay_capacity)?,
@@ -610,9 +610,8 @@ impl OffPolicyLearner {
     }
 }
 
-/// A layout must have at least one agent and a state, and match the config's hidden sizes.
-pub fn check_layout(cfg: &RunConfig, layout: TransitionLayout) -> Result<(), RlError> {
-    let _ = cfg;
+/// A layout must have at least one agent, a state and an action.
+pub fn check_layout(layout: TransitionLayout) -> Result<(), RlError> {
     if layout.agents == 0 || layout.state_dim == 0 || layout.action_dim == 0 {
         return Err(RlError::Shape(format!(
             "degenerate transition layout {layout:?}"

@@ -166,8 +166,7 @@ impl Trainer {
         let salt = counters.episodes.wrapping_mul(0x9E37_79B9_7F4A_7C15);
         let seed = cfg.train.seed.wrapping_add(salt);
         policy.set_seed(seed ^ 0x5eed_0001);
-        let env =
-            VecEnv::new(&cfg.scenario, seed, copies).map_err(|e| RlError::Config(e.to_string()))?;
+        let env = VecEnv::new(&cfg.scenario, seed, copies)?;
         let metrics = match &opts.out {
             Some(dir) => Some(open_run_dir(dir, &cfg, opts.resume)?),
             None => None,
@@ -241,9 +240,7 @@ impl Trainer {
             &mut self.actions,
             &mut self.logp,
         )?;
-        self.env
-            .step(&self.actions, &mut self.step)
-            .map_err(|e| RlError::Shape(e.to_string()))?;
+        self.env.step(&self.actions, &mut self.step)?;
         pack_rows(
             self.layout,
             &self.obs,
@@ -447,8 +444,7 @@ pub fn evaluate(
 ) -> Result<Vec<EpisodeMetrics>, RlError> {
     let layout = crate::layout_of(&cfg.scenario);
     let copies = copies.max(1);
-    let mut env =
-        VecEnv::new(&cfg.scenario, seed, copies).map_err(|e| RlError::Config(e.to_string()))?;
+    let mut env = VecEnv::new(&cfg.scenario, seed, copies)?;
     env.reset();
     let mut obs = vec![0.0; copies * layout.state_dim];
     let mut actions = vec![0.0; copies * layout.agents * layout.action_dim];
@@ -464,8 +460,7 @@ pub fn evaluate(
             &mut actions,
             &mut logp,
         )?;
-        env.step(&actions, &mut step)
-            .map_err(|e| RlError::Shape(e.to_string()))?;
+        env.step(&actions, &mut step)?;
         out.extend(step.finished.iter().flatten().copied());
     }
     out.truncate(episodes as usize);

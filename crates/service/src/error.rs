@@ -7,7 +7,10 @@ pub enum ServiceError {
     #[error(transparent)]
     Rl(#[from] uavirs_rl::RlError),
     #[error("environment: {0}")]
-    Env(String),
+    Env(#[from] uavirs_env::EnvError),
+    /// The stand-in environment's refusals (it has no `EnvError` of its own).
+    #[error("stand-in environment: {0}")]
+    StandIn(String),
     #[error("config: {0}")]
     Config(String),
     #[error("i/o on {path}: {source}")]

@@ -30,8 +30,7 @@ impl Backend for Real {
         first_copy: u64,
         copies: usize,
     ) -> Result<Box<dyn RolloutEnv>, ServiceError> {
-        let env = VecEnv::with_first_copy(&cfg.scenario, seed, first_copy, copies)
-            .map_err(|e| ServiceError::Env(e.to_string()))?;
+        let env = VecEnv::with_first_copy(&cfg.scenario, seed, first_copy, copies)?;
         let out = StepOut::new(&env);
         Ok(Box::new(RealEnv { env, out }))
     }
@@ -51,9 +50,7 @@ impl RolloutEnv for RealEnv {
         self.env.observe(obs);
     }
     fn step(&mut self, actions: &[f32], out: &mut RolloutStep) -> Result<(), ServiceError> {
-        self.env
-            .step(actions, &mut self.out)
-            .map_err(|e| ServiceError::Env(e.to_string()))?;
+        self.env.step(actions, &mut self.out)?;
         out.rewards.copy_from_slice(&self.out.rewards);
         out.next_obs.copy_from_slice(&self.out.next_obs);
         out.episode_end.copy_from_slice(&self.out.episode_end);

@@ -114,7 +114,7 @@ impl RolloutEnv for StandInEnv {
     fn step(&mut self, actions: &[f32], out: &mut RolloutStep) -> Result<(), ServiceError> {
         let (sd, ag, ad) = (self.layout.state_dim, self.layout.agents, 4);
         if actions.len() != self.copies * ag * ad {
-            return Err(ServiceError::Env(format!(
+            return Err(ServiceError::StandIn(format!(
                 "expected {} actions, got {}",
                 self.copies * ag * ad,
                 actions.len()

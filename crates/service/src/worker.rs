@@ -136,7 +136,7 @@ pub async fn run(
     let env = backend.env(&cfg, reply.seed, reply.first_copy, opts.envs)?;
     let mut policy = backend.policy(&cfg)?;
     // A distinct exploration stream per worker process (run seed, copy range, incarnation).
-    policy.set_seed(crate::learner::grpc::env_seed(
+    policy.set_seed(crate::learner::grpc::derive_seed(
         reply.seed,
         reply.first_copy + 1,
     ));

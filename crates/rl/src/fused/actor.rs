@@ -5,7 +5,7 @@ use super::gemm::{Bf16Ws, Parallelism, n, t};
 use super::simd::{bias_add, bias_relu, col_sums, relu_mask};
 use crate::nets::{LOG_STD_MAX, LOG_STD_MIN};
 
-/// Sizes of the stacked actors; tensor order as [`crate::nets::ActorArch::shapes`].
+/// Sizes of the stacked actors; tensor order as [`crate::nets::TanhActorArch::shapes`].
 #[derive(Debug, Clone, Copy)]
 pub struct ActorDims {
     pub agents: usize,

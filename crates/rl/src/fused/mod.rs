@@ -8,7 +8,7 @@
 //! updated critic (own fresh action, others' replayed actions, no critic weight gradients),
 //! Adam, then the caller's temperature update and Polyak averaging.
 //!
-//! Parameter buffers hold the tensors of `ActorArch::shapes()` / `AttentionCriticArch::shapes()`
+//! Parameter buffers hold the tensors of `TanhActorArch::shapes()` / `AttentionCriticArch::shapes()`
 //! back to back in that order, so syncing with the candle `ParamSet`s is one copy per tensor.
 
 // Index-heavy numeric kernels: explicit index loops and long argument lists read best here.
@@ -36,7 +36,7 @@ use std::time::Instant;
 use rand::Rng;
 
 use crate::RlError;
-use crate::nets::{ActorArch, AttentionCriticArch, ParamSet, Shapes};
+use crate::nets::{AttentionCriticArch, ParamSet, Shapes, TanhActorArch};
 use crate::optim::{Adam, update_in_place, with_f32};
 use actor::{ActorAct, ActorDims, ActorLayout};
 use critic::{CriticAct, CriticDims, CriticLayout};
@@ -147,11 +147,11 @@ pub struct FusedHmca {
 
 impl FusedHmca {
     pub fn new(
-        actor: ActorArch,
+        actor: TanhActorArch,
         critic: AttentionCriticArch,
         batch: usize,
     ) -> Result<Self, RlError> {
-        if !actor.gaussian
+        if !actor.stochastic
             || actor.agents != critic.agents
             || actor.state_dim != critic.state_dim
             || actor.action_dim != critic.action_dim

@@ -5,7 +5,7 @@
 //! one batched matmul per layer for all of them. A copy is an agent, or (critics) an agent of one
 //! twin: twin critics are stacked too, `copies = twins * agents`, twin-major.
 //!
-//! The architectures ([`ActorArch`], [`AttentionCriticArch`], [`MlpCriticArch`]) are pure shape
+//! The architectures ([`TanhActorArch`], [`AttentionCriticArch`], [`MlpCriticArch`]) are pure shape
 //! descriptions whose `forward` takes the parameters as a slice of tensors in the order of
 //! `shapes()`. The same code thus runs on trainable [`candle_core::Var`]s, on detached copies
 //! (a policy loss must not compute critic weight gradients) and on target networks.
@@ -166,20 +166,22 @@ pub fn tanh_gaussian_logp_of_action(
 }
 
 /// Per-agent MLP actor: state → hidden → hidden → (mean, log σ) over `action_dim`, ReLU.
-/// With `gaussian = false` (MADDPG) the head outputs only the pre-tanh deterministic action.
+/// Squashed by tanh: stochastic (mean and log σ, the SAC family) or, with `stochastic =
+/// false` (MADDPG), only the pre-tanh deterministic action. MAPPO's unsquashed Gaussian actor
+/// is [`GaussianActorArch`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct ActorArch {
+pub struct TanhActorArch {
     pub agents: usize,
     pub state_dim: usize,
     pub hidden: usize,
     pub action_dim: usize,
-    pub gaussian: bool,
+    pub stochastic: bool,
 }
 
-impl ActorArch {
+impl TanhActorArch {
     pub fn shapes(&self) -> Shapes {
         let mut s = Vec::new();
-        let out = if self.gaussian {
+        let out = if self.stochastic {
             2 * self.action_dim
         } else {
             self.action_dim
@@ -243,7 +245,7 @@ pub struct GaussianActorArch {
 
 impl GaussianActorArch {
     /// Parameter names, in `forward` order: `actor.l1`, `actor.l2`, `actor.out` (mean head,
-    /// `action_dim` outputs) as [`ActorArch`], then `actor.log_std` `[agents, 1, action_dim]`.
+    /// `action_dim` outputs) as [`TanhActorArch`], then `actor.log_std` `[agents, 1, action_dim]`.
     pub fn shapes(&self) -> Shapes {
         let mut s = Vec::new();
         linear_shapes(&mut s, "actor.l1", self.agents, self.state_dim, self.hidden);

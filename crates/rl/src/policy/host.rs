@@ -2,7 +2,7 @@
 //! and AVX2 compilations of the same loop.
 
 use crate::RlError;
-use crate::nets::{self, ActorArch, ParamSet};
+use crate::nets::{self, ParamSet, TanhActorArch};
 
 /// Numerically stable softplus, as [`nets::softplus`]: max(x, 0) + log(1 + exp(−|x|)).
 pub(super) fn softplus(x: f32) -> f32 {
@@ -24,7 +24,7 @@ pub(super) struct HostActor {
 }
 
 impl HostActor {
-    pub(super) fn new(params: &ParamSet, arch: ActorArch) -> Result<Self, RlError> {
+    pub(super) fn new(params: &ParamSet, arch: TanhActorArch) -> Result<Self, RlError> {
         let host = |i: usize| -> Result<Vec<f32>, RlError> {
             Ok(params.vars[i].as_tensor().flatten_all()?.to_vec1::<f32>()?)
         };

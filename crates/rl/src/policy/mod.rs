@@ -13,7 +13,7 @@ use rand_chacha::ChaCha8Rng;
 use crate::RlError;
 use crate::api::{ActMode, Policy, PolicyWeights, TransitionLayout};
 use crate::config::{Algo, RunConfig};
-use crate::nets::{self, ActorArch, GaussianActorArch, ParamSet};
+use crate::nets::{self, GaussianActorArch, ParamSet, TanhActorArch};
 use uavirs_env::config::ActionMapping;
 
 mod host;
@@ -63,13 +63,13 @@ impl Gravity {
 }
 
 /// The actor arch every algorithm's policy uses.
-pub fn actor_arch(cfg: &RunConfig, layout: TransitionLayout) -> ActorArch {
-    ActorArch {
+pub fn actor_arch(cfg: &RunConfig, layout: TransitionLayout) -> TanhActorArch {
+    TanhActorArch {
         agents: layout.agents,
         state_dim: layout.state_dim,
         hidden: cfg.train.hidden,
         action_dim: layout.action_dim,
-        gaussian: cfg.train.algo != Algo::Maddpg,
+        stochastic: cfg.train.algo != Algo::Maddpg,
     }
 }
 
@@ -87,7 +87,7 @@ pub fn mappo_actor_arch(cfg: &RunConfig, layout: TransitionLayout) -> GaussianAc
 pub struct ActorPolicy {
     algo: Algo,
     /// The dimensions (and, but for MAPPO, the network).
-    arch: ActorArch,
+    arch: TanhActorArch,
     /// MAPPO's network (`arch` then only gives the dimensions).
     mappo: Option<GaussianActorArch>,
     params: ParamSet,
@@ -178,7 +178,7 @@ impl ActorPolicy {
         let half_log_2pi = 0.5 * (2.0 * std::f32::consts::PI).ln();
         let explore = matches!(mode, ActMode::Explore { .. });
         // The tensor path draws all agents' noise first ([agents, 1, d], agent-major).
-        let draws = if explore && a.gaussian {
+        let draws = if explore && a.stochastic {
             a.agents * d
         } else {
             0
@@ -210,7 +210,7 @@ impl ActorPolicy {
                     }
                     logp[k] = lp;
                 }
-                (ActMode::Explore { .. }, false) if a.gaussian => {
+                (ActMode::Explore { .. }, false) if a.stochastic => {
                     let mut lp = 0.0f32;
                     for j in 0..d {
                         let ls = out[d + j].clamp(nets::LOG_STD_MIN, nets::LOG_STD_MAX);
@@ -233,7 +233,7 @@ impl ActorPolicy {
             }
         }
         if let ActMode::Explore { progress } = mode {
-            if !a.gaussian {
+            if !a.stochastic {
                 for x in actions.iter_mut() {
                     let noise: f32 = self.rng.sample(rand_distr::StandardNormal);
                     *x = (*x + self.maddpg_noise * noise).clamp(-1.0, 1.0);
@@ -326,7 +326,7 @@ impl Policy for ActorPolicy {
                 self.write_agent_major(&act, n, actions)?;
                 logp.fill(0.0);
             }
-            ActMode::Explore { progress } if a.gaussian => {
+            ActMode::Explore { progress } if a.stochastic => {
                 let (mean, log_std) = a.mean_log_std(&self.tensors, &x)?;
                 let eps = nets::normal_tensor(&mut self.rng, &[a.agents, n, a.action_dim])?;
                 let (act, lp) = nets::tanh_gaussian_sample(&mean, &log_std, &eps)?;

@@ -302,7 +302,7 @@ impl LearnerRpc for Rpc {
             config_toml: self.cfg_toml.clone(),
             config_hash: self.cfg_hash,
             first_copy: entry.first_copy,
-            seed: env_seed(self.cfg.train.seed, entry.incarnation),
+            seed: derive_seed(self.cfg.train.seed, entry.incarnation),
             next_sequence: entry.next_sequence,
             policy_version: Stats::get(&self.stats.policy_version),
             algo: self.cfg.train.algo.name().to_string(),
@@ -397,14 +397,14 @@ impl LearnerRpc for Rpc {
     }
 }
 
-/// The env seed of a worker's `incarnation`-th process: the run seed for the first, then a
-/// fresh stream each restart so a restarted worker does not replay the same episodes.
-pub fn env_seed(run_seed: u64, incarnation: u64) -> u64 {
-    if incarnation == 0 {
-        return run_seed;
+/// A seed derived from `seed` and a stream index: `seed` itself for index 0, else a SplitMix64
+/// mix of both. The env seed of a worker's `index`-th process (a restarted worker must not
+/// replay the same episodes), and a worker's exploration seed.
+pub fn derive_seed(seed: u64, index: u64) -> u64 {
+    if index == 0 {
+        return seed;
     }
-    // SplitMix64 finaliser of (seed, incarnation).
-    let mut z = run_seed ^ incarnation.wrapping_mul(0x9e37_79b9_7f4a_7c15);
+    let mut z = seed ^ index.wrapping_mul(0x9e37_79b9_7f4a_7c15);
     z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
     z ^ (z >> 31)

@@ -101,6 +101,19 @@ fn train_resume_and_eval_write_the_run_directory() {
         assert!(v.get(k).is_some(), "eval --json lacks {k}");
     }
     assert_eq!(v["episodes"], 2);
+    // Sampling from the policy flies other actions than its mean, on the same episodes.
+    let sampled = uavirs(&[
+        "eval",
+        "--checkpoint",
+        run_s,
+        "--episodes",
+        "2",
+        "--json",
+        "--sample",
+    ]);
+    let s: serde_json::Value = serde_json::from_str(sampled.trim()).unwrap();
+    assert_eq!(s["episodes"], 2);
+    assert_ne!(s["energy_j"], v["energy_j"], "--sample changed nothing");
     let json = uavirs(&[
         "eval",
         "--algo",

@@ -442,6 +442,19 @@ pub fn evaluate(
     seed: u64,
     copies: usize,
 ) -> Result<Vec<EpisodeMetrics>, RlError> {
+    evaluate_in(cfg, policy, episodes, seed, copies, ActMode::Deterministic)
+}
+
+/// [`evaluate`] with the actions chosen in `mode` (e.g. sampled from the trained policy,
+/// to tell what its mean does from what its distribution does).
+pub fn evaluate_in(
+    cfg: &RunConfig,
+    policy: &mut dyn Policy,
+    episodes: u64,
+    seed: u64,
+    copies: usize,
+    mode: ActMode,
+) -> Result<Vec<EpisodeMetrics>, RlError> {
     let layout = crate::layout_of(&cfg.scenario);
     let copies = copies.max(1);
     let mut env = VecEnv::new(&cfg.scenario, seed, copies)?;
@@ -453,13 +466,7 @@ pub fn evaluate(
     let mut out = Vec::new();
     while (out.len() as u64) < episodes {
         env.observe(&mut obs);
-        policy.act(
-            &obs,
-            copies,
-            ActMode::Deterministic,
-            &mut actions,
-            &mut logp,
-        )?;
+        policy.act(&obs, copies, mode, &mut actions, &mut logp)?;
         env.step(&actions, &mut step)?;
         out.extend(step.finished.iter().flatten().copied());
     }

@@ -1,4 +1,5 @@
-//! `uavirs eval`: run the deterministic policy of a checkpoint (or the random policy) and print
+//! `uavirs eval`: run the deterministic (or, with `--sample`, the sampled) policy of a
+//! checkpoint (or the random or scripted policy) and print
 //! the mean docs/model.md §7 metrics; `--json` prints one JSON object.
 
 use std::path::PathBuf;
@@ -6,8 +7,9 @@ use std::path::PathBuf;
 use anyhow::Context;
 use serde::Serialize;
 use uavirs_env::config::BudgetName;
+use uavirs_rl::api::ActMode;
 use uavirs_rl::config::Algo;
-use uavirs_rl::trainer::{MeanMetrics, evaluate};
+use uavirs_rl::trainer::{MeanMetrics, evaluate_in};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -40,6 +42,11 @@ pub struct Args {
     /// Also write the result to this file (JSON).
     #[arg(long)]
     pub write: Option<PathBuf>,
+    /// Sample the actions from the trained policy's distribution (as in training at its end:
+    /// no gravity, progress 1) instead of taking its deterministic mean. Tells what the
+    /// policy's mean does from what its distribution does.
+    #[arg(long)]
+    pub sample: bool,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -101,7 +108,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     // reward, which contains it) with the budget asked for, thorough by default (docs/model.md §2).
     let mut cfg = cfg;
     cfg.scenario.sll.reward_budget = args.sll_budget.into();
-    let episodes = evaluate(&cfg, policy.as_mut(), args.episodes, args.seed, args.envs)?;
+    let mode = if args.sample {
+        ActMode::Explore { progress: 1.0 }
+    } else {
+        ActMode::Deterministic
+    };
+    let episodes = evaluate_in(
+        &cfg,
+        policy.as_mut(),
+        args.episodes,
+        args.seed,
+        args.envs,
+        mode,
+    )?;
     let out = EvalOut {
         algo: cfg.train.algo.name().to_string(),
         policy_version: policy.version(),

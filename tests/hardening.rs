@@ -26,14 +26,6 @@ async fn register(url: &str, name: &str, run_id: u64) -> (LearnerClient<Channel>
     (client, reply)
 }
 
-fn layout_of(r: &RegisterReply) -> TransitionLayout {
-    TransitionLayout {
-        state_dim: r.state_dim as usize,
-        agents: r.agents as usize,
-        action_dim: r.action_dim as usize,
-    }
-}
-
 /// `rows` valid rows; `edit` may change each row's values before encoding.
 fn rows(layout: TransitionLayout, n: usize, edit: impl Fn(&mut [f32])) -> Vec<u8> {
     let mut out = Vec::new();
@@ -86,7 +78,7 @@ async fn forged_reports_and_huge_rewards_are_refused_not_the_run() {
     let learner = start_learner(&run, &cfg, 0, &[]);
     let url = format!("http://{}", learner.grpc);
     let (mut client, reply) = register(&url, "forger", 7).await;
-    let layout = layout_of(&reply);
+    let layout = uavirs_service::wire::reply_layout(&reply);
     let batch = |sequence, payload: Vec<u8>, rows, episodes| TransitionBatch {
         worker_id: reply.worker_id,
         run_id: 7,

@@ -291,11 +291,7 @@ mod bad_input {
             .await
             .unwrap()
             .into_inner();
-        let layout = TransitionLayout {
-            state_dim: reply.state_dim as usize,
-            agents: reply.agents as usize,
-            action_dim: reply.action_dim as usize,
-        };
+        let layout = uavirs_service::wire::reply_layout(&reply);
         let id = reply.worker_id;
         let ack = send_one(&mut client, batch(id, 42, 0, 4, layout, 0))
             .await

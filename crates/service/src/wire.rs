@@ -4,7 +4,7 @@
 //! per-element loop, and the learner checks length and finiteness once here.
 
 use crate::backend::EpisodeMetrics;
-use uavirs_proto::v1::{EpisodeReport, TransitionBatch};
+use uavirs_proto::v1::{EpisodeReport, RegisterReply, TransitionBatch};
 use uavirs_rl::api::TransitionLayout;
 
 /// Appends the little-endian bytes of `values` to `out`.
@@ -23,6 +23,15 @@ pub fn decode_f32(bytes: &[u8], out: &mut Vec<f32>) {
             .chunks_exact(4)
             .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])),
     );
+}
+
+/// The transition layout a learner announces at registration.
+pub fn reply_layout(reply: &RegisterReply) -> TransitionLayout {
+    TransitionLayout {
+        state_dim: reply.state_dim as usize,
+        agents: reply.agents as usize,
+        action_dim: reply.action_dim as usize,
+    }
 }
 
 /// `rows` packed rows of `value` that pass [`validate_batch`] (no episode ends), as payload

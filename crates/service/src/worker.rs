@@ -188,12 +188,8 @@ pub async fn run(
 }
 
 fn check_layout(reply: &RegisterReply, layout: TransitionLayout) -> Result<(), ServiceError> {
-    let theirs = (
-        reply.state_dim as usize,
-        reply.agents as usize,
-        reply.action_dim as usize,
-    );
-    if theirs != (layout.state_dim, layout.agents, layout.action_dim) {
+    let theirs = wire::reply_layout(reply);
+    if theirs != layout {
         return Err(ServiceError::Refused(format!(
             "learner's transition layout {theirs:?} differs from this worker's {layout:?}"
         )));

@@ -522,3 +522,95 @@ fn the_token_keeps_strangers_out() {
     assert_eq!(code, Some(1), "{stderr}");
     assert!(stderr.contains("--auth-token-file"), "{stderr}");
 }
+
+/// A self-signed certificate for `localhost` and 127.0.0.1, made with the openssl program
+/// (the command docs/notes/deploy.md gives users).
+fn self_signed(dir: &Path) -> (String, String) {
+    let (cert, key) = (dir.join("cert.pem"), dir.join("key.pem"));
+    let status = Command::new("openssl")
+        .args([
+            "req",
+            "-x509",
+            "-newkey",
+            "ec",
+            "-pkeyopt",
+            "ec_paramgen_curve:prime256v1",
+        ])
+        .args(["-nodes", "-days", "2", "-subj", "/CN=uavirs-learner"])
+        .args(["-addext", "subjectAltName=DNS:localhost,IP:127.0.0.1"])
+        // An end-entity certificate: rustls refuses a CA certificate as the server's own.
+        .args(["-addext", "basicConstraints=critical,CA:FALSE"])
+        .arg("-keyout")
+        .arg(&key)
+        .arg("-out")
+        .arg(&cert)
+        .stderr(std::process::Stdio::null())
+        .status()
+        .expect("the openssl program makes the test certificate");
+    assert!(status.success());
+    (cert.display().to_string(), key.display().to_string())
+}
+
+/// With `--tls-cert/--tls-key` the learner speaks only TLS: a worker trusting its certificate
+/// trains (token and all), a worker speaking plain HTTP/2 never registers, and `learner
+/// health` answers over TLS. A file that is not a certificate is refused at start, exit 1.
+#[test]
+fn tls_serves_workers_that_trust_the_certificate_and_no_one_else() {
+    let dir = scratch("tls");
+    let cfg = small_config(&dir, 1_000_000, 0);
+    let (cert, key) = self_signed(&dir);
+    let token = dir.join("token");
+    std::fs::write(&token, "0123456789abcdef0123456789abcdef\n").unwrap();
+    let token_s = token.display().to_string();
+    let tls = [
+        "--tls-cert",
+        &cert,
+        "--tls-key",
+        &key,
+        "--auth-token-file",
+        &token_s,
+    ];
+    let learner = start_learner(&dir.join("run"), &cfg, 0, &tls);
+    let mut plain = start_worker(&learner.grpc, "plain", &["--auth-token-file", &token_s]);
+    plain.wait_line("learner unreachable");
+    let _good = start_worker(
+        &learner.grpc,
+        "trusting",
+        &["--auth-token-file", &token_s, "--tls-ca", &cert],
+    );
+    wait_metrics(&learner.metrics, "the TLS worker training", |x| {
+        m(x, "uavirs_episodes_total") >= 2.0 && m(x, "uavirs_workers_connected") == 1.0
+    });
+    assert!(!plain.log().contains("registered"), "{}", plain.log());
+    let (code, out) = run_program(
+        learner_bin(),
+        &["health", "--addr", &learner.grpc, "--tls-ca", &cert],
+    );
+    assert_eq!(code, Some(0), "{out}");
+    let (code, out) = run_program(
+        learner_bin(),
+        &[
+            "health",
+            "--addr",
+            &format!("localhost:{}", learner.grpc.rsplit(':').next().unwrap()),
+            "--tls-ca",
+            &cert,
+        ],
+    );
+    assert_eq!(code, Some(0), "by name: {out}");
+
+    let (code, stderr) = run_program(
+        learner_bin(),
+        &[
+            "serve",
+            "--out",
+            dir.join("bad").to_str().unwrap(),
+            "--tls-cert",
+            &token_s,
+            "--tls-key",
+            &key,
+        ],
+    );
+    assert_eq!(code, Some(1), "{stderr}");
+    assert!(stderr.contains("not a PEM file"), "{stderr}");
+}

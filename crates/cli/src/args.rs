@@ -59,3 +59,25 @@ mod tests {
         assert_eq!(positive_seconds("2"), Ok(2.0));
     }
 }
+
+/// How a client (worker, health probe) reaches a learner that serves TLS.
+#[derive(Debug, Clone, clap::Args)]
+pub struct TlsClientArgs {
+    /// Connect with TLS, trusting the CA certificate (PEM) in this file: the one that signed
+    /// the learner's `--tls-cert`, or that certificate itself when it is self-signed.
+    #[arg(long, env = "UAVIRS_TLS_CA")]
+    pub tls_ca: Option<std::path::PathBuf>,
+    /// The name the learner's certificate must carry (default: the host of the address).
+    #[arg(long, requires = "tls_ca")]
+    pub tls_domain: Option<String>,
+}
+
+impl TlsClientArgs {
+    pub fn load(&self) -> anyhow::Result<Option<uavirs_service::tls::ClientTls>> {
+        Ok(self
+            .tls_ca
+            .as_deref()
+            .map(|ca| uavirs_service::tls::ClientTls::from_file(ca, self.tls_domain.clone()))
+            .transpose()?)
+    }
+}

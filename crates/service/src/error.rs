@@ -34,6 +34,21 @@ pub enum ServiceError {
 }
 
 impl ServiceError {
+    /// This error and its sources, outermost first, each said once.
+    pub fn chain(&self) -> String {
+        let mut text = self.to_string();
+        let mut source = std::error::Error::source(self);
+        while let Some(s) = source {
+            let more = s.to_string();
+            if !text.contains(&more) {
+                text.push_str(": ");
+                text.push_str(&more);
+            }
+            source = s.source();
+        }
+        text
+    }
+
     pub(crate) fn io(path: impl AsRef<std::path::Path>, source: std::io::Error) -> Self {
         ServiceError::Io {
             path: path.as_ref().display().to_string(),

@@ -7,15 +7,12 @@ use tonic_health::pb::health_check_response::ServingStatus;
 use tonic_health::pb::health_client::HealthClient;
 
 /// `Ok(())` when the learner at `addr` reports SERVING for the `uavirs.v1.Learner` service.
-pub async fn check(addr: &str, timeout: Duration) -> Result<(), ServiceError> {
-    let url = if addr.contains("://") {
-        addr.to_string()
-    } else {
-        format!("http://{addr}")
-    };
-    let channel = tonic::transport::Endpoint::from_shared(url)
-        .map_err(|e| ServiceError::Config(format!("--addr: {e}")))?
-        .connect_timeout(timeout)
+pub async fn check(
+    addr: &str,
+    timeout: Duration,
+    tls: Option<&crate::tls::ClientTls>,
+) -> Result<(), ServiceError> {
+    let channel = crate::tls::endpoint(addr, tls, timeout)?
         .timeout(timeout)
         .connect()
         .await?;

@@ -20,6 +20,7 @@ pub mod metrics;
 pub mod real;
 pub mod stand_in;
 pub mod state;
+pub mod tls;
 pub mod wire;
 pub mod worker;
 

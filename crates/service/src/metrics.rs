@@ -13,7 +13,7 @@ use tokio::net::TcpListener;
 /// Renders every metric in the Prometheus text format.
 pub fn render(s: &Stats) -> String {
     let g = |c: &std::sync::atomic::AtomicU64| c.load(Ordering::Relaxed) as f64;
-    let rows: [(&str, &str, &str, f64); 29] = [
+    let rows: [(&str, &str, &str, f64); 32] = [
         (
             "uavirs_policy_version",
             "gauge",
@@ -175,6 +175,24 @@ pub fn render(s: &Stats) -> String {
             "gauge",
             "Open Weights streams (bounded by --max-weights-streams)",
             g(&s.weights_streams),
+        ),
+        (
+            "uavirs_wal_bytes",
+            "gauge",
+            "Write-ahead log not yet covered by a checkpoint (bytes)",
+            g(&s.wal_bytes),
+        ),
+        (
+            "uavirs_wal_failures_total",
+            "counter",
+            "Failed write-ahead log appends (those batches are durable only from the next checkpoint)",
+            g(&s.wal_failures),
+        ),
+        (
+            "uavirs_wal_records_replayed",
+            "gauge",
+            "Write-ahead log records replayed at start (batches and registrations since the checkpoint)",
+            g(&s.wal_records_replayed),
         ),
         (
             "uavirs_run_done",

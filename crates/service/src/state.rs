@@ -60,6 +60,13 @@ pub struct Stats {
     pub accept_errors: AtomicU64,
     /// Open `Weights` streams (each can hold one publication in its send buffer).
     pub weights_streams: AtomicU64,
+    /// Bytes of write-ahead log not yet covered by a checkpoint.
+    pub wal_bytes: AtomicU64,
+    /// Appends to the write-ahead log that failed (those batches are safe only from the next
+    /// checkpoint on).
+    pub wal_failures: AtomicU64,
+    /// Records this process replayed from the log at start.
+    pub wal_records_replayed: AtomicU64,
     pub done: AtomicBool,
 }
 
@@ -82,6 +89,10 @@ pub struct WorkerEntry {
     pub run_id: u64,
     /// Highest contiguous sequence applied + 1.
     pub next_sequence: u64,
+    /// The registry's clock at this name's last registration (the least recent name without a
+    /// live stream is forgotten when the registry is full).
+    #[serde(default)]
+    pub last_registered: u64,
     /// Open ingest streams of the process that registered last (not persisted: after a
     /// restart no stream is open). A name with a live stream cannot be taken over.
     #[serde(skip)]
@@ -90,7 +101,8 @@ pub struct WorkerEntry {
 
 /// Longest worker name accepted (bytes).
 pub const MAX_NAME_BYTES: usize = 128;
-/// Most worker names one run remembers; registration beyond it is refused.
+/// Most worker names one run remembers. A new name beyond it takes the id of the name
+/// registered least recently that has no live stream; with every name live it is refused.
 pub const MAX_WORKERS: usize = 4096;
 /// How far a batch's sequence number may run ahead of the one expected. An ordered stream of
 /// one process never skips (refused batches are acknowledged and consumed too), so a jump is
@@ -108,7 +120,7 @@ pub enum RegisterRefusal {
         "worker name {0:?} is in use by a live process: give each worker its own --id (a          restarted worker gets the name back once the learner sees the old connection close)"
     )]
     NameInUse(String),
-    #[error("the run already has {MAX_WORKERS} worker names")]
+    #[error("the run already has {MAX_WORKERS} worker names, all of them live")]
     Full,
 }
 
@@ -126,6 +138,9 @@ pub fn valid_name(name: &str) -> bool {
 pub struct Registry {
     pub workers: Vec<WorkerEntry>,
     pub next_copy: u64,
+    /// Registrations so far (orders names by recency).
+    #[serde(default)]
+    pub clock: u64,
     #[serde(skip)]
     by_name: HashMap<String, u32>,
 }
@@ -164,9 +179,12 @@ impl Registry {
             let shown: String = name.chars().take(MAX_NAME_BYTES).collect();
             return Err(RegisterRefusal::BadName(shown.escape_debug().to_string()));
         }
+        self.clock += 1;
+        let clock = self.clock;
         if let Some(&id) = self.by_name.get(name) {
             let next_copy = &mut self.next_copy;
             let w = &mut self.workers[id as usize];
+            w.last_registered = clock;
             if w.run_id != run_id {
                 if w.live_streams > 0 {
                     return Err(RegisterRefusal::NameInUse(name.to_string()));
@@ -182,10 +200,11 @@ impl Registry {
             }
             return Ok(w.clone());
         }
-        if self.workers.len() >= MAX_WORKERS {
-            return Err(RegisterRefusal::Full);
-        }
-        let id = self.workers.len() as u32;
+        let id = if self.workers.len() < MAX_WORKERS {
+            self.workers.len() as u32
+        } else {
+            self.forget_least_recent()?
+        };
         let entry = WorkerEntry {
             id,
             name: name.to_string(),
@@ -194,12 +213,34 @@ impl Registry {
             incarnation: 0,
             run_id,
             next_sequence: 0,
+            last_registered: clock,
             live_streams: 0,
         };
         self.next_copy += u64::from(envs);
         self.by_name.insert(name.to_string(), id);
-        self.workers.push(entry.clone());
+        match self.workers.get_mut(id as usize) {
+            Some(slot) => *slot = entry.clone(),
+            None => self.workers.push(entry.clone()),
+        }
         Ok(entry)
+    }
+
+    /// Frees the id of the name registered least recently that has no live stream. Batches
+    /// its process may still send carry its run id, not the new one's: they are superseded.
+    fn forget_least_recent(&mut self) -> Result<u32, RegisterRefusal> {
+        let oldest = self
+            .workers
+            .iter()
+            .filter(|w| w.live_streams == 0)
+            .min_by_key(|w| w.last_registered)
+            .ok_or(RegisterRefusal::Full)?;
+        let (id, name) = (oldest.id, oldest.name.clone());
+        self.by_name.remove(&name);
+        tracing::info!(
+            id,
+            "worker registry full: forgetting the least recently registered name"
+        );
+        Ok(id)
     }
 
     /// Counts an ingest stream of worker `id` opening (`true`) or closing.
@@ -289,6 +330,32 @@ mod tests {
         assert!(r.register("a", 1, 1).is_ok());
         r.stream(a.id, false);
         assert_eq!(r.register("a", 1, 2).unwrap().incarnation, 1);
+    }
+
+    #[test]
+    fn a_full_registry_forgets_the_least_recent_idle_name() {
+        let mut r = Registry::default();
+        for i in 0..MAX_WORKERS {
+            let w = r.register(&format!("w{i}"), 1, i as u64).unwrap();
+            if i != 1 {
+                r.stream(w.id, true);
+            }
+        }
+        // w1 is the only idle name: the newcomer takes its id, and w1's old batches are
+        // superseded instead of being counted as the newcomer's.
+        let fresh = r.register("newcomer", 2, 999).unwrap();
+        assert_eq!(
+            (fresh.id, fresh.next_sequence, fresh.incarnation),
+            (1, 0, 0)
+        );
+        assert_eq!(r.admit(1, 1, 0).0, Admission::Superseded);
+        assert_eq!(r.admit(1, 999, 0).0, Admission::Apply);
+        assert_eq!(r.workers.len(), MAX_WORKERS);
+        r.stream(fresh.id, true);
+        assert_eq!(r.register("one-too-many", 1, 5), Err(RegisterRefusal::Full));
+        // w1 comes back as a new name.
+        r.stream(0, false);
+        assert_eq!(r.register("w1", 1, 1).unwrap().id, 0);
     }
 
     #[test]

@@ -23,7 +23,7 @@ use tokio::sync::{mpsc, watch};
 use tokio_stream::wrappers::ReceiverStream;
 use tonic::Code;
 use tonic::service::interceptor::InterceptedService;
-use tonic::transport::{Channel, Endpoint};
+use tonic::transport::Channel;
 use uavirs_proto::PROTOCOL_VERSION;
 use uavirs_proto::bytes::Bytes;
 use uavirs_proto::v1::learner_client::LearnerClient;
@@ -66,6 +66,8 @@ pub struct WorkerOptions {
     pub name_wait: Duration,
     /// The learner's token (see [`crate::auth`]).
     pub auth_token: Option<String>,
+    /// Connect with TLS, trusting this CA (`None`: plain HTTP/2).
+    pub tls: Option<crate::tls::ClientTls>,
 }
 
 impl Default for WorkerOptions {
@@ -85,6 +87,7 @@ impl Default for WorkerOptions {
             protocol_version: PROTOCOL_VERSION,
             name_wait: Duration::from_secs(60),
             auth_token: None,
+            tls: None,
         }
     }
 }
@@ -174,6 +177,14 @@ pub async fn run(
             stop_rx,
         )
         .await;
+    let acked = net.acked;
+    tracing::info!(
+        batches = acked.batches,
+        rows = acked.rows,
+        episodes = acked.episodes,
+        lost_by_learner = acked.lost_by_learner,
+        "acknowledged totals"
+    );
     shared.stop.store(true, Ordering::Relaxed);
     let stepped = tokio::task::spawn_blocking(move || stepping.join())
         .await
@@ -381,6 +392,30 @@ struct Network {
     /// Batches the learner refused in a row (sets the back-off before the next one).
     refused_in_a_row: u32,
     refused_total: u64,
+    /// What the learner has acknowledged as applied (inserted or already held), over the
+    /// whole life of this process: the worker's side of the "nothing acked is lost" count.
+    acked: AckedTotals,
+    /// Sequence number of the last batch acknowledged in the current numbering.
+    last_acked: Option<u64>,
+}
+
+/// Batches, rows and episode reports the learner acknowledged as applied.
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
+pub struct AckedTotals {
+    pub batches: u64,
+    pub rows: u64,
+    pub episodes: u64,
+    /// Acknowledged batches a restarted learner no longer had (restored from a checkpoint
+    /// older than them, without its write-ahead log).
+    pub lost_by_learner: u64,
+}
+
+impl AckedTotals {
+    fn add(&mut self, b: &TransitionBatch) {
+        self.batches += 1;
+        self.rows += u64::from(b.rows);
+        self.episodes += b.episodes.len() as u64;
+    }
 }
 
 impl Network {
@@ -398,27 +433,26 @@ impl Network {
             epoch: 0,
             refused_in_a_row: 0,
             refused_total: 0,
+            acked: AckedTotals::default(),
+            last_acked: None,
         }
     }
 
     async fn connect(&self) -> Result<Client, ServiceError> {
-        let addr = if self.opts.learner_addr.contains("://") {
-            self.opts.learner_addr.clone()
-        } else {
-            format!("http://{}", self.opts.learner_addr)
-        };
-        let channel = Endpoint::from_shared(addr)
-            .map_err(|e| ServiceError::Config(format!("--learner-addr: {e}")))?
-            .connect_timeout(Duration::from_secs(2))
-            .tcp_nodelay(true)
-            .initial_stream_window_size(crate::learner::HTTP2_STREAM_WINDOW)
-            .initial_connection_window_size(crate::learner::HTTP2_CONNECTION_WINDOW)
-            .max_frame_size(crate::learner::HTTP2_MAX_FRAME)
-            .max_frame_size(crate::learner::HTTP2_MAX_FRAME)
-            .http2_keep_alive_interval(Duration::from_secs(10))
-            .keep_alive_timeout(Duration::from_secs(20))
-            .connect()
-            .await?;
+        let channel = crate::tls::endpoint(
+            &self.opts.learner_addr,
+            self.opts.tls.as_ref(),
+            Duration::from_secs(2),
+        )?
+        .tcp_nodelay(true)
+        .initial_stream_window_size(crate::learner::HTTP2_STREAM_WINDOW)
+        .initial_connection_window_size(crate::learner::HTTP2_CONNECTION_WINDOW)
+        .max_frame_size(crate::learner::HTTP2_MAX_FRAME)
+        .max_frame_size(crate::learner::HTTP2_MAX_FRAME)
+        .http2_keep_alive_interval(Duration::from_secs(10))
+        .keep_alive_timeout(Duration::from_secs(20))
+        .connect()
+        .await?;
         let token = AttachToken::new(self.opts.auth_token.as_deref())?;
         Ok(LearnerClient::with_interceptor(channel, token)
             .max_decoding_message_size(self.opts.max_message_bytes)
@@ -471,7 +505,8 @@ impl Network {
                     tracing::warn!(reason = %why, retry_in_ms = delay.as_millis() as u64, "name in use")
                 }
                 Err(e) => {
-                    tracing::warn!(error = %e, retry_in_ms = delay.as_millis() as u64, "learner unreachable")
+                    // The whole chain: "transport error" alone hides a refused TLS certificate.
+                    tracing::warn!(error = %e.chain(), retry_in_ms = delay.as_millis() as u64, "learner unreachable")
                 }
             }
             let jittered = delay.mul_f64(rand::rng().random_range(0.5..=1.0));
@@ -503,7 +538,27 @@ impl Network {
             self.have_version = 0;
         }
         self.worker_id = reply.worker_id;
-        self.unacked.retain(|b| b.sequence >= reply.next_sequence);
+        if let Some(last) = self.last_acked
+            && reply.next_sequence <= last
+        {
+            let lost = last + 1 - reply.next_sequence;
+            self.acked.lost_by_learner += lost;
+            tracing::error!(
+                lost,
+                "the learner no longer has batches it acknowledged (it restarted from an older \
+                 checkpoint without its write-ahead log)"
+            );
+        }
+        // Batches the learner applied although their acks were lost with the connection.
+        let acked = &mut self.acked;
+        self.unacked.retain(|b| {
+            let applied = b.sequence < reply.next_sequence;
+            if applied {
+                acked.add(b);
+            }
+            !applied
+        });
+        self.last_acked = reply.next_sequence.checked_sub(1);
         let mut seq = reply.next_sequence;
         for b in &mut self.unacked {
             b.sequence = seq;
@@ -645,8 +700,11 @@ impl Network {
             tokio::select! {
                 ack = acks.message() => match ack {
                     Ok(Some(a)) => {
-                        while self.unacked.front().is_some_and(|b| b.sequence <= a.sequence) {
-                            self.unacked.pop_front();
+                        while let Some(b) = self.unacked.pop_front_if(|b| b.sequence <= a.sequence) {
+                            if !(a.refused && b.sequence == a.sequence) {
+                                self.acked.add(&b);
+                            }
+                            self.last_acked = Some(b.sequence);
                         }
                         shared.episodes.store(a.episodes_done, Ordering::Relaxed);
                         if a.shutdown {

@@ -9,6 +9,7 @@ use std::sync::Arc;
 use std::sync::atomic::Ordering;
 use std::time::Duration;
 use uavirs_rl::config::{Algo, RunConfig};
+use uavirs_service::learner::wal::FsyncPolicy;
 use uavirs_service::learner::{self, LearnerOptions};
 use uavirs_service::state::Stats;
 
@@ -87,10 +88,21 @@ struct ServeArgs {
     /// one with `openssl rand -hex 32 > token`. Required to listen beyond loopback.
     #[arg(long, env = "UAVIRS_AUTH_TOKEN_FILE")]
     auth_token_file: Option<PathBuf>,
+    /// Serve TLS with this certificate chain (PEM, leaf first); workers then need --tls-ca.
+    #[arg(long, env = "UAVIRS_TLS_CERT", requires = "tls_key")]
+    tls_cert: Option<PathBuf>,
+    /// The private key (PEM) of --tls-cert.
+    #[arg(long, env = "UAVIRS_TLS_KEY", requires = "tls_cert")]
+    tls_key: Option<PathBuf>,
     /// Listen beyond loopback without a token: anyone who reaches the port can feed the run,
     /// end it and download the policy. Only on a network you trust.
     #[arg(long)]
     insecure: bool,
+    /// When the write-ahead log of acknowledged batches (RUN/wal/) is fsynced: `always`
+    /// before every acknowledgement (survives power loss), `interval` at most 1 s behind, `off`
+    /// left to the OS. All three survive a crash of the learner process itself.
+    #[arg(long, default_value = "interval", value_parser = parse_fsync)]
+    wal_fsync: FsyncPolicy,
     /// What trains and what is simulated (`stand-in`: the protocol test double).
     #[arg(long, default_value = uavirs_service::backends::DEFAULT)]
     backend: String,
@@ -100,6 +112,8 @@ struct ServeArgs {
 struct HealthArgs {
     #[arg(long, default_value = "127.0.0.1:50051")]
     addr: String,
+    #[command(flatten)]
+    tls: uavirs_cli::args::TlsClientArgs,
     #[arg(long, default_value_t = 3.0, value_parser = uavirs_cli::args::positive_seconds)]
     timeout_s: f64,
 }
@@ -124,9 +138,15 @@ fn main() {
 }
 
 async fn health(a: HealthArgs) -> Result<()> {
-    uavirs_service::health::check(&a.addr, Duration::from_secs_f64(a.timeout_s)).await?;
+    let tls = a.tls.load()?;
+    uavirs_service::health::check(&a.addr, Duration::from_secs_f64(a.timeout_s), tls.as_ref())
+        .await?;
     println!("SERVING");
     Ok(())
+}
+
+fn parse_fsync(s: &str) -> Result<FsyncPolicy, String> {
+    s.parse()
 }
 
 fn load_config(a: &ServeArgs) -> Result<Option<RunConfig>> {
@@ -178,6 +198,11 @@ async fn serve(a: ServeArgs) -> Result<()> {
         },
         max_weights_streams: a.max_weights_streams as usize,
         auth_token,
+        wal_fsync: a.wal_fsync,
+        tls: match (&a.tls_cert, &a.tls_key) {
+            (Some(cert), Some(key)) => Some(uavirs_service::tls::ServerTls::from_files(cert, key)?),
+            _ => None,
+        },
         ..LearnerOptions::default()
     };
     // The connection caps, not the descriptor budget, should bound what clients hold.

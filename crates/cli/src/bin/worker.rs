@@ -26,6 +26,8 @@ struct Cli {
     /// File holding the learner's token (the learner's --auth-token-file).
     #[arg(long, env = "UAVIRS_AUTH_TOKEN_FILE")]
     auth_token_file: Option<PathBuf>,
+    #[command(flatten)]
+    tls: uavirs_cli::args::TlsClientArgs,
     /// Refuse to run unless the learner's run config is exactly this one.
     #[arg(long)]
     config: Option<PathBuf>,
@@ -103,6 +105,7 @@ async fn run(cli: Cli) -> Result<WorkerExit> {
         flush_timeout: Duration::from_secs_f64(cli.flush_timeout_s),
         name_wait: Duration::from_secs_f64(cli.name_wait_s),
         auth_token,
+        tls: cli.tls.load()?,
         max_message_bytes: usize::from(cli.max_message_mb) << 20,
         protocol_version: cli.protocol_version.unwrap_or(defaults.protocol_version),
         ..defaults

@@ -29,6 +29,8 @@ pub struct Counters {
     pub run_uid: u64,
     /// Learner processes that have served this run, this one included.
     pub epoch: u64,
+    /// The first write-ahead log segment this checkpoint does not cover (see `wal`).
+    pub wal_segment: u64,
 }
 
 /// A checkpoint found on disk.

@@ -4,11 +4,12 @@
 //! training thread through the bounded ingest queue and relay its acknowledgements.
 
 use super::trainer::IngestItem;
+use super::wal::Wal;
 use crate::state::{RegisterRefusal, SharedRegistry, Stats};
 use crate::wire::{self, BatchLimits};
 use std::pin::Pin;
-use std::sync::Arc;
 use std::sync::atomic::Ordering;
+use std::sync::{Arc, Mutex};
 use tokio::sync::{mpsc, watch};
 use tokio_stream::wrappers::ReceiverStream;
 use tokio_stream::{Stream, StreamExt};
@@ -41,6 +42,8 @@ pub struct LearnerService {
     /// yet read by the client) before the learner stops reading that stream.
     pub ack_window: usize,
     pub max_weights_streams: usize,
+    /// Registrations are logged, under this lock, before they are answered.
+    pub wal: Arc<Mutex<Wal>>,
 }
 
 /// Counts an open `Weights` stream for as long as its task lives.
@@ -281,6 +284,12 @@ impl LearnerRpc for Rpc {
             tracing::warn!(%status, "registration refused");
             return Err(status);
         }
+        // The log's lock first (the checkpoint takes both in this order): a registration is
+        // in the registry a checkpoint copies or in the segment after it.
+        let mut wal = self
+            .wal
+            .lock()
+            .map_err(|_| Status::internal("write-ahead log lock poisoned"))?;
         let entry = self
             .registry
             .lock()
@@ -295,6 +304,11 @@ impl LearnerRpc for Rpc {
                     RegisterRefusal::Full => Status::resource_exhausted(refusal.to_string()),
                 }
             })?;
+        if let Err(e) = wal.append_register(&r) {
+            self.stats.wal_failures.fetch_add(1, Ordering::Relaxed);
+            tracing::error!(error = %e, "write-ahead log append failed (registration)");
+        }
+        drop(wal);
         tracing::info!(name = %r.name, id = entry.id, first_copy = entry.first_copy, next_sequence = entry.next_sequence, "worker registered");
         Ok(Response::new(RegisterReply {
             protocol_version: PROTOCOL_VERSION,
@@ -415,7 +429,6 @@ mod tests {
     use super::*;
     use crate::stand_in::StandIn;
     use crate::state::Registry;
-    use std::sync::Mutex;
     use std::sync::atomic::AtomicU64;
 
     const WINDOW: usize = 4;
@@ -445,6 +458,13 @@ mod tests {
             epoch: 1,
             ack_window: WINDOW,
             max_weights_streams: 4,
+            wal: Arc::new(Mutex::new(
+                Wal::open(
+                    &std::env::temp_dir().join(format!("uavirs-grpc-wal-{}", std::process::id())),
+                    crate::learner::wal::FsyncPolicy::Off,
+                )
+                .unwrap(),
+            )),
         };
         (Arc::new(svc), [(a, 11), (b, 22)])
     }

@@ -8,6 +8,7 @@ pub mod checkpoint;
 pub mod grpc;
 pub mod run_dir;
 pub mod trainer;
+pub mod wal;
 
 use crate::ServiceError;
 use crate::backend::Backend;
@@ -67,6 +68,10 @@ pub struct LearnerOptions {
     pub max_weights_streams: usize,
     /// Calls must carry this token (see [`crate::auth`]); `None` accepts anyone.
     pub auth_token: Option<String>,
+    /// When the write-ahead log is fsynced.
+    pub wal_fsync: wal::FsyncPolicy,
+    /// Serve TLS with this certificate (`None`: plain HTTP/2).
+    pub tls: Option<crate::tls::ServerTls>,
 }
 
 impl Default for LearnerOptions {
@@ -87,6 +92,8 @@ impl Default for LearnerOptions {
             connections: ConnectionLimits::default(),
             max_weights_streams: 32,
             auth_token: None,
+            wal_fsync: wal::FsyncPolicy::default(),
+            tls: None,
         }
     }
 }
@@ -228,7 +235,13 @@ pub async fn start(
         )));
     }
     let budget = opts.episodes.unwrap_or(cfg.train.episodes);
+    let resumed = counters.epoch > 1;
     write_config(&opts.out, &cfg)?;
+    if !resumed {
+        // A new run in an old directory: the old run's log must not be replayed into it.
+        let _ = std::fs::remove_dir_all(wal::dir_of(&opts.out));
+    }
+    let wal = Arc::new(Mutex::new(wal::Wal::open(&opts.out, opts.wal_fsync)?));
     let log = run_dir::EpisodeLog::open(&opts.out, counters.episodes)?;
 
     let stats = Arc::new(Stats::default());
@@ -256,6 +269,7 @@ pub async fn start(
     let (ingest_tx, ingest_rx) = mpsc::channel(opts.ingest_queue.max(1));
     let (control_tx, control_rx) = mpsc::unbounded_channel();
 
+    let server = server_builder(&opts)?;
     let listener = tokio::net::TcpListener::bind(opts.listen)
         .await
         .map_err(|e| ServiceError::io(opts.listen.to_string(), e))?;
@@ -264,7 +278,7 @@ pub async fn start(
         .map_err(|e| ServiceError::io("listener", e))?;
     let metrics_addr = spawn_metrics(opts.metrics_addr, stats.clone()).await?;
 
-    let trainer = Trainer {
+    let mut trainer = Trainer {
         limiter: RateLimiter::new(cfg.train.replay_ratio),
         learner,
         cfg: cfg.clone(),
@@ -281,7 +295,10 @@ pub async fn start(
         policy_lag: 0,
         checkpoint_retry: None,
         poisoned: false,
+        wal: wal.clone(),
+        checkpoint_due: false,
     };
+    trainer.replay_log()?;
     let service = Arc::new(LearnerService {
         cfg_toml: cfg.to_toml_string(),
         cfg_hash: cfg.hash(),
@@ -297,6 +314,7 @@ pub async fn start(
         epoch,
         ack_window: opts.ack_window,
         max_weights_streams: opts.max_weights_streams,
+        wal,
     });
     let rt = tokio::runtime::Handle::current();
     let (exit_tx, exit_rx) = oneshot::channel();
@@ -309,7 +327,7 @@ pub async fn start(
 
     let (done_tx, done_rx) = oneshot::channel();
     tokio::spawn(serve(
-        service, listener, opts, exit_rx, control_tx, shutdown, done_tx,
+        service, server, listener, opts, exit_rx, control_tx, shutdown, done_tx,
     ));
     tracing::info!(%addr, ?metrics_addr, algo = %cfg.train.algo, budget, epoch, hash = format!("{:016x}", cfg.hash()), "learner serving");
     Ok(LearnerHandle {
@@ -336,9 +354,35 @@ async fn spawn_metrics(
     Ok(Some(bound))
 }
 
+/// The HTTP/2 server with its limits, and TLS if asked for (a bad certificate fails here,
+/// before anything is served).
+fn server_builder(opts: &LearnerOptions) -> Result<tonic::transport::Server, ServiceError> {
+    let builder = tonic::transport::Server::builder()
+        .http2_keepalive_interval(Some(Duration::from_secs(10)))
+        // A peer that stops answering pings is gone: close its connection (and free its
+        // worker name) instead of holding it until TCP gives up.
+        .http2_keepalive_timeout(Some(Duration::from_secs(20)))
+        // A worker needs three streams (Ingest, Weights, a unary call); a few more for
+        // reconnect overlap, and no client can open thousands on one connection.
+        .max_concurrent_streams(Some(MAX_STREAMS_PER_CONNECTION))
+        // HTTP/2's default 64 KiB windows turn a 2.4 MB weight push into dozens of
+        // WINDOW_UPDATE round trips per worker; size them for whole publications.
+        .initial_stream_window_size(Some(HTTP2_STREAM_WINDOW))
+        .initial_connection_window_size(Some(HTTP2_CONNECTION_WINDOW))
+        .max_frame_size(Some(HTTP2_MAX_FRAME));
+    match &opts.tls {
+        Some(tls) => builder
+            .tls_config(tls.config())
+            .map_err(|e| ServiceError::Config(format!("TLS certificate or key: {e}"))),
+        None => Ok(builder),
+    }
+}
+
 /// Serves gRPC until the trainer ends, then drains so workers learn that the run is over.
+#[allow(clippy::too_many_arguments)]
 async fn serve(
     service: Arc<LearnerService>,
+    mut server: tonic::transport::Server,
     listener: tokio::net::TcpListener,
     opts: LearnerOptions,
     trainer_exit: oneshot::Receiver<Result<TrainerExit, ServiceError>>,
@@ -362,19 +406,7 @@ async fn serve(
     let incoming = limited_incoming(listener, opts.connections, stats.clone());
     let (stop_server_tx, stop_server_rx) = oneshot::channel::<()>();
     let server = tokio::spawn(
-        tonic::transport::Server::builder()
-            .http2_keepalive_interval(Some(Duration::from_secs(10)))
-            // A peer that stops answering pings is gone: close its connection (and free its
-            // worker name) instead of holding it until TCP gives up.
-            .http2_keepalive_timeout(Some(Duration::from_secs(20)))
-            // A worker needs three streams (Ingest, Weights, a unary call); a few more for
-            // reconnect overlap, and no client can open thousands on one connection.
-            .max_concurrent_streams(Some(MAX_STREAMS_PER_CONNECTION))
-            // HTTP/2's default 64 KiB windows turn a 2.4 MB weight push into dozens of
-            // WINDOW_UPDATE round trips per worker; size them for whole publications.
-            .initial_stream_window_size(Some(HTTP2_STREAM_WINDOW))
-            .initial_connection_window_size(Some(HTTP2_CONNECTION_WINDOW))
-            .max_frame_size(Some(HTTP2_MAX_FRAME))
+        server
             .add_service(health)
             .add_service(grpc)
             .serve_with_incoming_shutdown(incoming, async {

@@ -8,13 +8,14 @@
 
 use super::checkpoint::{self, Counters};
 use super::run_dir::{self, EpisodeLog};
+use super::wal::{self, Record, Wal};
 use crate::ServiceError;
 use crate::backend::EpisodeMetrics;
 use crate::state::{Admission, SharedRegistry, Stats};
 use crate::wire;
 use std::path::PathBuf;
-use std::sync::Arc;
 use std::sync::atomic::Ordering;
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use tokio::sync::{mpsc, oneshot, watch};
 use tonic::Status;
@@ -104,6 +105,10 @@ pub struct Trainer {
     /// The learner's state went non-finite with no checkpoint to roll back to: nothing it
     /// holds may be published or checkpointed any more.
     pub poisoned: bool,
+    /// The write-ahead log; lock it before the registry where both are held.
+    pub wal: Arc<Mutex<Wal>>,
+    /// An episode reached the checkpoint interval: checkpoint once the batch is applied.
+    pub checkpoint_due: bool,
 }
 
 /// Back-off of checkpoint retries: first, and at most.
@@ -149,6 +154,9 @@ impl Trainer {
         mut control: mpsc::UnboundedReceiver<Control>,
     ) -> Result<TrainerExit, ServiceError> {
         self.publish()?;
+        // A checkpoint of the state as started (and, on resume, as replayed from the log), so
+        // every later batch has a checkpoint and a log segment to be recovered from.
+        self.periodic_checkpoint();
         loop {
             if self.counters.episodes >= self.budget {
                 return self.finish();
@@ -262,9 +270,8 @@ impl Trainer {
         Ok(())
     }
 
-    /// De-duplicates, inserts and acknowledges one batch; counts its episodes.
-    fn apply(&mut self, item: IngestItem) -> Result<(), ServiceError> {
-        let b = &item.batch;
+    /// Records a batch's (worker, run, sequence) in the registry; counts gaps.
+    fn admit(&mut self, b: &TransitionBatch) -> Result<Admission, ServiceError> {
         let (admission, gap) = self
             .registry
             .lock()
@@ -278,14 +285,28 @@ impl Trainer {
                 "sequence gap: earlier batches were lost"
             );
         }
+        Ok(admission)
+    }
+
+    /// De-duplicates, logs, inserts and acknowledges one batch; counts its episodes; then
+    /// checkpoints if one is due (between batches, never inside one).
+    fn apply(&mut self, item: IngestItem) -> Result<(), ServiceError> {
+        let b = &item.batch;
+        let admission = self.admit(b)?;
         let mut ack = Ack {
             sequence: b.sequence,
             ..Ack::default()
         };
         match (admission, &item.refused) {
-            (Admission::Apply, None) => ack.inserted = self.insert(&item.batch)? as u32,
+            (Admission::Apply, None) => {
+                self.log_ahead(|w| w.append_batch(b));
+                ack.inserted = self.insert(b)? as u32;
+            }
             // Refused batches consume their sequence number, so the stream has no gap.
-            (Admission::Apply, Some(why)) => (ack.refused, ack.reason) = (true, why.clone()),
+            (Admission::Apply, Some(why)) => {
+                self.log_ahead(|w| w.append_refused(b));
+                (ack.refused, ack.reason) = (true, why.clone());
+            }
             (Admission::BadSequence, _) => {
                 self.stats.batches_rejected.fetch_add(1, Ordering::Relaxed);
                 ack.refused = true;
@@ -316,6 +337,79 @@ impl Trainer {
         ack.shutdown = self.counters.episodes >= self.budget;
         // The worker may have gone; its batch is applied regardless.
         item.ack.send(Ok(ack));
+        let retry_due = self
+            .checkpoint_retry
+            .is_some_and(|(at, _)| Instant::now() >= at);
+        if std::mem::take(&mut self.checkpoint_due) || retry_due {
+            self.periodic_checkpoint();
+        }
+        Ok(())
+    }
+
+    /// Writes to the log before the acknowledgement. A log that cannot be written (disk full)
+    /// is counted and reported, and training goes on: what it failed to hold is then as safe
+    /// as in a run without a log, i.e. until the next checkpoint.
+    fn log_ahead(&mut self, write: impl FnOnce(&mut Wal) -> Result<(), ServiceError>) {
+        let result = match self.wal.lock() {
+            Ok(mut w) => {
+                let r = write(&mut w);
+                self.stats.wal_bytes.store(w.bytes(), Ordering::Relaxed);
+                r
+            }
+            Err(_) => Err(ServiceError::Other("write-ahead log lock poisoned".into())),
+        };
+        if let Err(e) = result {
+            let failures = self.stats.wal_failures.fetch_add(1, Ordering::Relaxed);
+            if failures.is_multiple_of(1000) {
+                tracing::error!(error = %e, failures = failures + 1, "write-ahead log append failed; \
+                    batches since the last checkpoint are not durable until it works again");
+            }
+        }
+    }
+
+    /// Re-applies the log written since the checkpoint this process resumed from.
+    pub fn replay_log(&mut self) -> Result<(), ServiceError> {
+        let from = self.counters.wal_segment;
+        let out = self.out.clone();
+        let (episodes, inserted) = (self.counters.episodes, self.counters.transitions_inserted);
+        let seen = wal::replay(&out, from, |record| self.redo(record))?;
+        // The start-up checkpoint follows at once and covers what was replayed.
+        self.checkpoint_due = false;
+        self.stats
+            .wal_records_replayed
+            .store(seen.records, Ordering::Relaxed);
+        if seen.records > 0 {
+            tracing::info!(
+                records = seen.records,
+                episodes = self.counters.episodes - episodes,
+                transitions = self.counters.transitions_inserted - inserted,
+                "replayed the write-ahead log"
+            );
+        }
+        Ok(())
+    }
+
+    /// Applies one logged change again, without acknowledging anything.
+    fn redo(&mut self, record: Record) -> Result<(), ServiceError> {
+        match record {
+            Record::Register(r) => {
+                // A name logged as registered was valid then; live streams are none now.
+                let _ = self
+                    .registry
+                    .lock()
+                    .map_err(|_| ServiceError::Other("registry lock poisoned".into()))?
+                    .register(&r.name, r.envs, r.run_id);
+            }
+            // What the checkpoint already holds is admitted as a duplicate and skipped.
+            Record::Batch(b) => {
+                if self.admit(&b)? == Admission::Apply {
+                    self.insert(&b)?;
+                }
+            }
+            Record::Refused(b) => {
+                self.admit(&b)?;
+            }
+        }
         Ok(())
     }
 
@@ -366,14 +460,11 @@ impl Trainer {
         s.last_energy_j.set(m.energy_j);
         s.last_mean_reward.set(m.mean_reward);
         let every = self.cfg.train.checkpoint_every;
-        let due = every > 0
+        if every > 0
             && self.counters.episodes.is_multiple_of(every)
-            && self.counters.episodes < self.budget;
-        let retry_due = self
-            .checkpoint_retry
-            .is_some_and(|(at, _)| Instant::now() >= at);
-        if due || retry_due {
-            self.periodic_checkpoint();
+            && self.counters.episodes < self.budget
+        {
+            self.checkpoint_due = true;
         }
         Ok(())
     }
@@ -459,11 +550,7 @@ impl Trainer {
         c.updates = self.learner.updates();
         c.wall_s = self.wall_s();
         c.config_hash = self.cfg.hash();
-        c.registry = self
-            .registry
-            .lock()
-            .map_err(|_| ServiceError::Other("registry lock poisoned".into()))?
-            .clone();
+        (c.registry, c.wal_segment) = self.snapshot_registry()?;
         let dir = checkpoint::write(
             &self.out,
             self.learner.as_ref(),
@@ -471,8 +558,36 @@ impl Trainer {
             &c,
             self.save_replay,
         )?;
+        self.counters.wal_segment = c.wal_segment;
+        // The checkpoint in place covers the older segments (and `checkpoint.old/` is gone).
+        match self.wal.lock() {
+            Ok(mut w) => {
+                if let Err(e) = w.prune(c.wal_segment) {
+                    tracing::warn!(error = %e, "could not delete write-ahead log segments the checkpoint covers");
+                }
+                self.stats.wal_bytes.store(w.bytes(), Ordering::Relaxed);
+            }
+            Err(_) => tracing::warn!("write-ahead log lock poisoned"),
+        }
         tracing::info!(episodes = c.episodes, updates = c.updates, dir = %dir.display(), "checkpoint written");
         Ok(dir)
+    }
+
+    /// The registry and the log segment a checkpoint taken now covers up to, read together:
+    /// a registration is logged under the log's lock, so it is either in this copy of the
+    /// registry or in the new segment, never lost between the two.
+    fn snapshot_registry(&mut self) -> Result<(crate::state::Registry, u64), ServiceError> {
+        let mut wal = self
+            .wal
+            .lock()
+            .map_err(|_| ServiceError::Other("write-ahead log lock poisoned".into()))?;
+        let registry = self
+            .registry
+            .lock()
+            .map_err(|_| ServiceError::Other("registry lock poisoned".into()))?
+            .clone();
+        let segment = wal.rotate()?;
+        Ok((registry, segment))
     }
 
     fn finish(mut self) -> Result<TrainerExit, ServiceError> {

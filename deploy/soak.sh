@@ -6,7 +6,7 @@
 # Usage: deploy/soak.sh [--minutes M] [--workers N] [--out DIR] [--config FILE]
 # Pass/fail (printed at the end): RSS grows < 5 % from minute 5 to the end, and the open
 # descriptors at the end are at most those at minute 5 (+ 4 for a checkpoint in flight).
-# Build first: cargo build --release -p uavirs-cli
+# Build first: cargo build --release (or set UAVIRS_BIN to a directory holding the programs)
 set -euo pipefail
 repo="$(cd "$(dirname "$0")/.." && pwd)"
 minutes=30 workers=4 out="" config=""
@@ -20,7 +20,7 @@ while [[ $# -gt 0 ]]; do
         *) echo "soak.sh: unknown argument $1 (see --help)" >&2; exit 2 ;;
     esac
 done
-bin="$repo/target/release"
+bin="${UAVIRS_BIN:-$repo/target/release}"
 for b in learner worker; do
     [[ -x "$bin/$b" ]] || { echo "soak.sh: $bin/$b missing: cargo build --release -p uavirs-cli" >&2; exit 1; }
 done

@@ -402,11 +402,10 @@ async fn idle_connections_and_unread_streams_do_not_exhaust_the_learner() {
     )
     .unwrap();
     let run = dir.join("run");
-    // 16 of the default 32 weights streams: each unread one holds ~4.7 MB here (measured), so
-    // the default's worst case, ~150 MiB, leaves too little margin under 200 MiB for a test
-    // (the notes report the default's figure).
-    let mut learner =
-        start_learner_with(&run, &path, 0, &["--max-weights-streams", "16"], Some(1024));
+    // The default cap of 32 weights streams. Publications are encoded once and shared, so an
+    // unread stream holds a reference, not a copy (with the cap lifted, 2 000 unread streams
+    // and the sockets measured +178 MiB; with a copy each, 300 streams were +690 MiB).
+    let mut learner = start_learner_with(&run, &path, 0, &[], Some(1024));
     let _w = start_worker(&learner.grpc, "w", &["--batch-slots", "1"]);
     wait_metrics(&learner.metrics, "published weights", |x| {
         m(x, "uavirs_policy_version") >= 1.0

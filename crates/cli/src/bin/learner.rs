@@ -80,8 +80,7 @@ struct ServeArgs {
     #[arg(long, default_value_t = 256, value_parser = clap::value_parser!(u32).range(1..=65536))]
     max_connections: u32,
     /// Open `Weights` streams at most: one per worker, so raise it for more than 32 workers.
-    /// Each stream whose client stops reading holds one publication (~3.6 MB of memory at the
-    /// paper's sizes).
+    /// Publications are encoded once and shared, so an unread stream costs ~0.1 MB.
     #[arg(long, default_value_t = 32, value_parser = clap::value_parser!(u32).range(1..=65536))]
     max_weights_streams: u32,
     /// File holding the token every worker must present (give workers the same file). Make

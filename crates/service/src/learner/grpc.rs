@@ -3,6 +3,7 @@
 //! Handlers never touch the `Learner`; they validate what they can, then hand batches to the
 //! training thread through the bounded ingest queue and relay its acknowledgements.
 
+use super::publication::Publications;
 use super::trainer::IngestItem;
 use super::wal::Wal;
 use crate::state::{RegisterRefusal, SharedRegistry, Stats};
@@ -10,7 +11,7 @@ use crate::wire::{self, BatchLimits};
 use std::pin::Pin;
 use std::sync::atomic::Ordering;
 use std::sync::{Arc, Mutex};
-use tokio::sync::{mpsc, watch};
+use tokio::sync::mpsc;
 use tokio_stream::wrappers::ReceiverStream;
 use tokio_stream::{Stream, StreamExt};
 use tonic::{Request, Response, Status, Streaming};
@@ -32,7 +33,7 @@ pub struct LearnerService {
     pub stats: Arc<Stats>,
     pub registry: Arc<SharedRegistry>,
     pub ingest: mpsc::Sender<IngestItem>,
-    pub weights: watch::Receiver<Arc<WeightsUpdate>>,
+    pub weights: Publications,
     pub limits: BatchLimits,
     pub max_message_bytes: usize,
     /// Identity of the run (kept across resumes) and of this learner process within it.
@@ -46,8 +47,8 @@ pub struct LearnerService {
     pub wal: Arc<Mutex<Wal>>,
 }
 
-/// Counts an open `Weights` stream for as long as its task lives.
-struct WeightsStreamSlot(Arc<Stats>);
+/// Counts an open `Weights` stream for as long as it lives.
+pub(crate) struct WeightsStreamSlot(Arc<Stats>);
 
 impl Drop for WeightsStreamSlot {
     fn drop(&mut self) {
@@ -105,6 +106,34 @@ type AckStream = ReceiverStream<Result<Ack, Status>>;
 type WeightsStream = Pin<Box<dyn Stream<Item = Result<WeightsUpdate, Status>> + Send>>;
 
 impl LearnerService {
+    /// Admits a `Weights` stream: a registered worker id, and a free slot under
+    /// `max_weights_streams`.
+    pub(crate) fn open_weights_stream(
+        &self,
+        req: &WeightsRequest,
+    ) -> Result<(WeightsStreamSlot, Publications), Status> {
+        let known = self
+            .registry
+            .lock()
+            .map_err(|_| Status::internal("registry lock poisoned"))?
+            .get(req.worker_id)
+            .is_some();
+        if !known {
+            return Err(Status::invalid_argument(format!(
+                "unknown worker id {}: register first",
+                req.worker_id
+            )));
+        }
+        let open = self.stats.weights_streams.fetch_add(1, Ordering::Relaxed);
+        let slot = WeightsStreamSlot(self.stats.clone());
+        if open >= self.max_weights_streams as u64 {
+            return Err(Status::resource_exhausted(format!(
+                "{open} weights streams are open, the learner's --max-weights-streams"
+            )));
+        }
+        Ok((slot, self.weights.clone()))
+    }
+
     fn check_register(&self, r: &RegisterRequest) -> Result<(), Status> {
         if r.protocol_version != PROTOCOL_VERSION {
             return Err(Status::failed_precondition(format!(
@@ -346,50 +375,15 @@ impl LearnerRpc for Rpc {
 
     type WeightsStream = WeightsStream;
 
+    /// Served by [`super::publication::SharedWeights`] in front of this service, which hands
+    /// every stream the same encoded bytes; a server built without it refuses the call.
     async fn weights(
         &self,
-        req: Request<WeightsRequest>,
+        _req: Request<WeightsRequest>,
     ) -> Result<Response<WeightsStream>, Status> {
-        let req = req.into_inner();
-        let known = self
-            .registry
-            .lock()
-            .map_err(|_| Status::internal("registry lock poisoned"))?
-            .get(req.worker_id)
-            .is_some();
-        if !known {
-            return Err(Status::invalid_argument(format!(
-                "unknown worker id {}: register first",
-                req.worker_id
-            )));
-        }
-        let open = self.stats.weights_streams.fetch_add(1, Ordering::Relaxed);
-        let slot = WeightsStreamSlot(self.stats.clone());
-        if open >= self.max_weights_streams as u64 {
-            return Err(Status::resource_exhausted(format!(
-                "{open} weights streams are open, the learner's --max-weights-streams"
-            )));
-        }
-        let mut have = req.have_version;
-        let mut rx = self.weights.clone();
-        let (tx, out) = mpsc::channel(1);
-        tokio::spawn(async move {
-            let _slot = slot;
-            loop {
-                let latest = rx.borrow_and_update().clone();
-                if latest.version > have || latest.shutdown {
-                    have = latest.version;
-                    if tx.send(Ok((*latest).clone())).await.is_err() || latest.shutdown {
-                        return;
-                    }
-                }
-                // Latest-wins: versions published while this worker was slow are skipped.
-                if rx.changed().await.is_err() {
-                    return;
-                }
-            }
-        });
-        Ok(Response::new(Box::pin(ReceiverStream::new(out))))
+        Err(Status::unimplemented(
+            "Weights is served by the shared-publication layer",
+        ))
     }
 
     async fn status(&self, _req: Request<StatusRequest>) -> Result<Response<StatusReply>, Status> {
@@ -430,6 +424,7 @@ mod tests {
     use crate::stand_in::StandIn;
     use crate::state::Registry;
     use std::sync::atomic::AtomicU64;
+    use tokio::sync::watch;
 
     const WINDOW: usize = 4;
 
@@ -447,7 +442,10 @@ mod tests {
             stats: Arc::new(Stats::default()),
             registry: Arc::new(Mutex::new(registry)),
             ingest,
-            weights: watch::channel(Arc::new(WeightsUpdate::default())).1,
+            weights: watch::channel(Arc::new(super::super::publication::Publication::new(
+                WeightsUpdate::default(),
+            )))
+            .1,
             limits: BatchLimits {
                 layout,
                 max_rows: 1 << 16,

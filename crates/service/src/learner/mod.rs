@@ -6,6 +6,7 @@
 
 pub mod checkpoint;
 pub mod grpc;
+pub mod publication;
 pub mod run_dir;
 pub mod trainer;
 pub mod wal;
@@ -63,8 +64,8 @@ pub struct LearnerOptions {
     pub drain: Duration,
     /// TCP connections on the gRPC port.
     pub connections: ConnectionLimits,
-    /// Open `Weights` streams at most (each may hold one encoded publication, ~3.6 MB of
-    /// memory at the paper's sizes, while its client does not read).
+    /// Open `Weights` streams at most (each shares the one encoded publication; an unread
+    /// stream costs ~0.1 MB of HTTP/2 state).
     pub max_weights_streams: usize,
     /// Calls must carry this token (see [`crate::auth`]); `None` accepts anyone.
     pub auth_token: Option<String>,
@@ -255,11 +256,12 @@ pub async fn start(
     let mut registry: Registry = counters.registry.clone();
     registry.reindex();
     let registry = Arc::new(Mutex::new(registry));
-    let (weights_tx, weights_rx) = watch::channel(Arc::new(WeightsUpdate {
-        algo: cfg.train.algo.name().to_string(),
-        epoch: counters.epoch,
-        ..WeightsUpdate::default()
-    }));
+    let (weights_tx, weights_rx) =
+        watch::channel(Arc::new(publication::Publication::new(WeightsUpdate {
+            algo: cfg.train.algo.name().to_string(),
+            epoch: counters.epoch,
+            ..WeightsUpdate::default()
+        })));
     let (run_uid, epoch) = (counters.run_uid, counters.epoch);
     let limits = BatchLimits {
         layout,
@@ -395,9 +397,12 @@ async fn serve(
         .set_serving::<LearnerServer<grpc::Rpc>>()
         .await;
     let stats = service.stats.clone();
-    let grpc = LearnerServer::new(grpc::Rpc(service))
-        .max_decoding_message_size(opts.max_message_bytes)
-        .max_encoding_message_size(opts.max_message_bytes);
+    let grpc = publication::SharedWeights {
+        inner: LearnerServer::new(grpc::Rpc(service.clone()))
+            .max_decoding_message_size(opts.max_message_bytes)
+            .max_encoding_message_size(opts.max_message_bytes),
+        service,
+    };
     // The health service stays open: it is what container probes ask, and it tells nothing.
     let grpc = tonic::service::interceptor::InterceptedService::new(
         grpc,

@@ -7,6 +7,7 @@
 //! inserted transition).
 
 use super::checkpoint::{self, Counters};
+use super::publication::Publication;
 use super::run_dir::{self, EpisodeLog};
 use super::wal::{self, Record, Wal};
 use crate::ServiceError;
@@ -89,7 +90,8 @@ pub struct Trainer {
     pub cfg: RunConfig,
     pub stats: Arc<Stats>,
     pub registry: Arc<SharedRegistry>,
-    pub weights: watch::Sender<Arc<WeightsUpdate>>,
+    /// Latest-wins publications, each encoded once for every `Weights` stream.
+    pub weights: watch::Sender<Arc<Publication>>,
     pub out: PathBuf,
     pub log: EpisodeLog,
     pub budget: u64,
@@ -249,7 +251,7 @@ impl Trainer {
             return Ok(());
         }
         let w = self.learner.export_policy()?;
-        if w.version < self.weights.borrow().version {
+        if w.version < self.weights.borrow().update.version {
             return Ok(());
         }
         if !finite_weights(&w.bytes) {
@@ -260,13 +262,14 @@ impl Trainer {
         self.stats
             .policy_version
             .store(w.version, Ordering::Relaxed);
-        self.weights.send_replace(Arc::new(WeightsUpdate {
-            version: w.version,
-            algo: w.algo,
-            weights: w.bytes.into(),
-            shutdown: false,
-            epoch: self.counters.epoch,
-        }));
+        self.weights
+            .send_replace(Arc::new(Publication::new(WeightsUpdate {
+                version: w.version,
+                algo: w.algo,
+                weights: w.bytes.into(),
+                shutdown: false,
+                epoch: self.counters.epoch,
+            })));
         Ok(())
     }
 
@@ -615,10 +618,11 @@ impl Trainer {
     fn tell_workers_to_stop(&self) {
         self.stats.done.store(true, Ordering::Relaxed);
         let last = self.weights.borrow().clone();
-        self.weights.send_replace(Arc::new(WeightsUpdate {
-            shutdown: true,
-            ..(*last).clone()
-        }));
+        self.weights
+            .send_replace(Arc::new(Publication::new(WeightsUpdate {
+                shutdown: true,
+                ..last.update.clone()
+            })));
     }
 
     fn stop(mut self, c: Control) -> Result<TrainerExit, ServiceError> {

@@ -23,11 +23,24 @@ uid=10001
 
 log() { printf 'build-images: %s\n' "$*" >&2; }
 
+# Whether target/release/{learner,worker} exist and are newer than every source and manifest.
+# `cargo build --bin ...` after CI's `cargo test --workspace` is not a no-op: without the
+# tests' dev-dependencies the features unify differently and the whole tree recompiles.
+binaries_fresh() {
+    local bin
+    for bin in learner worker; do
+        [[ -x "$repo/target/release/$bin" ]] || return 1
+        [[ -z "$(cd "$repo" && find crates proto Cargo.toml Cargo.lock -newer "target/release/$bin" \
+            -not -path '*/target/*' -not -path '*/__pycache__/*' -print -quit)" ]] || return 1
+    done
+}
+
 build_binaries() {
     if [[ "${UAVIRS_SKIP_CARGO:-0}" == 1 ]]; then
         log "UAVIRS_SKIP_CARGO=1: using the existing release binaries"
+    elif binaries_fresh; then
+        log "release binaries newer than every source file: using them"
     else
-        # A no-op when CI's `cargo test --workspace --release` has already built them.
         (cd "$repo" && "${CARGO:-cargo}" build --release --bin learner --bin worker)
     fi
     for bin in learner worker; do

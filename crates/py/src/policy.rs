@@ -27,13 +27,9 @@ fn rl_err(e: RlError, dir: &Path) -> PyErr {
     }
 }
 
-/// `DIR/checkpoint` when DIR is a run directory, else DIR (as `uavirs eval --checkpoint`).
+/// The checkpoint of a run directory (or DIR itself), as `uavirs eval --checkpoint` finds it.
 pub fn checkpoint_dir(dir: &Path) -> PathBuf {
-    if dir.join("checkpoint").is_dir() {
-        dir.join("checkpoint")
-    } else {
-        dir.to_path_buf()
-    }
+    uavirs_rl::checkpoint::locate(dir)
 }
 
 /// The actors of a checkpoint: the same loading path as `uavirs eval` (learner restored from

@@ -18,6 +18,29 @@ pub struct Counters {
     pub episodes: u64,
 }
 
+/// Where the checkpoint of `path` may be, best first: a run directory's `checkpoint/`, its
+/// `checkpoint.old/` (a crash in the middle of the swap in [`atomic_dir`] leaves only that
+/// one), or `path` itself when it is a checkpoint directory. The one resume rule of
+/// `uavirs train --resume`, `uavirs eval --checkpoint`, `learner serve --resume` and Python.
+pub fn candidates(path: &Path) -> Vec<std::path::PathBuf> {
+    [
+        path.join("checkpoint"),
+        path.join("checkpoint.old"),
+        path.to_path_buf(),
+    ]
+    .into_iter()
+    .filter(|d| d.join("counters.json").is_file())
+    .collect()
+}
+
+/// The best of [`candidates`], or `path` itself when there is none (its load then says why).
+pub fn locate(path: &Path) -> std::path::PathBuf {
+    candidates(path)
+        .into_iter()
+        .next()
+        .unwrap_or_else(|| path.to_path_buf())
+}
+
 pub fn write_counters(dir: &Path, algo: Algo, updates: u64, inserted: u64) -> Result<(), RlError> {
     let path = dir.join("counters.json");
     // Keep an episode count a trainer already wrote into this directory.

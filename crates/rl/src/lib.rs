@@ -20,6 +20,7 @@ pub mod optim;
 pub mod policy;
 pub mod random;
 pub mod replay;
+pub mod schedule;
 pub mod trainer;
 
 pub use error::RlError;

@@ -17,6 +17,7 @@ use crate::RlError;
 use crate::api::{ActMode, Learner, Policy, TransitionLayout};
 use crate::checkpoint::{self, Counters};
 use crate::config::RunConfig;
+use crate::schedule::{PublishSchedule, RateLimiter};
 
 /// One line of `metrics.jsonl` (written by `uavirs train` and `learner serve`, read by the
 /// experiments and `uavirs plot`): the episode's [`EpisodeMetrics`], flattened, whose
@@ -126,8 +127,8 @@ pub struct Trainer {
     metrics: Option<std::io::BufWriter<std::fs::File>>,
     episodes_done: u64,
     inserted: u64,
-    update_credit: f64,
-    last_published: u64,
+    limiter: RateLimiter,
+    publish: PublishSchedule,
     wall_offset: f64,
     start: Instant,
     updates_at_start: u64,
@@ -150,11 +151,11 @@ impl Trainer {
         let mut counters = Counters::default();
         let mut wall_offset = 0.0;
         if opts.resume {
-            let dir = opts
+            let out = opts
                 .out
                 .as_ref()
-                .ok_or_else(|| RlError::Config("--resume needs a run directory".into()))?
-                .join("checkpoint");
+                .ok_or_else(|| RlError::Config("--resume needs a run directory".into()))?;
+            let dir = checkpoint::locate(out);
             learner.load(&dir)?;
             counters = checkpoint::read_counters(&dir)?;
             wall_offset = read_wall(&dir);
@@ -181,13 +182,13 @@ impl Trainer {
             env,
             layout,
             updates_at_start: learner.updates(),
-            last_published: learner.updates(),
+            limiter: RateLimiter::new(cfg.train.replay_ratio),
+            publish: PublishSchedule::new(cfg.train.publish_every, learner.updates()),
             policy,
             learner,
             metrics,
             episodes_done: counters.episodes,
             inserted: counters.inserted,
-            update_credit: 0.0,
             wall_offset,
             start: Instant::now(),
             history: Vec::new(),
@@ -252,9 +253,7 @@ impl Trainer {
         );
         self.learner.insert(&self.rows, self.policy.version())?;
         self.inserted += copies as u64;
-        if self.learner.ready() {
-            self.update_credit += self.cfg.train.replay_ratio * copies as f64;
-        }
+        self.limiter.inserted(copies, self.learner.ready());
         Ok(())
     }
 
@@ -267,10 +266,10 @@ impl Trainer {
             }
             return Ok(());
         }
-        while self.update_credit >= 1.0 && self.learner.ready() {
+        while self.limiter.due() && self.learner.ready() {
             self.learner.update()?;
-            self.update_credit -= 1.0;
-            if self.learner.updates() - self.last_published >= self.cfg.train.publish_every {
+            self.limiter.spend();
+            if self.publish.due(self.learner.updates()) {
                 self.publish()?;
             }
         }
@@ -279,7 +278,7 @@ impl Trainer {
 
     fn publish(&mut self) -> Result<(), RlError> {
         self.policy.load(&self.learner.export_policy()?)?;
-        self.last_published = self.learner.updates();
+        self.publish.published(self.learner.updates());
         Ok(())
     }
 

@@ -76,11 +76,7 @@ struct EvalOut {
 pub fn run(args: Args) -> anyhow::Result<()> {
     let (cfg, mut policy) = match (&args.checkpoint, &args.algo) {
         (Some(dir), _) => {
-            let dir = if dir.join("checkpoint").is_dir() {
-                dir.join("checkpoint")
-            } else {
-                dir.clone()
-            };
+            let dir = uavirs_rl::checkpoint::locate(dir);
             let cfg = super::train::load_config(Some(&dir.join("config.toml")), None, None, None)?;
             let layout = uavirs_rl::layout_of(&cfg.scenario);
             let mut learner = uavirs_rl::make_learner(&cfg, layout)?;

@@ -142,14 +142,7 @@ pub fn find(path: &Path) -> Result<Found, ServiceError> {
 /// Where a checkpoint of run directory `path` may be, best first: the current one, the
 /// previous one (a crash mid-swap leaves only it), or `path` itself.
 pub fn candidates(path: &Path) -> Vec<PathBuf> {
-    [
-        path.join("checkpoint"),
-        path.join("checkpoint.old"),
-        path.to_path_buf(),
-    ]
-    .into_iter()
-    .filter(|d| d.join("counters.json").is_file())
-    .collect()
+    uavirs_rl::checkpoint::candidates(path)
 }
 
 /// Reads and checks the checkpoint in `dir` (counters and config must parse).

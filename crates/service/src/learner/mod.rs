@@ -25,10 +25,11 @@ use std::sync::atomic::Ordering;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use tokio::sync::{mpsc, oneshot, watch};
-use trainer::{Control, RateLimiter, Trainer, TrainerExit};
+use trainer::{Control, Trainer, TrainerExit};
 use uavirs_proto::v1::WeightsUpdate;
 use uavirs_proto::v1::learner_server::LearnerServer;
 use uavirs_rl::config::RunConfig;
+use uavirs_rl::schedule::{PublishSchedule, RateLimiter};
 
 /// HTTP/2 flow-control windows (bytes) of the server and the workers' channels.
 pub const HTTP2_STREAM_WINDOW: u32 = 8 << 20;
@@ -282,6 +283,7 @@ pub async fn start(
 
     let mut trainer = Trainer {
         limiter: RateLimiter::new(cfg.train.replay_ratio),
+        publish_schedule: PublishSchedule::new(cfg.train.publish_every, learner.updates()),
         learner,
         cfg: cfg.clone(),
         stats: stats.clone(),

@@ -23,6 +23,7 @@ use tonic::Status;
 use uavirs_proto::v1::{Ack, TransitionBatch, WeightsUpdate};
 use uavirs_rl::api::{Learner, UpdateStats};
 use uavirs_rl::config::RunConfig;
+use uavirs_rl::schedule::{PublishSchedule, RateLimiter};
 
 /// One batch waiting for the training thread, with where to send its acknowledgement.
 pub struct IngestItem {
@@ -48,42 +49,6 @@ pub enum TrainerExit {
     Stopped { episodes: u64, updates: u64 },
 }
 
-/// Keeps `updates ≈ replay_ratio × inserted` once the learner is ready.
-///
-/// The reference point is taken when the learner first becomes ready *in this process*, so a
-/// resumed run whose replay starts empty does not burst through the updates it "owes" for
-/// data it no longer holds (sheeprl PR #280).
-#[derive(Debug, Clone)]
-pub struct RateLimiter {
-    ratio: f64,
-    base: Option<(u64, u64)>,
-}
-
-impl RateLimiter {
-    pub fn new(ratio: f64) -> Self {
-        Self { ratio, base: None }
-    }
-    /// Whether the next step should be an update rather than an insert.
-    pub fn should_update(
-        &mut self,
-        ready: bool,
-        on_policy: bool,
-        inserted: u64,
-        updates: u64,
-    ) -> bool {
-        if !ready {
-            return false;
-        }
-        if on_policy {
-            return true;
-        }
-        let (i0, u0) = *self.base.get_or_insert((inserted, updates));
-        // +1: the first update is due with the data that made the learner ready.
-        let allowed = self.ratio * (inserted - i0 + 1) as f64;
-        ((updates - u0) as f64) < allowed.floor()
-    }
-}
-
 /// Everything the training thread owns.
 pub struct Trainer {
     pub learner: Box<dyn Learner>,
@@ -96,7 +61,9 @@ pub struct Trainer {
     pub log: EpisodeLog,
     pub budget: u64,
     pub counters: Counters,
+    /// The replay-ratio and publication rules `uavirs train` uses too.
     pub limiter: RateLimiter,
+    pub publish_schedule: PublishSchedule,
     pub save_replay: bool,
     pub started: Instant,
     pub scratch: Vec<f32>,
@@ -166,13 +133,8 @@ impl Trainer {
             if let Ok(c) = control.try_recv() {
                 return self.stop(c);
             }
-            let (ready, on_policy) = (self.learner.ready(), self.learner.on_policy());
-            let due = self.limiter.should_update(
-                ready,
-                on_policy,
-                self.counters.transitions_inserted,
-                self.learner.updates(),
-            );
+            let on_policy = self.learner.on_policy();
+            let due = self.learner.ready() && (on_policy || self.limiter.due());
             if due && self.update_once()? {
                 continue;
             }
@@ -200,6 +162,10 @@ impl Trainer {
         let Some(stats) = self.learner.update()? else {
             return Ok(false);
         };
+        let on_policy = self.learner.on_policy();
+        if !on_policy {
+            self.limiter.spend();
+        }
         if !finite_stats(&stats) {
             self.on_nonfinite("loss");
             return Ok(true);
@@ -209,7 +175,7 @@ impl Trainer {
         self.stats
             .replay_size
             .store(self.learner.stored() as u64, Ordering::Relaxed);
-        if updates.is_multiple_of(self.cfg.train.publish_every) || self.learner.on_policy() {
+        if on_policy || self.publish_schedule.due(updates) {
             // On-policy data must come from the newest actor: publish after every update.
             self.publish()?;
         }
@@ -229,6 +195,8 @@ impl Trainer {
             Ok(()) => {
                 // The update counter went back with the networks: count from here.
                 self.limiter = RateLimiter::new(self.cfg.train.replay_ratio);
+                self.publish_schedule =
+                    PublishSchedule::new(self.cfg.train.publish_every, self.learner.updates());
                 self.stats
                     .updates
                     .store(self.learner.updates(), Ordering::Relaxed);
@@ -258,6 +226,7 @@ impl Trainer {
             self.on_nonfinite("weights");
             return Ok(());
         }
+        self.publish_schedule.published(self.learner.updates());
         self.counters.policy_version = w.version;
         self.stats
             .policy_version
@@ -376,8 +345,11 @@ impl Trainer {
         let out = self.out.clone();
         let (episodes, inserted) = (self.counters.episodes, self.counters.transitions_inserted);
         let seen = wal::replay(&out, from, |record| self.redo(record))?;
-        // The start-up checkpoint follows at once and covers what was replayed.
+        // The start-up checkpoint follows at once and covers what was replayed. The networks
+        // are the checkpoint's; the replayed rows do not owe updates (as on any resume, the
+        // replay ratio counts from this process's first ready point).
         self.checkpoint_due = false;
+        self.limiter = RateLimiter::new(self.cfg.train.replay_ratio);
         self.stats
             .wal_records_replayed
             .store(seen.records, Ordering::Relaxed);
@@ -422,6 +394,7 @@ impl Trainer {
         self.policy_lag = lag;
         self.stats.policy_lag.store(lag, Ordering::Relaxed);
         let kept = self.learner.insert(&self.scratch, b.policy_version)?;
+        self.limiter.inserted(kept, self.learner.ready());
         let stale = (b.rows as usize).saturating_sub(kept) as u64;
         self.counters.transitions_inserted += kept as u64;
         self.counters.transitions_stale += stale;
@@ -651,24 +624,6 @@ impl Trainer {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn limiter_keeps_the_ratio_from_the_ready_point() {
-        let mut l = RateLimiter::new(0.5);
-        assert!(!l.should_update(false, false, 100, 0));
-        // Ready at 100 inserted: one update (floor(0.5 * 1) = 0 -> none until 2 more inserted).
-        assert!(!l.should_update(true, false, 100, 0));
-        assert!(l.should_update(true, false, 101, 0));
-        assert!(!l.should_update(true, false, 101, 1));
-        assert!(l.should_update(true, false, 103, 1));
-        let mut one = RateLimiter::new(1.0);
-        assert!(one.should_update(true, false, 10, 5));
-        assert!(!one.should_update(true, false, 10, 6));
-        assert!(
-            one.should_update(true, true, 10, 60),
-            "on-policy: update whenever ready"
-        );
-    }
 
     #[test]
     fn non_finite_updates_and_weights_are_recognised() {

@@ -12,16 +12,21 @@
 #   - `depends_on` has no `condition:` (3.x and Swarm do not support it): workers retry the
 #     connection with back-off until the learner answers.
 #
-# Single host:   docker-compose -f deploy/docker-compose.yml up -d --scale worker=3
+# Single host:   cd deploy && docker-compose up -d --scale worker=3
+#                (from elsewhere: -f deploy/docker-compose.yml -f deploy/docker-compose.override.yml;
+#                the override file publishes the learner's ports, see there)
 # Swarm:         docker node update --label-add uavirs.learner=true <node>
-#                docker stack deploy --resolve-image never -c deploy/docker-compose.yml uavirs
-# Multi-host:    learner host:  docker-compose -f deploy/docker-compose.yml up -d learner
-#                worker hosts:  LEARNER_ADDR=<learner-host>:50051 \
-#                               docker-compose -f deploy/docker-compose.yml up -d --no-deps --scale worker=4 worker
+#                docker stack deploy --resolve-image never \
+#                    -c deploy/docker-compose.yml -c deploy/swarm.yml uavirs
+# Multi-host:    learner host:  cd deploy && UAVIRS_GRPC_ADDR=<interface the workers reach> \
+#                               docker-compose up -d learner
+#                worker hosts:  cd deploy && LEARNER_ADDR=<learner-host>:50051 \
+#                               docker-compose up -d --no-deps --scale worker=4 worker
 # First, once per deployment:  openssl rand -hex 32 > deploy/token   (same file on every host)
 # Every knob is an environment variable (or a line in .env next to this file); see
 # docs/notes/deploy.md for the full list. Ports: 50051 (gRPC, token-protected) must reach the
-# workers; 9090 (/metrics, no authentication) should reach only your monitoring.
+# workers; 9090 (/metrics, no authentication) should reach only your monitoring, so compose
+# publishes it on 127.0.0.1 unless UAVIRS_METRICS_ADDR says otherwise.
 version: "3.8"
 
 services:
@@ -41,18 +46,10 @@ services:
       - --resume=/data/run
     environment:
       RUST_LOG: ${RUST_LOG:-info}
-    # Published in `host` mode: in Swarm the ports open on the learner's node itself, not
-    # through the routing mesh, which needs the kernel's IPVS (absent on some hosts) and
-    # buys nothing for a single replica. Compose publishes them on the host as usual.
-    ports:
-      - target: 50051
-        published: ${UAVIRS_GRPC_PORT:-50051}
-        protocol: tcp
-        mode: host
-      - target: 9090
-        published: ${UAVIRS_METRICS_PORT:-9090}
-        protocol: tcp
-        mode: host
+    # No `ports:` here: where the learner's ports open is the one thing compose and Swarm
+    # cannot say alike. docker-compose.override.yml publishes them on host addresses you
+    # choose (compose reads it automatically next to this file); swarm.yml publishes them in
+    # Swarm's `host` mode (Swarm cannot bind a host address).
     volumes:
       - checkpoints:/data
     secrets:

@@ -24,6 +24,8 @@ set -euo pipefail
 
 repo=$(cd "$(dirname "$0")/.." && pwd)
 compose_file="$repo/deploy/docker-compose.yml"
+compose_ports_file="$repo/deploy/docker-compose.override.yml"
+swarm_ports_file="$repo/deploy/swarm.yml"
 test_config="$repo/deploy/test/config.toml"
 project="uavirs-e2e-$$"
 stack="uavirs-e2e-stack-$$"
@@ -38,6 +40,10 @@ export UAVIRS_AUTH_TOKEN_FILE="$token_dir/token"
 export RUST_LOG=${RUST_LOG:-info}
 # Ask for ephemeral host ports: a busy 50051/9090 on the machine must not fail the test.
 export UAVIRS_GRPC_PORT=0 UAVIRS_METRICS_PORT=0
+# Publish gRPC on loopback too (nothing outside needs it here); /metrics keeps its default,
+# which must be loopback (checked in phase_compose).
+export UAVIRS_GRPC_ADDR=127.0.0.1
+unset UAVIRS_METRICS_ADDR
 
 log() { printf '[test-compose %4ds] %s\n' "$((SECONDS - started))" "$*" >&2; }
 fail() {
@@ -63,7 +69,7 @@ impl=""
 proj=""
 compose() {
     # shellcheck disable=SC2086 # "docker compose" is two words on purpose
-    $impl -p "$proj" -f "$compose_file" "$@"
+    $impl -p "$proj" -f "$compose_file" -f "$compose_ports_file" "$@"
 }
 
 # ---------------------------------------------------------------- metrics
@@ -217,7 +223,20 @@ compose_up() {
     wait_until 90 "learner is healthy (health check)" learner_healthy || fail "learner never became healthy"
     wait_until 90 "3 workers connected" metric_equals uavirs_workers_connected 3 ||
         fail "workers_connected is $(metric uavirs_workers_connected || echo '?'), expected 3"
+    expect_published_on_loopback
     expect_training_advances 180
+}
+
+# The override file publishes on the addresses asked for: gRPC where UAVIRS_GRPC_ADDR says
+# (loopback in this test), /metrics on its default, which must be loopback (no authentication).
+expect_published_on_loopback() {
+    local cid port bound
+    cid=$(container_of learner 1)
+    for port in 50051 9090; do
+        bound=$(docker port "$cid" "$port/tcp" | sed -n 1p)
+        [[ "$bound" == 127.0.0.1:* ]] || fail "learner port $port published on '$bound', expected 127.0.0.1"
+    done
+    log "ok: gRPC and /metrics published on 127.0.0.1 only"
 }
 
 phase_kill_worker() {
@@ -378,7 +397,7 @@ phase_swarm() {
     node_labelled=1
     log "docker stack deploy $stack (learner pinned by label, 3 worker replicas)"
     # --resolve-image never: the images are local; asking a registry for digests only fails.
-    UAVIRS_WORKERS=3 docker stack deploy --resolve-image never -c "$compose_file" "$stack" >/dev/null
+    UAVIRS_WORKERS=3 docker stack deploy --resolve-image never -c "$compose_file" -c "$swarm_ports_file" "$stack" >/dev/null
     wait_until 120 "stack learner /metrics answers" stack_metrics_up || fail "stack learner never answered"
     wait_until 120 "stack: 3 workers connected" metric_equals uavirs_workers_connected 3 ||
         fail "stack workers_connected is $(metric uavirs_workers_connected || echo '?')"

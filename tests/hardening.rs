@@ -287,6 +287,58 @@ fn a_failing_checkpoint_is_retried_while_training_goes_on() {
     assert!(learner.proc.wait_exit().success(), "{}", learner.proc.log());
 }
 
+/// Every f32 in the `*.safetensors` files of `dir` is finite (and there is at least one file).
+fn checkpoint_is_finite(dir: &Path) -> bool {
+    let mut files = 0;
+    for entry in std::fs::read_dir(dir).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|e| e == "safetensors") {
+            files += 1;
+            let bytes = std::fs::read(&path).unwrap();
+            let tensors = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+            for (name, t) in tensors.iter() {
+                let finite = t.dtype() != safetensors::Dtype::F32
+                    || t.data()
+                        .chunks_exact(4)
+                        .all(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]).is_finite());
+                if !finite {
+                    eprintln!("{}: tensor {name} is not finite", path.display());
+                    return false;
+                }
+            }
+        }
+    }
+    files > 0
+}
+
+/// A learning rate of 1e30 makes the networks overflow within a few updates: a real
+/// non-finite state, not a forged one (validation keeps non-finite data out). The learner
+/// counts it, goes back to its last good checkpoint, never checkpoints a non-finite network,
+/// and finishes the run.
+#[test]
+fn a_non_finite_update_rolls_back_and_the_run_goes_on() {
+    let dir = scratch("nonfinite");
+    let cfg = small_config(&dir, 16, 2);
+    let mut text = std::fs::read_to_string(&cfg).unwrap();
+    text.push_str("lr = 1e30\n");
+    std::fs::write(&cfg, text).unwrap();
+    let run = dir.join("run");
+    let mut learner = start_learner(&run, &cfg, 0, &[]);
+    let mut worker = start_worker(&learner.grpc, "w", &[]);
+    wait_metrics(&learner.metrics, "a non-finite update", |x| {
+        m(x, "uavirs_updates_nonfinite_total") >= 1.0
+    });
+    assert!(learner.proc.wait_exit().success(), "{}", learner.proc.log());
+    let log = learner.proc.log();
+    assert!(log.contains("rolled back to the last checkpoint"), "{log}");
+    assert!(run.join("summary.json").is_file(), "the run must finish");
+    assert!(
+        checkpoint_is_finite(&run.join("checkpoint")),
+        "the final checkpoint holds a non-finite network"
+    );
+    assert!(worker.wait_exit().success(), "{}", worker.log());
+}
+
 fn run_program(program: &Path, args: &[&str]) -> (Option<i32>, String) {
     let out = Command::new(program).args(args).output().unwrap();
     (

@@ -60,6 +60,11 @@ pub fn write(
     }
     std::fs::create_dir_all(&tmp).map_err(io(&tmp))?;
     learner.save(&tmp, with_replay)?;
+    // A non-finite state never replaces the last good checkpoint.
+    if let Some(file) = nonfinite_file(&tmp)? {
+        std::fs::remove_dir_all(&tmp).map_err(io(&tmp))?;
+        return Err(ServiceError::NonFinite(file));
+    }
     write_counters(&tmp.join("counters.json"), counters)?;
     std::fs::write(tmp.join("config.toml"), cfg.to_toml_string()).map_err(io(&tmp))?;
     // On disk before the renames make it the checkpoint: otherwise a power loss can leave a
@@ -77,6 +82,36 @@ pub fn write(
         std::fs::remove_dir_all(&old).map_err(io(&old))?;
     }
     Ok(dst)
+}
+
+/// Whether every f32 tensor in safetensors `bytes` is finite. Other dtypes are not checked,
+/// nor are bytes that are not safetensors at all (the random policy's weights are empty):
+/// whoever loads them judges the format.
+pub fn finite_safetensors(bytes: &[u8]) -> bool {
+    let Ok(tensors) = safetensors::SafeTensors::deserialize(bytes) else {
+        return true;
+    };
+    tensors.iter().all(|(_, t)| {
+        t.dtype() != safetensors::Dtype::F32
+            || t.data()
+                .chunks_exact(4)
+                .all(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]).is_finite())
+    })
+}
+
+/// The name of the first `*.safetensors` file directly in `dir` that holds a non-finite f32.
+fn nonfinite_file(dir: &Path) -> Result<Option<String>, ServiceError> {
+    for entry in std::fs::read_dir(dir).map_err(io(dir))? {
+        let path = entry.map_err(io(dir))?.path();
+        if path.extension().is_some_and(|e| e == "safetensors") {
+            let bytes = std::fs::read(&path).map_err(io(&path))?;
+            if !finite_safetensors(&bytes) {
+                let name = path.file_name().unwrap_or_default().to_string_lossy();
+                return Ok(Some(name.into_owned()));
+            }
+        }
+    }
+    Ok(None)
 }
 
 /// fsyncs every file directly in `dir`, then `dir` itself.
@@ -185,6 +220,67 @@ mod tests {
         assert_eq!(found.counters.episodes, 5);
         assert_eq!(found.config, cfg);
         assert!(!dir.join("checkpoint.tmp").exists() && !dir.join("checkpoint.old").exists());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// The stand-in learner, whose saved state holds a NaN.
+    struct NanState(StandInLearner);
+
+    impl Learner for NanState {
+        fn layout(&self) -> uavirs_rl::api::TransitionLayout {
+            self.0.layout()
+        }
+        fn on_policy(&self) -> bool {
+            false
+        }
+        fn insert(&mut self, rows: &[f32], version: u64) -> Result<usize, uavirs_rl::RlError> {
+            self.0.insert(rows, version)
+        }
+        fn stored(&self) -> usize {
+            self.0.stored()
+        }
+        fn ready(&self) -> bool {
+            false
+        }
+        fn update(&mut self) -> Result<Option<uavirs_rl::api::UpdateStats>, uavirs_rl::RlError> {
+            Ok(None)
+        }
+        fn updates(&self) -> u64 {
+            self.0.updates()
+        }
+        fn export_policy(&self) -> Result<uavirs_rl::api::PolicyWeights, uavirs_rl::RlError> {
+            self.0.export_policy()
+        }
+        fn save(&self, dir: &Path, with_replay: bool) -> Result<(), uavirs_rl::RlError> {
+            self.0.save(dir, with_replay)?;
+            let bytes = uavirs_rl::checkpoint::flat_to_safetensors(&[("w", vec![1.0, f32::NAN])])?;
+            std::fs::write(dir.join("actor.safetensors"), bytes)?;
+            Ok(())
+        }
+        fn load(&mut self, dir: &Path) -> Result<(), uavirs_rl::RlError> {
+            self.0.load(dir)
+        }
+    }
+
+    #[test]
+    fn a_non_finite_state_never_replaces_the_checkpoint() {
+        let dir = std::env::temp_dir().join(format!("uavirs-ckpt-nan-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let cfg = RunConfig::default();
+        let good = StandInLearner::new(&cfg, StandIn::default().layout(), 4);
+        let counters = |episodes| Counters {
+            episodes,
+            ..Counters::default()
+        };
+        write(&dir, &good, &cfg, &counters(3), false).unwrap();
+        let bad = NanState(StandInLearner::new(&cfg, StandIn::default().layout(), 4));
+        let err = write(&dir, &bad, &cfg, &counters(5), false).unwrap_err();
+        assert!(
+            matches!(&err, ServiceError::NonFinite(f) if f == "actor.safetensors"),
+            "{err}"
+        );
+        assert_eq!(find(&dir).unwrap().counters.episodes, 3);
+        assert!(!dir.join("checkpoint.tmp").exists());
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -94,21 +94,6 @@ fn finite_stats(s: &UpdateStats) -> bool {
         .all(|v| v.is_finite())
 }
 
-/// Whether every f32 tensor in safetensors `bytes` is finite. Other dtypes are not checked,
-/// nor are weights that are not safetensors at all (the random policy's are empty): the
-/// worker's `Policy::load` judges the format.
-fn finite_weights(bytes: &[u8]) -> bool {
-    let Ok(tensors) = safetensors::SafeTensors::deserialize(bytes) else {
-        return true;
-    };
-    tensors.iter().all(|(_, t)| {
-        t.dtype() != safetensors::Dtype::F32
-            || t.data()
-                .chunks_exact(4)
-                .all(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]).is_finite())
-    })
-}
-
 enum Next {
     Batch(Option<IngestItem>),
     Control(Option<Control>),
@@ -185,7 +170,9 @@ impl Trainer {
     /// Keeps a non-finite update from reaching workers or checkpoints: rolls the learner back
     /// to the last checkpoint, or (with none yet) stops publishing and checkpointing for good.
     fn on_nonfinite(&mut self, what: &str) {
-        self.stats.updates_nonfinite.fetch_add(1, Ordering::Relaxed);
+        let count = self.stats.updates_nonfinite.fetch_add(1, Ordering::Relaxed) + 1;
+        // A run that keeps diverging would otherwise log every update: the 1st, 2nd, 4th, ...
+        let loud = count.is_power_of_two();
         if self.poisoned {
             return;
         }
@@ -200,11 +187,14 @@ impl Trainer {
                 self.stats
                     .updates
                     .store(self.learner.updates(), Ordering::Relaxed);
-                tracing::error!(
-                    what,
-                    updates = self.learner.updates(),
-                    "non-finite update: rolled back to the last checkpoint"
-                );
+                if loud {
+                    tracing::error!(
+                        what,
+                        count,
+                        updates = self.learner.updates(),
+                        "non-finite update: rolled back to the last checkpoint"
+                    );
+                }
             }
             Err(e) => {
                 self.poisoned = true;
@@ -222,7 +212,7 @@ impl Trainer {
         if w.version < self.weights.borrow().update.version {
             return Ok(());
         }
-        if !finite_weights(&w.bytes) {
+        if !checkpoint::finite_safetensors(&w.bytes) {
             self.on_nonfinite("weights");
             return Ok(());
         }
@@ -527,13 +517,18 @@ impl Trainer {
         c.wall_s = self.wall_s();
         c.config_hash = self.cfg.hash();
         (c.registry, c.wal_segment) = self.snapshot_registry()?;
-        let dir = checkpoint::write(
+        let written = checkpoint::write(
             &self.out,
             self.learner.as_ref(),
             &self.cfg,
             &c,
             self.save_replay,
-        )?;
+        );
+        if let Err(ServiceError::NonFinite(_)) = &written {
+            // The checkpoint in place is the last good state: go back to it.
+            self.on_nonfinite("checkpoint");
+        }
+        let dir = written?;
         self.counters.wal_segment = c.wal_segment;
         // The checkpoint in place covers the older segments (and `checkpoint.old/` is gone).
         match self.wal.lock() {
@@ -645,10 +640,10 @@ mod tests {
                     .unwrap();
             safetensors::serialize([("w", view)], None).unwrap()
         };
-        assert!(finite_weights(&tensor(1.0)));
-        assert!(!finite_weights(&tensor(f32::INFINITY)));
+        assert!(checkpoint::finite_safetensors(&tensor(1.0)));
+        assert!(!checkpoint::finite_safetensors(&tensor(f32::INFINITY)));
         assert!(
-            finite_weights(&[]),
+            checkpoint::finite_safetensors(&[]),
             "not safetensors: the worker judges the format"
         );
     }

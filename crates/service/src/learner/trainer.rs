@@ -181,9 +181,7 @@ impl Trainer {
         match restored {
             Ok(()) => {
                 // The update counter went back with the networks: count from here.
-                self.limiter = RateLimiter::new(self.cfg.train.replay_ratio);
-                self.publish_schedule =
-                    PublishSchedule::new(self.cfg.train.publish_every, self.learner.updates());
+                self.restart_schedules();
                 self.stats
                     .updates
                     .store(self.learner.updates(), Ordering::Relaxed);
@@ -202,6 +200,13 @@ impl Trainer {
                     publishing and checkpointing stop; workers keep the last good weights");
             }
         }
+    }
+
+    /// The replay ratio and the publication rule count from the learner's state as it is now.
+    fn restart_schedules(&mut self) {
+        self.limiter = RateLimiter::new(self.cfg.train.replay_ratio);
+        self.publish_schedule =
+            PublishSchedule::new(self.cfg.train.publish_every, self.learner.updates());
     }
 
     fn publish(&mut self) -> Result<(), ServiceError> {
@@ -339,7 +344,7 @@ impl Trainer {
         // are the checkpoint's; the replayed rows do not owe updates (as on any resume, the
         // replay ratio counts from this process's first ready point).
         self.checkpoint_due = false;
-        self.limiter = RateLimiter::new(self.cfg.train.replay_ratio);
+        self.restart_schedules();
         self.stats
             .wal_records_replayed
             .store(seen.records, Ordering::Relaxed);

@@ -135,9 +135,11 @@ impl Wal {
     pub fn open(out: &Path, policy: FsyncPolicy) -> Result<Wal, ServiceError> {
         let dir = dir_of(out);
         std::fs::create_dir_all(&dir).map_err(|e| ServiceError::io(&dir, e))?;
-        let segment = segments(&dir)?.last().map_or(1, |last| last + 1);
+        let existing = segments(&dir)?;
+        let segment = existing.last().map_or(1, |last| last + 1);
         let file = Self::create_segment(&dir, segment)?;
-        let bytes = segments(&dir)?
+        // The new segment is empty: the earlier ones are what a resume would replay.
+        let bytes = existing
             .iter()
             .filter_map(|&s| std::fs::metadata(segment_path(&dir, s)).ok())
             .map(|m| m.len())

@@ -454,7 +454,7 @@ async fn idle_connections_and_unread_streams_do_not_exhaust_the_learner() {
     )
     .unwrap();
     let run = dir.join("run");
-    // The default cap of 32 weights streams. Publications are encoded once and shared, so an
+    // The default cap of 32 weights streams, 2 per worker id. Publications are encoded once and shared, so an
     // unread stream holds a reference, not a copy (with the cap lifted, 2 000 unread streams
     // and the sockets measured +178 MiB; with a copy each, 300 streams were +690 MiB).
     let mut learner = start_learner_with(&run, &path, 0, &[], Some(1024));
@@ -503,6 +503,8 @@ async fn idle_connections_and_unread_streams_do_not_exhaust_the_learner() {
         refused > 0,
         "every one of 2000 weights streams was accepted"
     );
+    // One worker id holds at most MAX_WEIGHTS_STREAMS_PER_WORKER of them.
+    assert_eq!(held.len(), 2, "one worker id's weights streams");
     // Training, checkpoints and /metrics go on.
     let now = m(&scrape_retry(&learner.metrics), "uavirs_episodes_total");
     wait_metrics(&learner.metrics, "training to go on", |x| {

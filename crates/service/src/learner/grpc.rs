@@ -8,6 +8,7 @@ use super::trainer::IngestItem;
 use super::wal::Wal;
 use crate::state::{RegisterRefusal, SharedRegistry, Stats};
 use crate::wire::{self, BatchLimits};
+use std::collections::HashMap;
 use std::pin::Pin;
 use std::sync::atomic::Ordering;
 use std::sync::{Arc, Mutex};
@@ -43,16 +44,37 @@ pub struct LearnerService {
     /// yet read by the client) before the learner stops reading that stream.
     pub ack_window: usize,
     pub max_weights_streams: usize,
+    /// Open `Weights` streams per worker id (entries only while a stream is open).
+    pub weights_streams_of: StreamsPerWorker,
     /// Registrations are logged, under this lock, before they are answered.
     pub wal: Arc<Mutex<Wal>>,
 }
 
-/// Counts an open `Weights` stream for as long as it lives.
-pub(crate) struct WeightsStreamSlot(Arc<Stats>);
+/// Open `Weights` streams per worker id.
+pub type StreamsPerWorker = Arc<Mutex<HashMap<u32, usize>>>;
+
+/// `Weights` streams one worker id may hold open: it needs one, and a second covers a
+/// reconnect that overtakes the drop of its old stream.
+pub const MAX_WEIGHTS_STREAMS_PER_WORKER: usize = 2;
+
+/// Counts an open `Weights` stream, in total and for its worker, for as long as it lives.
+pub(crate) struct WeightsStreamSlot {
+    stats: Arc<Stats>,
+    of_worker: Option<(StreamsPerWorker, u32)>,
+}
 
 impl Drop for WeightsStreamSlot {
     fn drop(&mut self) {
-        self.0.weights_streams.fetch_sub(1, Ordering::Relaxed);
+        self.stats.weights_streams.fetch_sub(1, Ordering::Relaxed);
+        if let Some((streams, worker)) = &self.of_worker
+            && let Ok(mut streams) = streams.lock()
+            && let Some(n) = streams.get_mut(worker)
+        {
+            *n -= 1;
+            if *n == 0 {
+                streams.remove(worker);
+            }
+        }
     }
 }
 
@@ -125,12 +147,29 @@ impl LearnerService {
             )));
         }
         let open = self.stats.weights_streams.fetch_add(1, Ordering::Relaxed);
-        let slot = WeightsStreamSlot(self.stats.clone());
+        let mut slot = WeightsStreamSlot {
+            stats: self.stats.clone(),
+            of_worker: None,
+        };
         if open >= self.max_weights_streams as u64 {
             return Err(Status::resource_exhausted(format!(
                 "{open} weights streams are open, the learner's --max-weights-streams"
             )));
         }
+        let mut streams = self
+            .weights_streams_of
+            .lock()
+            .map_err(|_| Status::internal("weights stream table lock poisoned"))?;
+        let of_worker = streams.entry(req.worker_id).or_insert(0);
+        if *of_worker >= MAX_WEIGHTS_STREAMS_PER_WORKER {
+            return Err(Status::resource_exhausted(format!(
+                "worker {} already has {MAX_WEIGHTS_STREAMS_PER_WORKER} weights streams open",
+                req.worker_id
+            )));
+        }
+        *of_worker += 1;
+        drop(streams);
+        slot.of_worker = Some((self.weights_streams_of.clone(), req.worker_id));
         Ok((slot, self.weights.clone()))
     }
 
@@ -456,6 +495,7 @@ mod tests {
             epoch: 1,
             ack_window: WINDOW,
             max_weights_streams: 4,
+            weights_streams_of: Arc::default(),
             wal: Arc::new(Mutex::new(
                 Wal::open(
                     &std::env::temp_dir().join(format!("uavirs-grpc-wal-{}", std::process::id())),
@@ -544,5 +584,30 @@ mod tests {
         stalled.await.expect("pump task");
         drop(svc);
         assert!(trainer.await.expect("trainer") >= 100 + 3 * WINDOW as u64);
+    }
+
+    #[test]
+    fn weights_streams_are_bounded_per_worker_and_in_total() {
+        let (ingest_tx, _ingest_rx) = mpsc::channel::<IngestItem>(1);
+        let (svc, [(a, _), (b, _)]) = service(ingest_tx);
+        let ask = |worker_id| {
+            svc.open_weights_stream(&WeightsRequest {
+                worker_id,
+                ..WeightsRequest::default()
+            })
+        };
+        let a1 = ask(a).expect("a's first stream");
+        let _a2 = ask(a).expect("a's second stream");
+        let refused = ask(a).err().expect("a's third stream is refused");
+        assert_eq!(refused.code(), tonic::Code::ResourceExhausted);
+        assert!(refused.message().contains("already has"), "{refused}");
+        let _b1 = ask(b).expect("another worker is not starved");
+        drop(a1);
+        let _a3 = ask(a).expect("a closed one: it may open one again");
+        let _b2 = ask(b).expect("b's second stream");
+        // 4 open, the total cap of this service.
+        let full = ask(b).err().expect("over the total cap");
+        assert!(full.message().contains("--max-weights-streams"), "{full}");
+        assert_eq!(svc.stats.weights_streams.load(Ordering::Relaxed), 4);
     }
 }

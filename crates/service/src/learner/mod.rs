@@ -318,6 +318,7 @@ pub async fn start(
         epoch,
         ack_window: opts.ack_window,
         max_weights_streams: opts.max_weights_streams,
+        weights_streams_of: Arc::default(),
         wal,
     });
     let rt = tokio::runtime::Handle::current();

@@ -63,14 +63,7 @@ impl PyPolicy {
         let cfg = RunConfig::from_toml_str(&text)
             .map_err(|e| crate::ConfigError::new_err(format!("{}: {e}", config.display())))?;
         let policy = py
-            .detach(|| -> Result<Box<dyn Policy>, RlError> {
-                let layout = uavirs_rl::layout_of(&cfg.scenario);
-                let mut learner = uavirs_rl::make_learner(&cfg, layout)?;
-                learner.load(&dir)?;
-                let mut policy = uavirs_rl::make_policy(&cfg, layout)?;
-                policy.load(&learner.export_policy()?)?;
-                Ok(policy)
-            })
+            .detach(|| uavirs_rl::evaluation::trained_policy(&cfg, &dir))
             .map_err(|e| rl_err(e, &dir))?;
         Ok(Self {
             policy: Mutex::new(policy),

@@ -11,6 +11,7 @@ pub mod bench;
 pub mod checkpoint;
 pub mod config;
 pub mod error;
+pub mod evaluation;
 pub mod fused;
 pub mod gae;
 pub mod mappo;

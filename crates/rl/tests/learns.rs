@@ -3,7 +3,8 @@
 //! `mappo.rs`.
 
 use uavirs_rl::config::{Algo, RunConfig};
-use uavirs_rl::trainer::{MeanMetrics, Trainer, TrainerOptions, evaluate};
+use uavirs_rl::evaluation::evaluate;
+use uavirs_rl::trainer::{MeanMetrics, Trainer, TrainerOptions};
 
 fn small(algo: Algo, episodes: u64) -> RunConfig {
     let text = format!(

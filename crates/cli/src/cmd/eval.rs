@@ -9,7 +9,8 @@ use serde::Serialize;
 use uavirs_env::config::BudgetName;
 use uavirs_rl::api::ActMode;
 use uavirs_rl::config::Algo;
-use uavirs_rl::trainer::{MeanMetrics, evaluate_in};
+use uavirs_rl::evaluation::{EvalPlan, fly, trained_policy};
+use uavirs_rl::trainer::MeanMetrics;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -78,13 +79,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         (Some(dir), _) => {
             let dir = uavirs_rl::checkpoint::locate(dir);
             let cfg = super::train::load_config(Some(&dir.join("config.toml")), None, None, None)?;
-            let layout = uavirs_rl::layout_of(&cfg.scenario);
-            let mut learner = uavirs_rl::make_learner(&cfg, layout)?;
-            learner
-                .load(&dir)
+            let policy = trained_policy(&cfg, &dir)
                 .with_context(|| format!("loading checkpoint {}", dir.display()))?;
-            let mut policy = uavirs_rl::make_policy(&cfg, layout)?;
-            policy.load(&learner.export_policy()?)?;
             (cfg, policy)
         }
         (None, Some(algo)) => {
@@ -109,14 +105,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     } else {
         ActMode::Deterministic
     };
-    let episodes = evaluate_in(
-        &cfg,
-        policy.as_mut(),
-        args.episodes,
-        args.seed,
-        args.envs,
+    let plan = EvalPlan {
         mode,
-    )?;
+        ..EvalPlan::deterministic(args.episodes, args.seed, args.envs)
+    };
+    let episodes = fly(&cfg.scenario, policy.as_mut(), &plan, &mut |_| {})?;
     let out = EvalOut {
         algo: cfg.train.algo.name().to_string(),
         policy_version: policy.version(),

@@ -5,31 +5,23 @@
 
 use anyhow::{Context, Result, bail};
 use std::path::Path;
-use uavirs_env::{EpisodeMetrics, ScenarioConfig, StepOut, VecEnv};
+use uavirs_env::{EpisodeMetrics, ScenarioConfig};
 use uavirs_rl::api::{ActMode, Policy};
 use uavirs_rl::config::RunConfig;
-
-/// Seeds of evaluation environments are offset from training seeds so a policy is never
-/// scored on the exact episodes it trained on.
-pub const EVAL_SEED_OFFSET: u64 = 1_000_003;
+use uavirs_rl::evaluation::{EvalPlan, eval_seed, fly, trained_policy};
 
 /// The trained rollout policy of a run. A run without a checkpoint (the `random` baseline,
 /// or a synthetic run) gets the untrained policy, which acts uniformly at random.
 pub fn load_policy(cfg: &RunConfig, checkpoint: &Path) -> Result<Box<dyn Policy>> {
-    let layout = uavirs_rl::layout_of(&cfg.scenario);
-    let mut policy = uavirs_rl::make_policy(cfg, layout)?;
     if !cfg.train.algo.learns() || !checkpoint.is_dir() {
         if cfg.train.algo.learns() {
             tracing::warn!(dir = %checkpoint.display(), "no checkpoint: evaluating the untrained policy");
         }
-        return Ok(policy);
+        let layout = uavirs_rl::layout_of(&cfg.scenario);
+        return Ok(uavirs_rl::make_policy(cfg, layout)?);
     }
-    let mut learner = uavirs_rl::make_learner(cfg, layout)?;
-    learner
-        .load(checkpoint)
-        .with_context(|| format!("loading the checkpoint {}", checkpoint.display()))?;
-    policy.load(&learner.export_policy()?)?;
-    Ok(policy)
+    trained_policy(cfg, checkpoint)
+        .with_context(|| format!("loading the checkpoint {}", checkpoint.display()))
 }
 
 /// Per-slot positions of one evaluation episode (Fig. 9).
@@ -42,8 +34,9 @@ pub struct Trajectory {
     pub eavesdroppers: Vec<Vec<[f64; 3]>>,
 }
 
-/// Fly `episodes` deterministic episodes (one per environment copy, stepped together) and
-/// return their metrics; when `record` is set, also every copy's positions at every slot.
+/// Fly `episodes` deterministic episodes (one per environment copy, stepped together, on the
+/// evaluation seed of training seed `seed`) and return their metrics; when `record` is set,
+/// also every copy's positions at every slot.
 pub fn evaluate(
     policy: &mut dyn Policy,
     scenario: &ScenarioConfig,
@@ -51,32 +44,23 @@ pub fn evaluate(
     seed: u64,
     record: bool,
 ) -> Result<(Vec<EpisodeMetrics>, Vec<Trajectory>)> {
-    let mut env = VecEnv::new(
-        scenario,
-        seed.wrapping_add(EVAL_SEED_OFFSET),
-        episodes.max(1),
-    )?;
-    env.set_threads(2);
-    env.reset();
-    let (k, agents, state_dim) = (env.copies(), env.agents(), env.state_dim());
-    let mut obs = vec![0.0f32; k * state_dim];
-    let mut actions = vec![0.0f32; k * agents * uavirs_env::ACTION_DIM];
-    let mut logp = vec![0.0f32; k * agents];
-    let mut out = StepOut::new(&env);
-    let mut finished = Vec::with_capacity(k);
+    let k = episodes.max(1);
+    let plan = EvalPlan {
+        episodes: k as u64,
+        seed: eval_seed(seed),
+        copies: k,
+        mode: ActMode::Deterministic,
+        threads: 2,
+    };
     let mut paths = vec![Trajectory::default(); if record { k } else { 0 }];
-    for _ in 0..scenario.episode.slots {
+    let finished = fly(scenario, policy, &plan, &mut |env| {
         // Before the step: after the last one the copy has already been reset.
         for (copy, path) in paths.iter_mut().enumerate() {
             path.uavs.push(env.uav_positions(copy).to_vec());
             path.user.push(env.user_position(copy));
             path.eavesdroppers.push(env.eavesdropper_positions(copy));
         }
-        env.observe(&mut obs);
-        policy.act(&obs, k, ActMode::Deterministic, &mut actions, &mut logp)?;
-        env.step(&actions, &mut out)?;
-        finished.extend(out.finished.iter().flatten().copied());
-    }
+    })?;
     if finished.len() != k {
         bail!("evaluation ended {} of {k} episodes", finished.len());
     }

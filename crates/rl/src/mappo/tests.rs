@@ -401,7 +401,8 @@ fn mappo_paper_size_update_time() {
 /// docs/notes/mappo.md).
 #[test]
 fn mappo_beats_random_on_a_small_scenario() {
-    use crate::trainer::{MeanMetrics, Trainer, TrainerOptions, evaluate};
+    use crate::evaluation::evaluate;
+    use crate::trainer::{MeanMetrics, Trainer, TrainerOptions};
     let text = "[scenario.uav]\ncount = 2\n[scenario.episode]\nslots = 25\n\
          [train]\nalgo = \"mappo\"\nepisodes = 1200\nhidden = 32\nlr = 0.0003\n\
          mappo_rollout = 200\nmappo_minibatch = 50\nmappo_epochs = 5\nseed = 3\n";

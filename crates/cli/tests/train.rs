@@ -71,15 +71,18 @@ fn train_resume_and_eval_write_the_run_directory() {
     assert!(updates > 0);
 
     // Resume to 5 episodes: counters continue, metrics are appended with global numbers.
-    uavirs(&[
-        "train",
-        "--out",
-        run_s,
-        "--resume",
-        "--episodes",
-        "5",
-        "--quiet",
-    ]);
+    let resume_to = |episodes: &str| {
+        uavirs(&[
+            "train",
+            "--out",
+            run_s,
+            "--resume",
+            "--episodes",
+            episodes,
+            "--quiet",
+        ])
+    };
+    resume_to("5");
     let c = counters(&run);
     assert_eq!(c["episodes"], 5);
     assert_eq!(c["inserted"], 50);
@@ -88,6 +91,26 @@ fn train_resume_and_eval_write_the_run_directory() {
     let last: serde_json::Value = serde_json::from_str(lines.lines().last().unwrap()).unwrap();
     assert_eq!(lines.lines().count(), 5);
     assert_eq!(last["episode"], 4);
+
+    // A line logged after the last checkpoint (the process died before the next one) is not
+    // the checkpoint's: a resume drops it and logs that episode again, once.
+    let orphan = lines
+        .lines()
+        .last()
+        .unwrap()
+        .replace("\"episode\":4", "\"episode\":5");
+    std::fs::write(run.join("metrics.jsonl"), format!("{lines}{orphan}\n")).unwrap();
+    resume_to("7");
+    let numbers: Vec<u64> = uavirs_lab::experiments::records::read_metrics(&run)
+        .unwrap()
+        .iter()
+        .map(|r| r.episode)
+        .collect();
+    assert_eq!(numbers, (0..7).collect::<Vec<_>>());
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["episodes"], 7);
+    assert_eq!(summary["last_10pct"]["episodes"], 1);
 
     let json = uavirs(&["eval", "--checkpoint", run_s, "--episodes", "2", "--json"]);
     let v: serde_json::Value = serde_json::from_str(json.trim()).unwrap();

@@ -50,7 +50,7 @@ impl PyPolicy {
     #[new]
     fn new(py: Python<'_>, path: PathBuf) -> PyResult<Self> {
         let dir = checkpoint_dir(&path);
-        let config = dir.join("config.toml");
+        let config = dir.join(uavirs_rl::run_dir::CONFIG_FILE);
         if !config.is_file() {
             return Err(PyFileNotFoundError::new_err(format!(
                 "no checkpoint at {}: {} not found (give a run directory or its checkpoint/)",

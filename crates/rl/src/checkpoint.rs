@@ -7,6 +7,9 @@ use serde::{Deserialize, Serialize};
 use crate::RlError;
 use crate::config::Algo;
 
+/// The counters' file in a checkpoint directory.
+pub const COUNTERS_FILE: &str = "counters.json";
+
 /// Counters every learner checkpoint carries; the trainer adds `episodes`.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct Counters {
@@ -24,12 +27,12 @@ pub struct Counters {
 /// `uavirs train --resume`, `uavirs eval --checkpoint`, `learner serve --resume` and Python.
 pub fn candidates(path: &Path) -> Vec<std::path::PathBuf> {
     [
-        path.join("checkpoint"),
-        path.join("checkpoint.old"),
+        path.join(crate::run_dir::CHECKPOINT_DIR),
+        path.join(crate::run_dir::CHECKPOINT_OLD_DIR),
         path.to_path_buf(),
     ]
     .into_iter()
-    .filter(|d| d.join("counters.json").is_file())
+    .filter(|d| d.join(COUNTERS_FILE).is_file())
     .collect()
 }
 
@@ -42,7 +45,7 @@ pub fn locate(path: &Path) -> std::path::PathBuf {
 }
 
 pub fn write_counters(dir: &Path, algo: Algo, updates: u64, inserted: u64) -> Result<(), RlError> {
-    let path = dir.join("counters.json");
+    let path = dir.join(COUNTERS_FILE);
     // Keep an episode count a trainer already wrote into this directory.
     let episodes = read_counters(dir).map(|c| c.episodes).unwrap_or(0);
     let c = Counters {
@@ -64,7 +67,7 @@ pub fn write_json(path: &Path, value: &impl Serialize) -> Result<(), RlError> {
 }
 
 pub fn read_counters(dir: &Path) -> Result<Counters, RlError> {
-    let path = dir.join("counters.json");
+    let path = dir.join(COUNTERS_FILE);
     let text = std::fs::read_to_string(&path)?;
     serde_json::from_str(&text).map_err(|e| RlError::Checkpoint {
         path: path.display().to_string(),
@@ -110,27 +113,97 @@ pub fn flat_from_safetensors(bytes: &[u8]) -> Result<Vec<(String, Vec<f32>)>, Rl
     Ok(out)
 }
 
-/// Write a checkpoint atomically: `fill` writes into `<dir>.tmp`, which then replaces `dir`.
+/// Writes a checkpoint atomically: `fill` writes into `<dir>.tmp`, which is checked (every
+/// f32 of its safetensors files finite), fsynced, and then replaces `dir`; the previous
+/// checkpoint is `<dir>.old` while the swap is under way, so a crash at any point leaves
+/// `dir` or `<dir>.old` complete ([`candidates`] accepts both). A non-finite state is
+/// discarded ([`RlError::NonFinite`]) and never replaces the last checkpoint.
 pub fn atomic_dir(
     dir: &Path,
     fill: impl FnOnce(&Path) -> Result<(), RlError>,
 ) -> Result<(), RlError> {
     let tmp = dir.with_extension("tmp");
     if tmp.exists() {
-        std::fs::remove_dir_all(&tmp)?;
+        std::fs::remove_dir_all(&tmp).map_err(io(&tmp))?;
     }
-    std::fs::create_dir_all(&tmp)?;
+    std::fs::create_dir_all(&tmp).map_err(io(&tmp))?;
     fill(&tmp)?;
+    if let Some(file) = nonfinite_file(&tmp)? {
+        std::fs::remove_dir_all(&tmp).map_err(io(&tmp))?;
+        return Err(RlError::NonFinite(file));
+    }
+    // On disk before the renames make it the checkpoint: otherwise a power loss can leave a
+    // renamed directory of empty files, and the old checkpoint already gone.
+    sync_tree(&tmp)?;
     let old = dir.with_extension("old");
     if dir.exists() {
         if old.exists() {
-            std::fs::remove_dir_all(&old)?;
+            std::fs::remove_dir_all(&old).map_err(io(&old))?;
         }
-        std::fs::rename(dir, &old)?;
+        std::fs::rename(dir, &old).map_err(io(dir))?;
     }
-    std::fs::rename(&tmp, dir)?;
+    std::fs::rename(&tmp, dir).map_err(io(&tmp))?;
+    if let Some(parent) = dir.parent().filter(|p| !p.as_os_str().is_empty()) {
+        sync_dir(parent)?;
+    }
     if old.exists() {
-        std::fs::remove_dir_all(&old)?;
+        std::fs::remove_dir_all(&old).map_err(io(&old))?;
     }
     Ok(())
+}
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> RlError + '_ {
+    move |e| RlError::File {
+        path: path.display().to_string(),
+        source: e,
+    }
+}
+
+/// fsyncs every file directly in `dir`, then `dir` itself.
+fn sync_tree(dir: &Path) -> Result<(), RlError> {
+    for entry in std::fs::read_dir(dir).map_err(io(dir))? {
+        let path = entry.map_err(io(dir))?.path();
+        if path.is_file() {
+            std::fs::File::open(&path)
+                .and_then(|f| f.sync_all())
+                .map_err(io(&path))?;
+        }
+    }
+    sync_dir(dir)
+}
+
+fn sync_dir(dir: &Path) -> Result<(), RlError> {
+    std::fs::File::open(dir)
+        .and_then(|f| f.sync_all())
+        .map_err(io(dir))
+}
+
+/// Whether every f32 tensor in safetensors `bytes` is finite. Other dtypes are not checked,
+/// nor are bytes that are not safetensors at all (the random policy's weights are empty):
+/// whoever loads them judges the format.
+pub fn finite_safetensors(bytes: &[u8]) -> bool {
+    let Ok(tensors) = safetensors::SafeTensors::deserialize(bytes) else {
+        return true;
+    };
+    tensors.iter().all(|(_, t)| {
+        t.dtype() != safetensors::Dtype::F32
+            || t.data()
+                .chunks_exact(4)
+                .all(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]).is_finite())
+    })
+}
+
+/// The name of the first `*.safetensors` file directly in `dir` that holds a non-finite f32.
+fn nonfinite_file(dir: &Path) -> Result<Option<String>, RlError> {
+    for entry in std::fs::read_dir(dir).map_err(io(dir))? {
+        let path = entry.map_err(io(dir))?.path();
+        if path.extension().is_some_and(|e| e == "safetensors") {
+            let bytes = std::fs::read(&path).map_err(io(&path))?;
+            if !finite_safetensors(&bytes) {
+                let name = path.file_name().unwrap_or_default().to_string_lossy();
+                return Ok(Some(name.into_owned()));
+            }
+        }
+    }
+    Ok(None)
 }

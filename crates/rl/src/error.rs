@@ -17,4 +17,14 @@ pub enum RlError {
     Candle(#[from] candle_core::Error),
     #[error(transparent)]
     Io(#[from] std::io::Error),
+    /// An I/O error on a named file of the run directory.
+    #[error("i/o on {path}: {source}")]
+    File {
+        path: String,
+        #[source]
+        source: std::io::Error,
+    },
+    /// The learner's state holds a NaN or an infinity (in the file named): it is not saved.
+    #[error("non-finite learner state in {0}")]
+    NonFinite(String),
 }

@@ -21,6 +21,7 @@ pub mod optim;
 pub mod policy;
 pub mod random;
 pub mod replay;
+pub mod run_dir;
 pub mod schedule;
 pub mod trainer;
 

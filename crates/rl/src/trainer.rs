@@ -6,93 +6,17 @@
 //! `config.toml`, `metrics.jsonl` (one line per finished episode, flushed), `checkpoint/`
 //! (atomic) and `summary.json`.
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use serde::{Deserialize, Serialize};
 use uavirs_env::{EpisodeMetrics, StepOut, VecEnv};
 
 use crate::RlError;
 use crate::api::{ActMode, Learner, Policy, TransitionLayout};
 use crate::checkpoint::{self, Counters};
 use crate::config::RunConfig;
+use crate::run_dir::{self, EpisodeLog, EpisodeRecord, RunTotals, Summary};
 use crate::schedule::{PublishSchedule, RateLimiter};
-
-/// One line of `metrics.jsonl` (written by `uavirs train` and `learner serve`, read by the
-/// experiments and `uavirs plot`): the episode's [`EpisodeMetrics`], flattened, whose
-/// `episode` is the global, 0-based number in the order the trainer counted it, plus the run's
-/// state at that point. Reads the metrics' fields through `Deref`.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
-pub struct EpisodeRecord {
-    #[serde(flatten)]
-    pub metrics: EpisodeMetrics,
-    #[serde(default)]
-    pub algo: String,
-    #[serde(default)]
-    pub updates: u64,
-    #[serde(default)]
-    pub wall_s: f64,
-    /// Learner updates between the weights the latest inserted transitions were acted with
-    /// and the learner's version when the episode was logged (behaviour lag).
-    #[serde(default)]
-    pub policy_lag: u64,
-}
-
-impl std::ops::Deref for EpisodeRecord {
-    type Target = EpisodeMetrics;
-    fn deref(&self) -> &EpisodeMetrics {
-        &self.metrics
-    }
-}
-
-/// Appends one record as a JSON line and flushes it (a run may be read while it writes).
-pub fn write_record(w: &mut impl Write, r: &EpisodeRecord) -> std::io::Result<()> {
-    serde_json::to_writer(&mut *w, r)?;
-    w.write_all(b"\n")?;
-    w.flush()
-}
-
-/// Mean docs/model.md §7 figures over a set of episodes (`summary.json`, `uavirs eval --json`).
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
-pub struct MeanMetrics {
-    pub episodes: u64,
-    pub mean_reward: f64,
-    pub total_reward: f64,
-    pub secrecy_rate: f64,
-    pub max_sll: f64,
-    pub max_sll_db: f64,
-    pub energy_j: f64,
-    pub violations: f64,
-}
-
-impl MeanMetrics {
-    pub fn of(eps: &[EpisodeMetrics]) -> Self {
-        let n = eps.len().max(1) as f64;
-        let mean = |f: fn(&EpisodeMetrics) -> f64| eps.iter().map(f).sum::<f64>() / n;
-        Self {
-            episodes: eps.len() as u64,
-            mean_reward: mean(|e| e.mean_reward),
-            total_reward: mean(|e| e.total_reward),
-            secrecy_rate: mean(|e| e.secrecy_rate),
-            max_sll: mean(|e| e.max_sll),
-            max_sll_db: mean(|e| e.max_sll_db),
-            energy_j: mean(|e| e.energy_j),
-            violations: mean(|e| f64::from(e.violations)),
-        }
-    }
-}
-
-/// `summary.json`: mean metrics of the last 10 % of episodes plus run totals.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
-pub struct Summary {
-    pub algo: String,
-    pub episodes: u64,
-    pub updates: u64,
-    pub transitions: u64,
-    pub wall_s: f64,
-    pub last_10pct: MeanMetrics,
-}
 
 /// What the episode callback sees besides the record.
 #[derive(Debug, Clone, Copy, Default)]
@@ -124,7 +48,7 @@ pub struct Trainer {
     policy: Box<dyn Policy>,
     learner: Box<dyn Learner>,
     opts: TrainerOptions,
-    metrics: Option<std::io::BufWriter<std::fs::File>>,
+    log: Option<EpisodeLog>,
     episodes_done: u64,
     inserted: u64,
     limiter: RateLimiter,
@@ -168,8 +92,13 @@ impl Trainer {
         let seed = cfg.train.seed.wrapping_add(salt);
         policy.set_seed(seed ^ 0x5eed_0001);
         let env = VecEnv::new(&cfg.scenario, seed, copies)?;
-        let metrics = match &opts.out {
-            Some(dir) => Some(open_run_dir(dir, &cfg, opts.resume)?),
+        let log = match &opts.out {
+            Some(dir) => {
+                run_dir::create(dir, &cfg)?;
+                // A fresh run starts an empty log; a resumed one keeps the episodes its
+                // checkpoint counted.
+                Some(EpisodeLog::open(dir, counters.episodes)?)
+            }
             None => None,
         };
         let step = StepOut::new(&env);
@@ -186,7 +115,7 @@ impl Trainer {
             publish: PublishSchedule::new(cfg.train.publish_every, learner.updates()),
             policy,
             learner,
-            metrics,
+            log,
             episodes_done: counters.episodes,
             inserted: counters.inserted,
             wall_offset,
@@ -222,9 +151,12 @@ impl Trainer {
             self.finish_episodes(on_episode)?;
         }
         self.checkpoint()?;
+        if let Some(log) = &mut self.log {
+            log.write_pending()?;
+        }
         let summary = self.summary();
         if let Some(dir) = &self.opts.out {
-            checkpoint::write_json(&dir.join("summary.json"), &summary)?;
+            run_dir::write_summary(dir, &summary)?;
         }
         Ok(summary)
     }
@@ -291,8 +223,8 @@ impl Trainer {
                 continue;
             };
             let record = self.record(&m);
-            if let Some(f) = &mut self.metrics {
-                write_record(f, &record)?;
+            if let Some(log) = &mut self.log {
+                log.append(&record)?;
             }
             self.history.push(m);
             self.episodes_done += 1;
@@ -329,34 +261,45 @@ impl Trainer {
     }
 
     /// Write `out/checkpoint/` atomically (no-op without a run directory).
-    pub fn checkpoint(&self) -> Result<(), RlError> {
+    pub fn checkpoint(&mut self) -> Result<(), RlError> {
         let Some(dir) = &self.opts.out else {
             return Ok(());
         };
         let (episodes, inserted, wall) = (self.episodes_done, self.inserted, self.wall_s());
-        checkpoint::atomic_dir(&dir.join("checkpoint"), |tmp| {
+        if let Some(log) = &mut self.log {
+            // The lines of the episodes the checkpoint counts are on disk with it.
+            log.write_pending()?;
+        }
+        checkpoint::atomic_dir(&dir.join(run_dir::CHECKPOINT_DIR), |tmp| {
             self.learner.save(tmp, self.opts.checkpoint_replay)?;
             let mut c = checkpoint::read_counters(tmp)?;
             c.episodes = episodes;
             c.inserted = inserted;
-            checkpoint::write_json(&tmp.join("counters.json"), &c)?;
+            checkpoint::write_json(&tmp.join(checkpoint::COUNTERS_FILE), &c)?;
             std::fs::write(tmp.join("wall_s"), format!("{wall}"))?;
-            std::fs::write(tmp.join("config.toml"), self.cfg.to_toml_string())?;
+            std::fs::write(tmp.join(run_dir::CONFIG_FILE), self.cfg.to_toml_string())?;
             Ok(())
         })
     }
 
+    /// The run's summary: over every logged episode of the run when it has a directory (a
+    /// resumed run too), else over this process's episodes.
     pub fn summary(&self) -> Summary {
-        let n = self.history.len();
-        let tail = (n / 10).max(1).min(n);
-        Summary {
-            algo: self.cfg.train.algo.name().to_string(),
+        let totals = RunTotals {
             episodes: self.episodes_done,
             updates: self.learner.updates(),
             transitions: self.inserted,
             wall_s: self.wall_s(),
-            last_10pct: MeanMetrics::of(&self.history[n - tail..]),
-        }
+        };
+        let logged;
+        let episodes = match &self.opts.out {
+            Some(dir) => {
+                logged = run_dir::read_episodes(dir);
+                &logged
+            }
+            None => &self.history,
+        };
+        Summary::of(self.cfg.train.algo.name(), totals, episodes)
     }
 }
 
@@ -365,23 +308,6 @@ fn read_wall(dir: &Path) -> f64 {
         .ok()
         .and_then(|s| s.trim().parse().ok())
         .unwrap_or(0.0)
-}
-
-/// Create the run directory, write `config.toml`, open `metrics.jsonl` (appending on resume).
-fn open_run_dir(
-    dir: &Path,
-    cfg: &RunConfig,
-    resume: bool,
-) -> Result<std::io::BufWriter<std::fs::File>, RlError> {
-    std::fs::create_dir_all(dir)?;
-    std::fs::write(dir.join("config.toml"), cfg.to_toml_string())?;
-    let file = std::fs::OpenOptions::new()
-        .create(true)
-        .append(resume)
-        .write(true)
-        .truncate(!resume)
-        .open(dir.join("metrics.jsonl"))?;
-    Ok(std::io::BufWriter::new(file))
 }
 
 /// Pack one joint transition per copy into `rows` (see [`TransitionLayout`]).

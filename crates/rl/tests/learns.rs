@@ -4,7 +4,8 @@
 
 use uavirs_rl::config::{Algo, RunConfig};
 use uavirs_rl::evaluation::evaluate;
-use uavirs_rl::trainer::{MeanMetrics, Trainer, TrainerOptions};
+use uavirs_rl::run_dir::MeanMetrics;
+use uavirs_rl::trainer::{Trainer, TrainerOptions};
 
 fn small(algo: Algo, episodes: u64) -> RunConfig {
     let text = format!(

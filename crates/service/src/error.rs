@@ -29,9 +29,6 @@ pub enum ServiceError {
     Transport(#[from] tonic::transport::Error),
     #[error("checkpoint: {0}")]
     Checkpoint(String),
-    /// The learner's state holds a NaN or an infinity (named here): it must not be saved.
-    #[error("non-finite learner state: {0}")]
-    NonFinite(String),
     #[error("{0}")]
     Other(String),
 }

@@ -10,7 +10,7 @@ use uavirs_env::config::BudgetName;
 use uavirs_rl::api::ActMode;
 use uavirs_rl::config::Algo;
 use uavirs_rl::evaluation::{EvalPlan, fly, trained_policy};
-use uavirs_rl::trainer::MeanMetrics;
+use uavirs_rl::run_dir::MeanMetrics;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -78,7 +78,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let (cfg, mut policy) = match (&args.checkpoint, &args.algo) {
         (Some(dir), _) => {
             let dir = uavirs_rl::checkpoint::locate(dir);
-            let cfg = super::train::load_config(Some(&dir.join("config.toml")), None, None, None)?;
+            let cfg = super::train::load_config(
+                Some(&dir.join(uavirs_rl::run_dir::CONFIG_FILE)),
+                None,
+                None,
+                None,
+            )?;
             let policy = trained_policy(&cfg, &dir)
                 .with_context(|| format!("loading checkpoint {}", dir.display()))?;
             (cfg, policy)

@@ -76,7 +76,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     uavirs_rl::tune_allocator();
     let cfg = if args.resume {
         let out = args.out.as_ref().context("--resume needs --out DIR")?;
-        let path = uavirs_rl::checkpoint::locate(out).join("config.toml");
+        let path = uavirs_rl::checkpoint::locate(out).join(uavirs_rl::run_dir::CONFIG_FILE);
         let cfg = load_config(Some(&path), None, args.episodes, None)?;
         if let Some(a) = &args.algo {
             anyhow::ensure!(

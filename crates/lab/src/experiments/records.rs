@@ -14,12 +14,10 @@ use uavirs_env::EpisodeMetrics;
 /// metrics flattened, plus algorithm, updates and wall time). Unknown fields are ignored so
 /// the writers may add more; `episode`, `mean_reward`, `secrecy_rate`, `max_sll_db` and
 /// `energy_j` are required, the rest default.
-pub use uavirs_rl::trainer::EpisodeRecord;
+pub use uavirs_rl::run_dir::EpisodeRecord;
 
-/// The file names of the contract, in one place.
-pub const METRICS_FILE: &str = "metrics.jsonl";
-pub const SUMMARY_FILE: &str = "summary.json";
-pub const CHECKPOINT_DIR: &str = "checkpoint";
+/// The file names of the contract (owned by `uavirs_rl::run_dir`).
+pub use uavirs_rl::run_dir::{CHECKPOINT_DIR, METRICS_FILE, SUMMARY_FILE};
 
 /// Parse the text of a `metrics.jsonl`, sorted by episode. A malformed final line (a run
 /// caught mid-write) is dropped; any other malformed line is an error naming its line.
@@ -53,29 +51,26 @@ pub fn read_metrics(run_dir: &Path) -> Result<Vec<EpisodeRecord>> {
 /// figure `summary.json` carries too, recomputed here so a run without a summary (killed,
 /// still training) can be reported.
 pub fn tail_mean(records: &[EpisodeRecord], fraction: f64) -> Option<EpisodeRecord> {
-    if records.is_empty() {
-        return None;
-    }
-    let n = ((records.len() as f64 * fraction).ceil() as usize).clamp(1, records.len());
-    let tail = &records[records.len() - n..];
-    let mean = |f: fn(&EpisodeRecord) -> f64| tail.iter().map(f).sum::<f64>() / n as f64;
     let last = records.last()?;
+    let n = ((records.len() as f64 * fraction).ceil() as usize).clamp(1, records.len());
+    let tail: Vec<EpisodeMetrics> = records[records.len() - n..]
+        .iter()
+        .map(|r| r.metrics)
+        .collect();
+    let m = uavirs_rl::run_dir::MeanMetrics::of(&tail);
     Some(EpisodeRecord {
         metrics: EpisodeMetrics {
             episode: last.episode,
             slots: last.slots,
-            mean_reward: mean(|r| r.mean_reward),
-            total_reward: mean(|r| r.total_reward),
-            secrecy_rate: mean(|r| r.secrecy_rate),
-            max_sll: mean(|r| r.max_sll),
-            max_sll_db: mean(|r| r.max_sll_db),
-            energy_j: mean(|r| r.energy_j),
-            violations: (mean(|r| f64::from(r.violations))).round() as u32,
+            mean_reward: m.mean_reward,
+            total_reward: m.total_reward,
+            secrecy_rate: m.secrecy_rate,
+            max_sll: m.max_sll,
+            max_sll_db: m.max_sll_db,
+            energy_j: m.energy_j,
+            violations: m.violations.round() as u32,
         },
-        algo: last.algo.clone(),
-        updates: last.updates,
-        wall_s: last.wall_s,
-        policy_lag: last.policy_lag,
+        ..last.clone()
     })
 }
 

@@ -115,7 +115,7 @@ pub fn train(backend: &Backend, runs_root: &Path, cfg: &RunConfig) -> Result<Tra
 
 /// A run is complete when its summary exists and its recorded config is `cfg`.
 fn is_complete(dir: &Path, cfg: &RunConfig) -> bool {
-    let same_config = std::fs::read_to_string(dir.join("config.toml"))
+    let same_config = std::fs::read_to_string(dir.join(uavirs_rl::run_dir::CONFIG_FILE))
         .ok()
         .and_then(|t| RunConfig::from_toml_str(&t).ok())
         .is_some_and(|c| &c == cfg);

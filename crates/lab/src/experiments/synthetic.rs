@@ -2,27 +2,31 @@
 //! run-directory contract filled with smooth, seed-dependent curves. Used by the hidden
 //! `--synthetic` flag and the tests; never by a user-facing result.
 
-use super::records::{self, EpisodeRecord};
+use super::records::EpisodeRecord;
 use anyhow::Result;
-use std::io::Write;
 use std::path::Path;
 use uavirs_rl::config::RunConfig;
+use uavirs_rl::run_dir;
 
-/// Write `config.toml`, `metrics.jsonl` and `summary.json` (no checkpoint).
+/// Write `config.toml`, `metrics.jsonl` and `summary.json` (no checkpoint), through the
+/// run directory's own writers.
 pub fn write_run(dir: &Path, cfg: &RunConfig) -> Result<()> {
-    std::fs::create_dir_all(dir)?;
-    std::fs::write(dir.join("config.toml"), cfg.to_toml_string())?;
-    let mut file = std::fs::File::create(dir.join(records::METRICS_FILE))?;
+    run_dir::create(dir, cfg)?;
+    // A fresh log: a synthetic run replaces whatever was there.
+    let mut log = run_dir::EpisodeLog::open(dir, 0)?;
     let mut all = Vec::new();
     for episode in 0..cfg.train.episodes {
         let r = fake_episode(cfg, episode);
-        writeln!(file, "{}", serde_json::to_string(&r)?)?;
-        all.push(r);
+        log.append(&r)?;
+        all.push(r.metrics);
     }
-    let summary = records::tail_mean(&all, 0.1);
-    std::fs::write(
-        dir.join(records::SUMMARY_FILE),
-        serde_json::to_string_pretty(&summary)?,
+    let totals = run_dir::RunTotals {
+        episodes: cfg.train.episodes,
+        ..run_dir::RunTotals::default()
+    };
+    run_dir::write_summary(
+        dir,
+        &run_dir::Summary::of(cfg.train.algo.name(), totals, &all),
     )?;
     Ok(())
 }

@@ -402,7 +402,8 @@ fn mappo_paper_size_update_time() {
 #[test]
 fn mappo_beats_random_on_a_small_scenario() {
     use crate::evaluation::evaluate;
-    use crate::trainer::{MeanMetrics, Trainer, TrainerOptions};
+    use crate::run_dir::MeanMetrics;
+    use crate::trainer::{Trainer, TrainerOptions};
     let text = "[scenario.uav]\ncount = 2\n[scenario.episode]\nslots = 25\n\
          [train]\nalgo = \"mappo\"\nepisodes = 1200\nhidden = 32\nlr = 0.0003\n\
          mappo_rollout = 200\nmappo_minibatch = 50\nmappo_epochs = 5\nseed = 3\n";

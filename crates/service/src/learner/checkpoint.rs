@@ -1,16 +1,15 @@
-//! Checkpoints: the learner's own files plus the service counters, written atomically.
-//!
-//! Layout (the run directory contract): `DIR/checkpoint/{counters.json, config.toml, ...}`.
-//! A checkpoint is written to `checkpoint.tmp/`, the previous one is moved to
-//! `checkpoint.old/`, the new one renamed into place, and the old one removed; a crash at any
-//! point leaves either `checkpoint/` or `checkpoint.old/` complete, and resume accepts both.
+//! Checkpoints: the learner's own files plus the service counters, in the run directory's
+//! `checkpoint/` (`uavirs_rl::run_dir`), swapped in atomically and only when finite by
+//! `uavirs_rl::checkpoint::atomic_dir`; resume accepts `checkpoint/` or `checkpoint.old/`.
 
 use crate::ServiceError;
 use crate::state::Registry;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
+use uavirs_rl::RlError;
 use uavirs_rl::api::Learner;
 use uavirs_rl::config::RunConfig;
+use uavirs_rl::run_dir;
 
 /// Service counters persisted beside the networks.
 #[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
@@ -44,7 +43,8 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> ServiceError + '_ {
     move |e| ServiceError::io(path, e)
 }
 
-/// Writes `learner` and `counters` into `run_dir/checkpoint` atomically.
+/// Writes `learner` and `counters` into `run_dir/checkpoint` atomically (and only when the
+/// learner's state is finite: see [`uavirs_rl::checkpoint::atomic_dir`]).
 pub fn write(
     run_dir: &Path,
     learner: &dyn Learner,
@@ -52,85 +52,17 @@ pub fn write(
     counters: &Counters,
     with_replay: bool,
 ) -> Result<PathBuf, ServiceError> {
-    let tmp = run_dir.join("checkpoint.tmp");
-    let old = run_dir.join("checkpoint.old");
-    let dst = run_dir.join("checkpoint");
-    if tmp.exists() {
-        std::fs::remove_dir_all(&tmp).map_err(io(&tmp))?;
-    }
-    std::fs::create_dir_all(&tmp).map_err(io(&tmp))?;
-    learner.save(&tmp, with_replay)?;
-    // A non-finite state never replaces the last good checkpoint.
-    if let Some(file) = nonfinite_file(&tmp)? {
-        std::fs::remove_dir_all(&tmp).map_err(io(&tmp))?;
-        return Err(ServiceError::NonFinite(file));
-    }
-    write_counters(&tmp.join("counters.json"), counters)?;
-    std::fs::write(tmp.join("config.toml"), cfg.to_toml_string()).map_err(io(&tmp))?;
-    // On disk before the renames make it the checkpoint: otherwise a power loss can leave a
-    // renamed directory of empty files, and the old checkpoint already gone.
-    sync_tree(&tmp)?;
-    if dst.exists() {
-        if old.exists() {
-            std::fs::remove_dir_all(&old).map_err(io(&old))?;
-        }
-        std::fs::rename(&dst, &old).map_err(io(&dst))?;
-    }
-    std::fs::rename(&tmp, &dst).map_err(io(&tmp))?;
-    sync_dir(run_dir)?;
-    if old.exists() {
-        std::fs::remove_dir_all(&old).map_err(io(&old))?;
-    }
+    let dst = run_dir.join(run_dir::CHECKPOINT_DIR);
+    uavirs_rl::checkpoint::atomic_dir(&dst, |tmp| {
+        learner.save(tmp, with_replay)?;
+        write_counters(&tmp.join(uavirs_rl::checkpoint::COUNTERS_FILE), counters)?;
+        let config = tmp.join(run_dir::CONFIG_FILE);
+        std::fs::write(&config, cfg.to_toml_string()).map_err(|e| RlError::File {
+            path: config.display().to_string(),
+            source: e,
+        })
+    })?;
     Ok(dst)
-}
-
-/// Whether every f32 tensor in safetensors `bytes` is finite. Other dtypes are not checked,
-/// nor are bytes that are not safetensors at all (the random policy's weights are empty):
-/// whoever loads them judges the format.
-pub fn finite_safetensors(bytes: &[u8]) -> bool {
-    let Ok(tensors) = safetensors::SafeTensors::deserialize(bytes) else {
-        return true;
-    };
-    tensors.iter().all(|(_, t)| {
-        t.dtype() != safetensors::Dtype::F32
-            || t.data()
-                .chunks_exact(4)
-                .all(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]).is_finite())
-    })
-}
-
-/// The name of the first `*.safetensors` file directly in `dir` that holds a non-finite f32.
-fn nonfinite_file(dir: &Path) -> Result<Option<String>, ServiceError> {
-    for entry in std::fs::read_dir(dir).map_err(io(dir))? {
-        let path = entry.map_err(io(dir))?.path();
-        if path.extension().is_some_and(|e| e == "safetensors") {
-            let bytes = std::fs::read(&path).map_err(io(&path))?;
-            if !finite_safetensors(&bytes) {
-                let name = path.file_name().unwrap_or_default().to_string_lossy();
-                return Ok(Some(name.into_owned()));
-            }
-        }
-    }
-    Ok(None)
-}
-
-/// fsyncs every file directly in `dir`, then `dir` itself.
-fn sync_tree(dir: &Path) -> Result<(), ServiceError> {
-    for entry in std::fs::read_dir(dir).map_err(io(dir))? {
-        let path = entry.map_err(io(dir))?.path();
-        if path.is_file() {
-            std::fs::File::open(&path)
-                .and_then(|f| f.sync_all())
-                .map_err(io(&path))?;
-        }
-    }
-    sync_dir(dir)
-}
-
-fn sync_dir(dir: &Path) -> Result<(), ServiceError> {
-    std::fs::File::open(dir)
-        .and_then(|f| f.sync_all())
-        .map_err(io(dir))
 }
 
 /// Whether `path` holds something that looks like a checkpoint ([`find`] checks it).
@@ -141,8 +73,11 @@ pub fn exists(path: &Path) -> bool {
 /// Merges the service counters into the `counters.json` the learner may have written (the
 /// learner's own fields, e.g. `algo` and `inserted`, stay; shared names such as `episodes`
 /// mean the same thing), so both `Learner::load` and [`find`] read the one file.
-fn write_counters(path: &Path, counters: &Counters) -> Result<(), ServiceError> {
-    let bad = |e: serde_json::Error| ServiceError::Checkpoint(format!("{}: {e}", path.display()));
+fn write_counters(path: &Path, counters: &Counters) -> Result<(), RlError> {
+    let bad = |e: serde_json::Error| RlError::Checkpoint {
+        path: path.display().to_string(),
+        reason: e.to_string(),
+    };
     let mut merged = match std::fs::read_to_string(path) {
         Ok(text) => match serde_json::from_str::<serde_json::Value>(&text).map_err(bad)? {
             serde_json::Value::Object(m) => m,
@@ -153,8 +88,7 @@ fn write_counters(path: &Path, counters: &Counters) -> Result<(), ServiceError> 
     if let serde_json::Value::Object(ours) = serde_json::to_value(counters).map_err(bad)? {
         merged.extend(ours);
     }
-    let text = serde_json::to_string_pretty(&merged).map_err(bad)?;
-    std::fs::write(path, text).map_err(io(path))
+    uavirs_rl::checkpoint::write_json(path, &merged)
 }
 
 /// Finds the checkpoint of `path`: a run directory (its `checkpoint/`, else
@@ -182,12 +116,12 @@ pub fn candidates(path: &Path) -> Vec<PathBuf> {
 
 /// Reads and checks the checkpoint in `dir` (counters and config must parse).
 pub fn read(dir: &Path) -> Result<Found, ServiceError> {
-    let counters_path = dir.join("counters.json");
+    let counters_path = dir.join(uavirs_rl::checkpoint::COUNTERS_FILE);
     let text = std::fs::read_to_string(&counters_path).map_err(io(&counters_path))?;
     let mut counters: Counters = serde_json::from_str(&text)
         .map_err(|e| ServiceError::Checkpoint(format!("{}: {e}", counters_path.display())))?;
     counters.registry.reindex();
-    let cfg_path = dir.join("config.toml");
+    let cfg_path = dir.join(run_dir::CONFIG_FILE);
     let cfg_text = std::fs::read_to_string(&cfg_path).map_err(io(&cfg_path))?;
     let config = RunConfig::from_toml_str(&cfg_text)?;
     Ok(Found {
@@ -276,7 +210,7 @@ mod tests {
         let bad = NanState(StandInLearner::new(&cfg, StandIn::default().layout(), 4));
         let err = write(&dir, &bad, &cfg, &counters(5), false).unwrap_err();
         assert!(
-            matches!(&err, ServiceError::NonFinite(f) if f == "actor.safetensors"),
+            matches!(&err, ServiceError::Rl(RlError::NonFinite(f)) if f == "actor.safetensors"),
             "{err}"
         );
         assert_eq!(find(&dir).unwrap().counters.episodes, 3);

@@ -7,7 +7,6 @@
 pub mod checkpoint;
 pub mod grpc;
 pub mod publication;
-pub mod run_dir;
 pub mod trainer;
 pub mod wal;
 
@@ -189,12 +188,6 @@ fn resume_from(
     })
 }
 
-fn write_config(out: &std::path::Path, cfg: &RunConfig) -> Result<(), ServiceError> {
-    std::fs::create_dir_all(out).map_err(|e| ServiceError::io(out, e))?;
-    let path = out.join("config.toml");
-    std::fs::write(&path, cfg.to_toml_string()).map_err(|e| ServiceError::io(&path, e))
-}
-
 fn seed_stats(stats: &Stats, c: &Counters, budget: u64, replay: usize, updates: u64) {
     stats.episodes.store(c.episodes, Ordering::Relaxed);
     stats.episode_budget.store(budget, Ordering::Relaxed);
@@ -238,13 +231,13 @@ pub async fn start(
     }
     let budget = opts.episodes.unwrap_or(cfg.train.episodes);
     let resumed = counters.epoch > 1;
-    write_config(&opts.out, &cfg)?;
+    uavirs_rl::run_dir::create(&opts.out, &cfg)?;
     if !resumed {
         // A new run in an old directory: the old run's log must not be replayed into it.
         let _ = std::fs::remove_dir_all(wal::dir_of(&opts.out));
     }
     let wal = Arc::new(Mutex::new(wal::Wal::open(&opts.out, opts.wal_fsync)?));
-    let log = run_dir::EpisodeLog::open(&opts.out, counters.episodes)?;
+    let log = uavirs_rl::run_dir::EpisodeLog::open(&opts.out, counters.episodes)?;
 
     let stats = Arc::new(Stats::default());
     seed_stats(

@@ -8,7 +8,6 @@
 
 use super::checkpoint::{self, Counters};
 use super::publication::Publication;
-use super::run_dir::{self, EpisodeLog};
 use super::wal::{self, Record, Wal};
 use crate::ServiceError;
 use crate::backend::EpisodeMetrics;
@@ -21,8 +20,10 @@ use std::time::{Duration, Instant};
 use tokio::sync::{mpsc, oneshot, watch};
 use tonic::Status;
 use uavirs_proto::v1::{Ack, TransitionBatch, WeightsUpdate};
+use uavirs_rl::RlError;
 use uavirs_rl::api::{Learner, UpdateStats};
 use uavirs_rl::config::RunConfig;
+use uavirs_rl::run_dir::{self, EpisodeLog, EpisodeRecord, RunTotals, Summary};
 use uavirs_rl::schedule::{PublishSchedule, RateLimiter};
 
 /// One batch waiting for the training thread, with where to send its acknowledgement.
@@ -217,7 +218,7 @@ impl Trainer {
         if w.version < self.weights.borrow().update.version {
             return Ok(());
         }
-        if !checkpoint::finite_safetensors(&w.bytes) {
+        if !uavirs_rl::checkpoint::finite_safetensors(&w.bytes) {
             self.on_nonfinite("weights");
             return Ok(());
         }
@@ -412,16 +413,17 @@ impl Trainer {
         if self.counters.episodes >= self.budget {
             return Ok(());
         }
-        let n = self.counters.episodes;
-        let wall = self.wall_s();
-        let logged = self.log.append(
-            n,
-            self.cfg.train.algo.name(),
-            m,
-            self.learner.updates(),
-            wall,
-            self.policy_lag,
-        );
+        let record = EpisodeRecord {
+            metrics: EpisodeMetrics {
+                episode: self.counters.episodes,
+                ..*m
+            },
+            algo: self.cfg.train.algo.name().to_string(),
+            updates: self.learner.updates(),
+            wall_s: self.wall_s(),
+            policy_lag: self.policy_lag,
+        };
+        let logged = self.log.append(&record);
         self.note_log_write(logged);
         self.counters.episodes += 1;
         let s = &self.stats;
@@ -441,7 +443,7 @@ impl Trainer {
     }
 
     /// A full disk must not end the run: the line waits in memory and is counted.
-    fn note_log_write(&mut self, result: Result<(), ServiceError>) {
+    fn note_log_write(&mut self, result: Result<(), RlError>) {
         let pending = self.log.pending() as u64;
         self.stats
             .log_lines_pending
@@ -529,7 +531,7 @@ impl Trainer {
             &c,
             self.save_replay,
         );
-        if let Err(ServiceError::NonFinite(_)) = &written {
+        if let Err(ServiceError::Rl(RlError::NonFinite(_))) = &written {
             // The checkpoint in place is the last good state: go back to it.
             self.on_nonfinite("checkpoint");
         }
@@ -569,13 +571,15 @@ impl Trainer {
     fn finish(mut self) -> Result<TrainerExit, ServiceError> {
         self.final_checkpoint()?;
         let updates = self.learner.updates();
-        run_dir::write_summary(
-            &self.out,
-            self.cfg.train.algo.name(),
-            self.counters.episodes,
+        let totals = RunTotals {
+            episodes: self.counters.episodes,
             updates,
-            self.wall_s(),
-        )?;
+            transitions: self.counters.transitions_inserted,
+            wall_s: self.wall_s(),
+        };
+        let episodes = run_dir::read_episodes(&self.out);
+        let summary = Summary::of(self.cfg.train.algo.name(), totals, &episodes);
+        run_dir::write_summary(&self.out, &summary)?;
         self.tell_workers_to_stop();
         tracing::info!(
             episodes = self.counters.episodes,
@@ -645,10 +649,12 @@ mod tests {
                     .unwrap();
             safetensors::serialize([("w", view)], None).unwrap()
         };
-        assert!(checkpoint::finite_safetensors(&tensor(1.0)));
-        assert!(!checkpoint::finite_safetensors(&tensor(f32::INFINITY)));
+        assert!(uavirs_rl::checkpoint::finite_safetensors(&tensor(1.0)));
+        assert!(!uavirs_rl::checkpoint::finite_safetensors(&tensor(
+            f32::INFINITY
+        )));
         assert!(
-            checkpoint::finite_safetensors(&[]),
+            uavirs_rl::checkpoint::finite_safetensors(&[]),
             "not safetensors: the worker judges the format"
         );
     }

@@ -36,7 +36,7 @@ fn update(c: &mut Criterion) {
     }
     // The fused HMCA update with bf16 GEMMs, only where AMX is usable (elsewhere it would
     // measure the fp32 fallback again).
-    if uavirs_rl::fused::bf16::backend() == uavirs_rl::fused::bf16::Backend::Amx {
+    if uavirs_rl::bf16_backend() == uavirs_rl::Bf16Backend::Amx {
         let mut cfg = paper_cfg(Algo::Hmca);
         cfg.train.precision = uavirs_rl::config::Precision::Bf16;
         let layout = uavirs_rl::layout_of(&cfg.scenario);
@@ -49,7 +49,7 @@ fn update(c: &mut Criterion) {
     } else {
         eprintln!(
             "update/hmca_bf16 skipped: bf16 backend {}",
-            uavirs_rl::fused::bf16::backend().name()
+            uavirs_rl::bf16_backend().name()
         );
     }
     group.finish();

@@ -86,16 +86,13 @@ impl SegmentLinker {
     }
 
     /// Rows whose successor slot was taken by an identical later row (see [`Self::push`]).
+    #[cfg(test)]
     pub fn collisions(&self) -> u64 {
         self.collisions
     }
 
     pub fn len(&self) -> usize {
         self.successors.len()
-    }
-
-    pub fn is_empty(&self) -> bool {
-        self.successors.is_empty()
     }
 
     pub fn clear(&mut self) {

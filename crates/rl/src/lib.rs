@@ -10,22 +10,24 @@ pub mod api;
 pub mod bench;
 pub mod checkpoint;
 pub mod config;
-pub mod error;
+mod error;
 pub mod evaluation;
-pub mod fused;
-pub mod gae;
-pub mod mappo;
+pub(crate) mod fused;
+pub(crate) mod gae;
+pub(crate) mod mappo;
 pub mod nets;
 pub mod offpolicy;
-pub mod optim;
+pub(crate) mod optim;
 pub mod policy;
-pub mod random;
+pub(crate) mod random;
 pub mod replay;
 pub mod run_dir;
 pub mod schedule;
 pub mod trainer;
 
 pub use error::RlError;
+/// Which GEMM path `train.precision = "bf16"` takes on this CPU.
+pub use fused::bf16::{Backend as Bf16Backend, backend as bf16_backend};
 
 use api::{Learner, Policy, TransitionLayout};
 use config::{Algo, RunConfig};

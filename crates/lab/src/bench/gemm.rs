@@ -25,7 +25,7 @@ pub fn measure(runs: usize, run_ms: f64) -> anyhow::Result<GemmReport> {
     );
     let rates = gemm_rates(&paper_gemm_shapes(), runs, run_ms);
     Ok(GemmReport {
-        backend: uavirs_rl::fused::bf16::backend().name(),
+        backend: uavirs_rl::bf16_backend().name(),
         runs,
         run_ms,
         rates,

@@ -137,7 +137,7 @@ fn measure_off_policy(args: &UpdateOptions, algo: Algo) -> anyhow::Result<Update
         gemm: if algo == Algo::Hmca
             && cfg.train.fused_update
             && cfg.train.precision == uavirs_rl::config::Precision::Bf16
-            && uavirs_rl::fused::bf16::backend() == uavirs_rl::fused::bf16::Backend::Amx
+            && uavirs_rl::bf16_backend() == uavirs_rl::Bf16Backend::Amx
         {
             "bf16-amx"
         } else {

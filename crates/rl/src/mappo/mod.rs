@@ -157,16 +157,19 @@ impl MappoLearner {
         })
     }
 
+    #[cfg(test)]
     pub fn drop_counts(&self) -> DropCounts {
         self.dropped
     }
 
     /// Diagnostics of the last update (zeros before the first).
+    #[cfg(test)]
     pub fn diagnostics(&self) -> MappoDiagnostics {
         self.last
     }
 
     /// The actor architecture (the rollout policy must use the same one).
+    #[cfg(test)]
     pub fn actor_arch(&self) -> GaussianActorArch {
         self.actor_arch
     }

@@ -154,6 +154,7 @@ pub fn from_bf16(h: u16) -> f32 {
 }
 
 /// x rounded to bf16 and back (what the GEMM multiplies).
+#[cfg(test)]
 #[inline(always)]
 pub fn round_bf16(x: f32) -> f32 {
     from_bf16(to_bf16(x))
@@ -239,12 +240,6 @@ impl PackedA {
     pub fn new() -> Self {
         Self::default()
     }
-    pub fn rows(&self) -> usize {
-        self.m
-    }
-    pub fn depth(&self) -> usize {
-        self.k
-    }
 
     /// Pack the `m × k` operand `a` (reusing the buffer).
     pub fn pack(&mut self, m: usize, k: usize, a: Op<'_>) {
@@ -261,12 +256,6 @@ impl PackedA {
 impl PackedB {
     pub fn new() -> Self {
         Self::default()
-    }
-    pub fn cols(&self) -> usize {
-        self.n
-    }
-    pub fn depth(&self) -> usize {
-        self.k
     }
 
     /// Pack the `k × n` operand `b` (reusing the buffer).

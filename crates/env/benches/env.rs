@@ -136,7 +136,7 @@ fn env_steps(c: &mut Criterion) {
                     b.iter(|| {
                         policy.fill(&mut actions);
                         env.step(&actions, &mut out).unwrap();
-                    })
+                    });
                 },
             );
         }
@@ -156,7 +156,7 @@ fn sll(c: &mut Criterion) {
             ("thorough", SllBudget::thorough()),
         ] {
             group.bench_function(BenchmarkId::new(name, format!("uavs{n}")), |b| {
-                b.iter(|| v.max_sll(&budget, &mut ws).max_sll)
+                b.iter(|| v.max_sll(&budget, &mut ws).max_sll);
             });
         }
     }
@@ -170,7 +170,7 @@ fn directivity(c: &mut Criterion) {
     group.bench_function("closed_form", |b| b.iter(|| v.directivity_integral()));
     group.sample_size(10);
     group.bench_function("quadrature_96x192", |b| {
-        b.iter(|| v.directivity_quadrature(96, 192))
+        b.iter(|| v.directivity_quadrature(96, 192));
     });
     group.finish();
 }

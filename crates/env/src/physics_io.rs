@@ -327,7 +327,7 @@ fn snapshot_phases(
     let mut phases = vec![0.0; geometry.elements()];
     match policy {
         SnapshotPolicy::Geometric => {
-            irs::geometric(geometry, params.k, ch.u_a, ch.u_nodes[0], &mut phases)
+            irs::geometric(geometry, params.k, ch.u_a, ch.u_nodes[0], &mut phases);
         }
         SnapshotPolicy::Csi { bits } => irs::csi_discrete(ch, 0, *bits, &mut phases),
         SnapshotPolicy::Secrecy => {

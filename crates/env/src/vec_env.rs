@@ -252,7 +252,7 @@ mod tests {
                 let ep = out.finished[0].unwrap();
                 assert_eq!(ep.slots as usize, c.episode.slots);
                 assert_eq!(ep.episode as usize, slot / c.episode.slots - 1);
-                assert!((ep.mean_reward * ep.slots as f64 - ep.total_reward).abs() < 1e-9);
+                assert!((ep.mean_reward * f64::from(ep.slots) - ep.total_reward).abs() < 1e-9);
                 env.observe(&mut obs);
                 assert_ne!(&obs[..env.state_dim()], &out.next_obs[..env.state_dim()]);
             } else {

@@ -4,7 +4,7 @@
 /// Bumped on any incompatible change of the messages' meaning; checked at registration.
 pub const PROTOCOL_VERSION: u32 = 2;
 
-#[allow(clippy::all, missing_docs)]
+#[allow(clippy::all, missing_docs, unused_qualifications)]
 pub mod v1 {
     tonic::include_proto!("uavirs.v1");
 }

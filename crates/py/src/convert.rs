@@ -245,12 +245,12 @@ pub fn slot_arrays<'py>(py: Python<'py>, ms: &[SlotMetrics]) -> PyResult<Bound<'
     let k = ms.len();
     let f64s = |f: fn(&SlotMetrics) -> f64| {
         new_array(py, [k], |o: &mut [f64]| {
-            o.iter_mut().zip(ms).for_each(|(o, m)| *o = f(m))
+            o.iter_mut().zip(ms).for_each(|(o, m)| *o = f(m));
         })
     };
     let u32s = |f: fn(&SlotMetrics) -> u32| {
         new_array(py, [k], |o: &mut [u32]| {
-            o.iter_mut().zip(ms).for_each(|(o, m)| *o = f(m))
+            o.iter_mut().zip(ms).for_each(|(o, m)| *o = f(m));
         })
     };
     d.set_item(intern!(py, "rate_user"), f64s(|m| m.rate_user))?;

@@ -161,7 +161,7 @@ impl PyPolicy {
         py.detach(move || policy.act(o, n, mode, a, l))
             .map_err(|e| PyValueError::new_err(e.to_string()))?;
         Ok(new_array(py, [n, agents, ACTION_DIM], |out| {
-            out.copy_from_slice(&self.actions)
+            out.copy_from_slice(&self.actions);
         }))
     }
 }

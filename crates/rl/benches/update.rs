@@ -31,7 +31,7 @@ fn update(c: &mut Criterion) {
         let rows = uavirs_rl::bench::random_rows(layout, 4 * cfg.train.batch, 1);
         learner.insert(&rows, 0).unwrap();
         group.bench_function(algo.name(), |b| {
-            b.iter(|| learner.update().unwrap().unwrap())
+            b.iter(|| learner.update().unwrap().unwrap());
         });
     }
     // The fused HMCA update with bf16 GEMMs, only where AMX is usable (elsewhere it would
@@ -44,7 +44,7 @@ fn update(c: &mut Criterion) {
         let rows = uavirs_rl::bench::random_rows(layout, 4 * cfg.train.batch, 1);
         learner.insert(&rows, 0).unwrap();
         group.bench_function("hmca_bf16", |b| {
-            b.iter(|| learner.update().unwrap().unwrap())
+            b.iter(|| learner.update().unwrap().unwrap());
         });
     } else {
         eprintln!(
@@ -77,15 +77,15 @@ fn inference(c: &mut Criterion) {
                         &mut act,
                         &mut logp,
                     )
-                    .unwrap()
-            })
+                    .unwrap();
+            });
         });
         c.bench_function(&format!("actor_batch1_deterministic{suffix}"), |b| {
             b.iter(|| {
                 policy
                     .act(&obs, 1, ActMode::Deterministic, &mut act, &mut logp)
-                    .unwrap()
-            })
+                    .unwrap();
+            });
         });
     }
 }

@@ -103,9 +103,9 @@ async fn client(addr: std::net::SocketAddr) -> Result<LearnerClient<Channel>, Se
     let channel = tonic::transport::Endpoint::from_shared(format!("http://{addr}"))
         .map_err(|e| ServiceError::Config(e.to_string()))?
         .tcp_nodelay(true)
-        .initial_stream_window_size(crate::learner::HTTP2_STREAM_WINDOW)
-        .initial_connection_window_size(crate::learner::HTTP2_CONNECTION_WINDOW)
-        .max_frame_size(crate::learner::HTTP2_MAX_FRAME)
+        .initial_stream_window_size(learner::HTTP2_STREAM_WINDOW)
+        .initial_connection_window_size(learner::HTTP2_CONNECTION_WINDOW)
+        .max_frame_size(learner::HTTP2_MAX_FRAME)
         .connect()
         .await?;
     Ok(LearnerClient::new(channel)
@@ -135,7 +135,7 @@ async fn register(
 async fn sender(
     addr: std::net::SocketAddr,
     idx: usize,
-    payload: uavirs_proto::bytes::Bytes,
+    payload: bytes::Bytes,
     rows: u32,
     duration: Duration,
     window: usize,
@@ -186,8 +186,7 @@ pub async fn ingest(
     let layout = shape.layout();
     let bench = BenchLearner::start("ingest", bench_config(0.0, 1), Arc::new(shape)).await?;
     let addr = bench.handle.addr;
-    let payload: uavirs_proto::bytes::Bytes =
-        crate::wire::filler_payload(layout, rows_per_batch, 0.5).into();
+    let payload: bytes::Bytes = crate::wire::filler_payload(layout, rows_per_batch, 0.5).into();
     let started = Instant::now();
     let tasks: Vec<_> = (0..senders)
         .map(|i| {
@@ -340,7 +339,7 @@ pub async fn broadcast(
     let mut c = client(addr).await?;
     let id = register(&mut c, "bench-driver", 7).await?;
     let layout = shape.layout();
-    let payload: uavirs_proto::bytes::Bytes = crate::wire::filler_payload(layout, 1, 0.5).into();
+    let payload: bytes::Bytes = crate::wire::filler_payload(layout, 1, 0.5).into();
     let (tx, rx) = mpsc::channel(4);
     let mut acks = c.ingest(ReceiverStream::new(rx)).await?.into_inner();
     let mut samples = Vec::with_capacity(workers * publications);

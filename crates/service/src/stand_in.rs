@@ -147,7 +147,7 @@ impl RolloutEnv for StandInEnv {
 impl StandInEnv {
     fn summary(&self, c: usize) -> EpisodeMetrics {
         let slots = self.slot[c] as u32;
-        let mean = self.total[c] / (slots as f64 * self.layout.agents as f64);
+        let mean = self.total[c] / (f64::from(slots) * self.layout.agents as f64);
         EpisodeMetrics {
             episode: self.episode[c],
             slots,

@@ -502,11 +502,11 @@ impl Network {
                     if tokio::time::Instant::now() >= name_deadline {
                         return Err(ServiceError::Refused(why));
                     }
-                    tracing::warn!(reason = %why, retry_in_ms = delay.as_millis() as u64, "name in use")
+                    tracing::warn!(reason = %why, retry_in_ms = delay.as_millis() as u64, "name in use");
                 }
                 Err(e) => {
                     // The whole chain: "transport error" alone hides a refused TLS certificate.
-                    tracing::warn!(error = %e.chain(), retry_in_ms = delay.as_millis() as u64, "learner unreachable")
+                    tracing::warn!(error = %e.chain(), retry_in_ms = delay.as_millis() as u64, "learner unreachable");
                 }
             }
             let jittered = delay.mul_f64(rand::rng().random_range(0.5..=1.0));
@@ -609,7 +609,7 @@ impl Network {
                 SessionEnd::RunOver => return Ok(WorkerExit::RunOver),
                 SessionEnd::Stopped { unflushed } => return Ok(WorkerExit::Stopped { unflushed }),
                 SessionEnd::Broken(why) => {
-                    tracing::warn!(reason = %why, unacked = self.unacked.len(), "connection lost; reconnecting")
+                    tracing::warn!(reason = %why, unacked = self.unacked.len(), "connection lost; reconnecting");
                 }
             }
             if *stop.borrow() {

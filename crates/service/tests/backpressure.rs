@@ -61,8 +61,7 @@ async fn a_client_ignoring_acks_does_not_block_another() {
     })
     .await
     .unwrap();
-    let payload: uavirs_proto::bytes::Bytes =
-        uavirs_service::wire::filler_payload(layout, 1, 0.5).into();
+    let payload: bytes::Bytes = uavirs_service::wire::filler_payload(layout, 1, 0.5).into();
     let batch = move |worker_id, run_id, sequence| TransitionBatch {
         worker_id,
         run_id,

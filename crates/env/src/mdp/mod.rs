@@ -358,7 +358,7 @@ impl Env {
             IrsPolicyKind::Csi => {
                 // The IRS decides on its estimate; the rates below use the true channel.
                 let (direct, cascade) = self.csi.observe(&s.channels, 0, self.episode, self.slot);
-                irs::csi_discrete_for(direct, cascade, irs_cfg.phase_bits, &mut s.phases)
+                irs::csi_discrete_for(direct, cascade, irs_cfg.phase_bits, &mut s.phases);
             }
             IrsPolicyKind::Random => irs::random(&mut self.rng, &mut s.phases),
             IrsPolicyKind::Secrecy => {

@@ -312,7 +312,7 @@ pub(crate) fn cis_lanes(ph: &[f64; BATCH], c: &mut [f64; BATCH], s: &mut [f64; B
     {
         #[target_feature(enable = "avx2")]
         unsafe fn lanes_avx2(ph: &[f64; BATCH], c: &mut [f64; BATCH], s: &mut [f64; BATCH]) {
-            lanes(ph, c, s)
+            lanes(ph, c, s);
         }
         if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: AVX2 is available (checked); no FMA, so rounding matches `lanes`.
@@ -320,13 +320,13 @@ pub(crate) fn cis_lanes(ph: &[f64; BATCH], c: &mut [f64; BATCH], s: &mut [f64; B
             return;
         }
     }
-    lanes(ph, c, s)
+    lanes(ph, c, s);
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 unsafe fn batch_avx2(v: &Vaa, d: &Batch, out: &mut [f64; BATCH]) {
-    batch_kernel(v, d, out)
+    batch_kernel(v, d, out);
 }
 
 /// Gauss-Legendre nodes and weights on [−1, 1] by Newton iteration on P_n.

@@ -72,7 +72,7 @@ fn ula_first_sidelobe_along_axis() {
 #[test]
 fn collinear_swarm_has_unit_sll() {
     let p: Vec<V3> = (0..6)
-        .map(|i| [10.0 + 7.3 * i as f64, 20.0 + 3.1 * i as f64, 80.0])
+        .map(|i| [10.0 + 7.3 * f64::from(i), 20.0 + 3.1 * f64::from(i), 80.0])
         .collect();
     let v = Vaa::new(&p, &[1.0; 6], [110.0, 50.0, 20.0], k()).unwrap();
     let r = v.max_sll(&SllBudget::fast(), &mut SllWorkspace::default());
@@ -152,7 +152,7 @@ fn near_collinear_swarm() -> Vec<V3> {
         .map(|i| {
             [
                 50.0 + rng.random_range(-0.07..0.07),
-                40.0 + 2.0 * i as f64 + rng.random_range(-0.1..0.1),
+                40.0 + 2.0 * f64::from(i) + rng.random_range(-0.1..0.1),
                 85.0 + rng.random_range(-0.07..0.07),
             ]
         })
@@ -170,9 +170,9 @@ fn brute_force_near_u0(v: &Vaa, line: V3, radius: f64, cone: f64) -> (f64, f64, 
     let (mut star, mut cone_best, mut at) = (0.0f64, 0.0f64, 0.0);
     let (na, nb) = (1200, 60);
     for i in 0..=2 * na {
-        let alpha = radius * (i as f64 / na as f64 - 1.0);
+        let alpha = radius * (f64::from(i) / f64::from(na) - 1.0);
         for j in 0..=2 * nb {
-            let beta = radius * (j as f64 / nb as f64 - 1.0);
+            let beta = radius * (f64::from(j) / f64::from(nb) - 1.0);
             let u = unit(add(u0, add(scale(a, alpha), scale(b, beta)))).unwrap();
             let t = angle_between(u0, u);
             if t == 0.0 {
@@ -264,8 +264,8 @@ fn fast_membership_agrees_with_the_definition() {
             let n = 60;
             for i in 0..=2 * n {
                 for j in 0..=2 * n {
-                    let alpha = radius * (i as f64 / n as f64 - 1.0);
-                    let beta = radius * (j as f64 / n as f64 - 1.0);
+                    let alpha = radius * (f64::from(i) / f64::from(n) - 1.0);
+                    let beta = radius * (f64::from(j) / f64::from(n) - 1.0);
                     let u = unit(add(u0, add(scale(a, alpha), scale(b, beta)))).unwrap();
                     let t = angle_between(u0, u);
                     let Some(e) = unit(sub(u, scale(u0, dot(u, u0)))) else {

@@ -35,10 +35,10 @@ pub const SWITCHES: &[Variant] = &[
     v("heuristic", Algo::Heuristic, |_| {}),
     v("hmca", Algo::Hmca, |_| {}),
     v("hmca-velocity", Algo::Hmca, |c| {
-        c.scenario.observation.velocity = true
+        c.scenario.observation.velocity = true;
     }),
     v("sal-velocity", Algo::Sal, |c| {
-        c.scenario.observation.velocity = true
+        c.scenario.observation.velocity = true;
     }),
     v("hmca-secrecy10", Algo::Hmca, |c| {
         c.scenario.reward.secrecy_weight = 10.0;
@@ -49,23 +49,23 @@ pub const SWITCHES: &[Variant] = &[
     v("maddpg", Algo::Maddpg, |_| {}),
     v("mappo", Algo::Mappo, |_| {}),
     v("hmca-no-gravity", Algo::Hmca, |c| {
-        c.train.gravity = Switch::Off
+        c.train.gravity = Switch::Off;
     }),
     v("masac-gravity", Algo::Masac, |c| {
-        c.train.gravity = Switch::On
+        c.train.gravity = Switch::On;
     }),
     v("hmca-next-current", Algo::Hmca, |c| {
-        c.train.next_actions = NextActions::Current
+        c.train.next_actions = NextActions::Current;
     }),
     v("hmca-kv-embeddings", Algo::Hmca, |c| {
-        c.train.attention_input = AttentionInput::Embeddings
+        c.train.attention_input = AttentionInput::Embeddings;
     }),
     v("hmca-auto-alpha", Algo::Hmca, |c| c.train.auto_alpha = true),
     v("hmca-polar", Algo::Hmca, |c| {
-        c.scenario.uav.action_mapping = ActionMapping::Polar
+        c.scenario.uav.action_mapping = ActionMapping::Polar;
     }),
     v("hmca-3d-direction", Algo::Hmca, |c| {
-        c.scenario.reward.direction_term = DirectionTerm::ThreeD
+        c.scenario.reward.direction_term = DirectionTerm::ThreeD;
     }),
     v("hmca-publish-1", Algo::Hmca, |c| c.train.publish_every = 1),
 ];

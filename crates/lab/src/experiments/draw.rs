@@ -315,7 +315,9 @@ mod tests {
     use super::*;
 
     fn demo() -> Figure {
-        let curve: Vec<(f64, f64)> = (0..50).map(|i| (i as f64, (i as f64).sqrt())).collect();
+        let curve: Vec<(f64, f64)> = (0..50)
+            .map(|i| (f64::from(i), f64::from(i).sqrt()))
+            .collect();
         let band = curve.iter().map(|&(x, y)| (x, y - 0.5, y + 0.5)).collect();
         Figure {
             title: "demo".into(),

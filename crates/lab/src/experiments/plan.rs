@@ -156,7 +156,7 @@ pub fn measure_update_seconds(cfg: &RunConfig, timed: usize) -> Result<f64> {
             done += 1;
         }
     }
-    Ok(start.elapsed().as_secs_f64() / done.max(1) as f64)
+    Ok(start.elapsed().as_secs_f64() / f64::from(done.max(1)))
 }
 
 /// Expected training wall time of `configs` in hours, from updates per run × measured update

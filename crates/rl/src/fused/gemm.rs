@@ -240,8 +240,8 @@ mod speed {
             let b = vec![0.25f32; k.max(nn) * k.max(nn).max(m)];
             let mut c = vec![0.0f32; m * nn];
             for (name, lhs, rhs) in [
-                ("NN", n(&a, k), super::n(&b, nn)),
-                ("TN", t(&a, m), super::n(&b, nn)),
+                ("NN", n(&a, k), n(&b, nn)),
+                ("TN", t(&a, m), n(&b, nn)),
                 ("NT", n(&a, k), t(&b, k)),
             ] {
                 let reps = (2e9 / (2.0 * (m * nn * k) as f64)).ceil() as usize;

@@ -393,7 +393,7 @@ impl FusedHmca {
 
         // 1. TD target (target nets) and the critic's forward pass.
         let crit_fwd = |cw: &mut CriticAct, par| {
-            critic::forward(cd, &cx.cl, critic, &batch.s, &batch.a, &batch.a, cw, par)
+            critic::forward(cd, &cx.cl, critic, &batch.s, &batch.a, &batch.a, cw, par);
         };
         if two {
             rayon::join(
@@ -409,7 +409,7 @@ impl FusedHmca {
                         alphas,
                         gamma,
                         y,
-                    )
+                    );
                 },
                 || crit_fwd(cw, Parallelism::None),
             );

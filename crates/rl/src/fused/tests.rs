@@ -135,8 +135,8 @@ fn close_grad(what: &str, got: &[f32], want: &[f32], tol: Tol) {
     if let Some(l2) = tol.grad_l2 {
         let (mut d, mut w2) = (0.0f64, 0.0f64);
         for (g, w) in got.iter().zip(want) {
-            d += ((g - w) as f64).powi(2);
-            w2 += (*w as f64).powi(2);
+            d += f64::from(g - w).powi(2);
+            w2 += f64::from(*w).powi(2);
         }
         let rel = (d / w2.max(1e-30)).sqrt();
         eprintln!("{what}: relative L2 error {rel:.2e}");

@@ -87,7 +87,7 @@ fn matvec(
             return unsafe { matvec_avx2(layer, k, x, y, relu) };
         }
     }
-    matvec_generic(layer, k, x, y, relu)
+    matvec_generic(layer, k, x, y, relu);
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -99,7 +99,7 @@ unsafe fn matvec_avx512(
     y: &mut [f32],
     relu: bool,
 ) {
-    matvec_generic(layer, k, x, y, relu)
+    matvec_generic(layer, k, x, y, relu);
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -111,7 +111,7 @@ unsafe fn matvec_avx2(
     y: &mut [f32],
     relu: bool,
 ) {
-    matvec_generic(layer, k, x, y, relu)
+    matvec_generic(layer, k, x, y, relu);
 }
 
 #[inline(always)]

@@ -167,7 +167,7 @@ mod tests {
         fn on_policy(&self) -> bool {
             false
         }
-        fn insert(&mut self, rows: &[f32], version: u64) -> Result<usize, uavirs_rl::RlError> {
+        fn insert(&mut self, rows: &[f32], version: u64) -> Result<usize, RlError> {
             self.0.insert(rows, version)
         }
         fn stored(&self) -> usize {
@@ -176,22 +176,22 @@ mod tests {
         fn ready(&self) -> bool {
             false
         }
-        fn update(&mut self) -> Result<Option<uavirs_rl::api::UpdateStats>, uavirs_rl::RlError> {
+        fn update(&mut self) -> Result<Option<uavirs_rl::api::UpdateStats>, RlError> {
             Ok(None)
         }
         fn updates(&self) -> u64 {
             self.0.updates()
         }
-        fn export_policy(&self) -> Result<uavirs_rl::api::PolicyWeights, uavirs_rl::RlError> {
+        fn export_policy(&self) -> Result<uavirs_rl::api::PolicyWeights, RlError> {
             self.0.export_policy()
         }
-        fn save(&self, dir: &Path, with_replay: bool) -> Result<(), uavirs_rl::RlError> {
+        fn save(&self, dir: &Path, with_replay: bool) -> Result<(), RlError> {
             self.0.save(dir, with_replay)?;
             let bytes = uavirs_rl::checkpoint::flat_to_safetensors(&[("w", vec![1.0, f32::NAN])])?;
             std::fs::write(dir.join("actor.safetensors"), bytes)?;
             Ok(())
         }
-        fn load(&mut self, dir: &Path) -> Result<(), uavirs_rl::RlError> {
+        fn load(&mut self, dir: &Path) -> Result<(), RlError> {
             self.0.load(dir)
         }
     }

@@ -104,10 +104,9 @@ async fn weights(
         .to_bytes();
     let request = decode_request(&bytes)?;
     let (slot, publications) = service.open_weights_stream(&request)?;
-    let frames =
-        tokio_stream::StreamExt::map(frames(publications, request.have_version, slot), |bytes| {
-            Ok::<_, Infallible>(Frame::data(bytes))
-        });
+    let frames = StreamExt::map(frames(publications, request.have_version, slot), |bytes| {
+        Ok::<_, Infallible>(Frame::data(bytes))
+    });
     let end = tokio_stream::once(Ok(Frame::trailers(ok_trailers())));
     let body = Body::new(StreamBody::new(frames.chain(end)));
     http::Response::builder()

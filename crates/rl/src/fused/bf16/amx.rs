@@ -21,6 +21,7 @@ static CONFIG: Config = {
 /// # Safety
 /// AMX must be usable (CPUID + OS permission).
 pub unsafe fn load_config() {
+    // SAFETY: the caller guarantees AMX; CONFIG is a valid 64-byte tile configuration.
     unsafe {
         std::arch::asm!("ldtilecfg [{0}]", in(reg) CONFIG.0.as_ptr(), options(nostack, readonly));
     }
@@ -29,6 +30,7 @@ pub unsafe fn load_config() {
 /// # Safety
 /// AMX must be usable.
 pub unsafe fn release() {
+    // SAFETY: the caller guarantees AMX; tilerelease touches no memory.
     unsafe {
         std::arch::asm!("tilerelease", options(nostack, nomem));
     }
@@ -43,6 +45,7 @@ pub unsafe fn release() {
 /// `ct.stride[t]`.
 pub unsafe fn kernel_2x2(ct: &CTiles, a: [*const u8; 2], b: [*const u8; 2], kt: usize, acc: bool) {
     let ctp = ct as *const CTiles;
+    // SAFETY: the caller guarantees the pointers and the configuration (see above).
     unsafe {
         std::arch::asm!(
             // C tiles: load (accumulate) or zero.
@@ -97,7 +100,7 @@ pub unsafe fn kernel_2x2(ct: &CTiles, a: [*const u8; 2], b: [*const u8; 2], kt: 
             "mov {s}, [{ct} + 56]",
             "tilestored [{p} + {s}*1], tmm3",
             ct = in(reg) ctp,
-            acc = in(reg) acc as u32,
+            acc = in(reg) u32::from(acc),
             a0 = inout(reg) a[0] => _,
             a1 = inout(reg) a[1] => _,
             b0 = inout(reg) b[0] => _,

@@ -72,6 +72,7 @@ fn detect() -> Backend {
     // SAFETY: CPUID exists on every x86_64 CPU; leaf 7 is only read when the max leaf has it.
     let max_leaf = unsafe { __cpuid_count(0, 0) }.eax;
     let (amx_bf16, amx_tile) = if max_leaf >= 7 {
+        // SAFETY: the max leaf said leaf 7 exists.
         let l7 = unsafe { __cpuid_count(7, 0) };
         (l7.edx & (1 << 22) != 0, l7.edx & (1 << 24) != 0)
     } else {
@@ -104,6 +105,7 @@ fn request_tile_permission() -> bool {
     // through the pointer we pass; syscall clobbers rcx and r11, declared below.
     unsafe fn arch_prctl(code: u64, arg: u64) -> i64 {
         let ret: i64;
+        // SAFETY: the syscall's inputs and clobbers are declared; see the function's comment.
         unsafe {
             std::arch::asm!(
                 "syscall",
@@ -118,6 +120,7 @@ fn request_tile_permission() -> bool {
         ret
     }
     let mut perm: u64 = 0;
+    // SAFETY: arch_prctl only reads its arguments or writes one u64 into `perm` (see above).
     unsafe {
         if arch_prctl(ARCH_REQ_XCOMP_PERM, XFEATURE_XTILEDATA) != 0 {
             return false;
@@ -150,7 +153,7 @@ pub fn to_bf16(x: f32) -> u16 {
 /// bf16 bits → f32 (exact).
 #[inline(always)]
 pub fn from_bf16(h: u16) -> f32 {
-    f32::from_bits((h as u32) << 16)
+    f32::from_bits(u32::from(h) << 16)
 }
 
 /// x rounded to bf16 and back (what the GEMM multiplies).
@@ -163,7 +166,7 @@ pub fn round_bf16(x: f32) -> f32 {
 /// Two f32 → one 32-bit cell `(lo, hi)` of bf16.
 #[inline(always)]
 fn pair(lo: f32, hi: f32) -> u32 {
-    to_bf16(lo) as u32 | (to_bf16(hi) as u32) << 16
+    u32::from(to_bf16(lo)) | u32::from(to_bf16(hi)) << 16
 }
 
 /// One tile row: 64 bytes, cache-line aligned.
@@ -489,6 +492,7 @@ pub fn mm_packed(kern: Kernel, dst: &mut [f32], ldd: usize, acc: bool, a: &Packe
                     if acc {
                         for r in r0..m.min(r0 + TM) {
                             for c in c0..n.min(c0 + TM) {
+                                // SAFETY: r < m and c < n, so r * ldd + c lies inside the m × ldd output `base` points at.
                                 s[(r - r0) * TM + c - c0] = unsafe { *base.add(r * ldd + c) };
                             }
                         }
@@ -510,7 +514,7 @@ pub fn mm_packed(kern: Kernel, dst: &mut [f32], ldd: usize, acc: bool, a: &Packe
                         [b.buf.ptr(j * kt), b.buf.ptr((j + 1) * kt)],
                         kt,
                         acc,
-                    )
+                    );
                 },
                 #[cfg(not(target_arch = "x86_64"))]
                 Kind::Amx => unreachable!("AMX kernel on a non-x86 build"),
@@ -522,6 +526,7 @@ pub fn mm_packed(kern: Kernel, dst: &mut [f32], ldd: usize, acc: bool, a: &Packe
                     let s = &scratch[t].0;
                     for r in r0..m.min(r0 + TM) {
                         for c in c0..n.min(c0 + TM) {
+                            // SAFETY: r < m and c < n, so r * ldd + c lies inside the m × ldd output `base` points at.
                             unsafe { *base.add(r * ldd + c) = s[(r - r0) * TM + c - c0] };
                         }
                     }
@@ -545,10 +550,12 @@ fn portable_2x2(ct: &CTiles, a: &PackedA, b: &PackedB, i: usize, j: usize, acc: 
         let mut c = [[0.0f32; TM]; TM];
         // SAFETY (reads/writes below): `ct` holds 16 rows of 16 f32 at the given stride,
         // set up by `mm_packed` inside `dst` or a scratch tile, not aliased by `a` or `b`.
+        // SAFETY: `ct.ptr[t]` plus 16 strides stays inside the tile's buffer (see above).
         let row = |r: usize| unsafe { ct.ptr[t].add(r * ct.stride[t]) as *mut f32 };
         if acc {
             for r in 0..TM {
                 for n in 0..TM {
+                    // SAFETY: `row(r)` points at 16 readable f32 of this C tile (see `row` above).
                     c[r][n] = unsafe { *row(r).add(n) };
                 }
             }
@@ -571,6 +578,7 @@ fn portable_2x2(ct: &CTiles, a: &PackedA, b: &PackedB, i: usize, j: usize, acc: 
         }
         for r in 0..TM {
             for n in 0..TM {
+                // SAFETY: `row(r)` points at 16 writable f32 of this C tile (see `row` above).
                 unsafe { *row(r).add(n) = c[r][n] };
             }
         }

@@ -83,12 +83,12 @@ fn assert_close(
             let (mut exact, mut rounded, mut mag) = (0.0f64, 0.0f64, 0.0f64);
             for p in 0..k {
                 let (x, y) = (a.vals[i * k + p], b.vals[p * n + j]);
-                exact += x as f64 * y as f64;
-                rounded += round_bf16(x) as f64 * round_bf16(y) as f64;
-                mag += (x as f64 * y as f64).abs();
+                exact += f64::from(x) * f64::from(y);
+                rounded += f64::from(round_bf16(x)) * f64::from(round_bf16(y));
+                mag += (f64::from(x) * f64::from(y)).abs();
             }
-            let base = c0[i * ldd + j] as f64;
-            let g = got[i * ldd + j] as f64;
+            let base = f64::from(c0[i * ldd + j]);
+            let g = f64::from(got[i * ldd + j]);
             let tol = 1e-2 * mag + 1e-6;
             assert!(
                 (g - base - exact).abs() <= tol,

@@ -6,7 +6,7 @@ use uavirs_env::{StepOut, VecEnv};
 use uavirs_rl::api::{Learner, Policy, TransitionLayout};
 use uavirs_rl::config::RunConfig;
 
-/// The physics simulator and the algorithms of SPEC §8.
+/// The physics simulator and the algorithms of docs/model.md §8.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct Real;
 

@@ -35,7 +35,7 @@ impl Default for StandIn {
 
 impl StandIn {
     pub fn layout(&self) -> TransitionLayout {
-        // State of SPEC §7 with one eavesdropper: 3 N_M + 2 + 2.
+        // State of docs/model.md §7 with one eavesdropper: 3 N_M + 2 + 2.
         TransitionLayout {
             state_dim: 3 * self.agents + 4,
             agents: self.agents,

@@ -21,7 +21,7 @@ struct Cli {
 enum Command {
     /// Run one simulated episode with a random policy and print per-slot metrics.
     Simulate(cmd::simulate::Args),
-    /// Evaluate every model quantity for one JSON snapshot (SPEC §10).
+    /// Evaluate every model quantity for one JSON snapshot (docs/model.md §10).
     Physics(cmd::physics::Args),
     /// Print the default run configuration (scenario + training) as TOML.
     Config(cmd::config::Args),

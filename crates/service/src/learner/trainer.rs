@@ -3,7 +3,7 @@
 //! Candle updates are CPU-bound and must not run on the async runtime. The loop alternates
 //! between taking one batch from the bounded ingest queue and running one update, as the
 //! rate limiter decides; when it stops taking batches the queue fills, the gRPC handlers stop
-//! reading, and HTTP/2 flow control pushes back to the workers (SPEC §8: N_U updates per
+//! reading, and HTTP/2 flow control pushes back to the workers (docs/model.md §8: N_U updates per
 //! inserted transition).
 
 use super::checkpoint::{self, Counters};

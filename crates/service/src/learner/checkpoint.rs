@@ -14,7 +14,7 @@ use uavirs_rl::run_dir;
 /// Service counters persisted beside the networks.
 #[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
 #[serde(default)]
-pub struct Counters {
+pub struct ServiceCounters {
     pub episodes: u64,
     pub updates: u64,
     pub transitions_inserted: u64,
@@ -36,7 +36,7 @@ pub struct Counters {
 pub struct Found {
     pub dir: PathBuf,
     pub config: RunConfig,
-    pub counters: Counters,
+    pub counters: ServiceCounters,
 }
 
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> ServiceError + '_ {
@@ -49,7 +49,7 @@ pub fn write(
     run_dir: &Path,
     learner: &dyn Learner,
     cfg: &RunConfig,
-    counters: &Counters,
+    counters: &ServiceCounters,
     with_replay: bool,
 ) -> Result<PathBuf, ServiceError> {
     let dst = run_dir.join(run_dir::CHECKPOINT_DIR);
@@ -73,7 +73,7 @@ pub fn exists(path: &Path) -> bool {
 /// Merges the service counters into the `counters.json` the learner may have written (the
 /// learner's own fields, e.g. `algo` and `inserted`, stay; shared names such as `episodes`
 /// mean the same thing), so both `Learner::load` and [`find`] read the one file.
-fn write_counters(path: &Path, counters: &Counters) -> Result<(), RlError> {
+fn write_counters(path: &Path, counters: &ServiceCounters) -> Result<(), RlError> {
     let bad = |e: serde_json::Error| RlError::Checkpoint {
         path: path.display().to_string(),
         reason: e.to_string(),
@@ -118,7 +118,7 @@ pub fn candidates(path: &Path) -> Vec<PathBuf> {
 pub fn read(dir: &Path) -> Result<Found, ServiceError> {
     let counters_path = dir.join(uavirs_rl::checkpoint::COUNTERS_FILE);
     let text = std::fs::read_to_string(&counters_path).map_err(io(&counters_path))?;
-    let mut counters: Counters = serde_json::from_str(&text)
+    let mut counters: ServiceCounters = serde_json::from_str(&text)
         .map_err(|e| ServiceError::Checkpoint(format!("{}: {e}", counters_path.display())))?;
     counters.registry.reindex();
     let cfg_path = dir.join(run_dir::CONFIG_FILE);
@@ -142,9 +142,9 @@ mod tests {
         let _ = std::fs::remove_dir_all(&dir);
         let cfg = RunConfig::default();
         let learner = StandInLearner::new(&cfg, StandIn::default().layout(), 4);
-        let mut counters = Counters {
+        let mut counters = ServiceCounters {
             episodes: 3,
-            ..Counters::default()
+            ..ServiceCounters::default()
         };
         counters.registry.register("w", 2, 1).unwrap();
         write(&dir, &learner, &cfg, &counters, false).unwrap();
@@ -202,9 +202,9 @@ mod tests {
         let _ = std::fs::remove_dir_all(&dir);
         let cfg = RunConfig::default();
         let good = StandInLearner::new(&cfg, StandIn::default().layout(), 4);
-        let counters = |episodes| Counters {
+        let counters = |episodes| ServiceCounters {
             episodes,
-            ..Counters::default()
+            ..ServiceCounters::default()
         };
         write(&dir, &good, &cfg, &counters(3), false).unwrap();
         let bad = NanState(StandInLearner::new(&cfg, StandIn::default().layout(), 4));

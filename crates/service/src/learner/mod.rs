@@ -15,7 +15,7 @@ use crate::backend::Backend;
 use crate::limits::{ConnectionLimits, limited_incoming};
 use crate::state::{Registry, Stats};
 use crate::wire::BatchLimits;
-use checkpoint::Counters;
+use checkpoint::ServiceCounters;
 use grpc::LearnerService;
 use std::future::Future;
 use std::net::SocketAddr;
@@ -24,7 +24,7 @@ use std::sync::atomic::Ordering;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use tokio::sync::{mpsc, oneshot, watch};
-use trainer::{Control, Trainer, TrainerExit};
+use trainer::{Control, TrainerExit, TrainingThread};
 use uavirs_proto::v1::WeightsUpdate;
 use uavirs_proto::v1::learner_server::LearnerServer;
 use uavirs_rl::config::RunConfig;
@@ -119,7 +119,7 @@ impl LearnerHandle {
 
 struct Prepared {
     cfg: RunConfig,
-    counters: Counters,
+    counters: ServiceCounters,
     learner: Box<dyn uavirs_rl::api::Learner>,
 }
 
@@ -139,7 +139,7 @@ fn prepare(opts: &LearnerOptions, backend: &dyn Backend) -> Result<Prepared, Ser
         let learner = backend.learner(&cfg)?;
         return Ok(Prepared {
             cfg,
-            counters: Counters::default(),
+            counters: ServiceCounters::default(),
             learner,
         });
     };
@@ -188,7 +188,7 @@ fn resume_from(
     })
 }
 
-fn seed_stats(stats: &Stats, c: &Counters, budget: u64, replay: usize, updates: u64) {
+fn seed_stats(stats: &Stats, c: &ServiceCounters, budget: u64, replay: usize, updates: u64) {
     stats.episodes.store(c.episodes, Ordering::Relaxed);
     stats.episode_budget.store(budget, Ordering::Relaxed);
     stats
@@ -274,7 +274,7 @@ pub async fn start(
         .map_err(|e| ServiceError::io("listener", e))?;
     let metrics_addr = spawn_metrics(opts.metrics_addr, stats.clone()).await?;
 
-    let mut trainer = Trainer {
+    let mut trainer = TrainingThread {
         limiter: RateLimiter::new(cfg.train.replay_ratio),
         publish_schedule: PublishSchedule::new(cfg.train.publish_every, learner.updates()),
         learner,

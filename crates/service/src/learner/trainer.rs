@@ -6,7 +6,7 @@
 //! reading, and HTTP/2 flow control pushes back to the workers (docs/model.md §8: N_U updates per
 //! inserted transition).
 
-use super::checkpoint::{self, Counters};
+use super::checkpoint::{self, ServiceCounters};
 use super::publication::Publication;
 use super::wal::{self, Record, Wal};
 use crate::ServiceError;
@@ -51,7 +51,7 @@ pub enum TrainerExit {
 }
 
 /// Everything the training thread owns.
-pub struct Trainer {
+pub struct TrainingThread {
     pub learner: Box<dyn Learner>,
     pub cfg: RunConfig,
     pub stats: Arc<Stats>,
@@ -61,7 +61,7 @@ pub struct Trainer {
     pub out: PathBuf,
     pub log: EpisodeLog,
     pub budget: u64,
-    pub counters: Counters,
+    pub counters: ServiceCounters,
     /// The replay-ratio and publication rules `uavirs train` uses too.
     pub limiter: RateLimiter,
     pub publish_schedule: PublishSchedule,
@@ -100,7 +100,7 @@ enum Next {
     Control(Option<Control>),
 }
 
-impl Trainer {
+impl TrainingThread {
     /// Runs until the budget is reached or a stop is requested.
     pub fn run(
         mut self,

@@ -35,7 +35,7 @@ use uavirs_rl::api::TransitionLayout;
 use uavirs_rl::config::RunConfig;
 
 mod stepper;
-use stepper::{Buffers, Progress, Stepper};
+use stepper::{Buffers, SharedProgress, Stepper};
 
 /// The worker's gRPC client: every call carries the run's token, if any.
 type Client = LearnerClient<InterceptedService<Channel, AttachToken>>;
@@ -149,7 +149,7 @@ pub async fn run(
 
     let (outbox_tx, outbox_rx) = mpsc::channel(opts.outbox.max(1));
     let (weights_tx, weights_rx) = watch::channel(None);
-    let shared = Arc::new(Progress {
+    let shared = Arc::new(SharedProgress {
         episodes: AtomicU64::new(reply.episodes_done),
         budget: reply.episode_budget.max(1),
         stop: AtomicBool::new(false),
@@ -446,7 +446,7 @@ impl Network {
         mut reply: RegisterReply,
         mut outbox: mpsc::Receiver<Outgoing>,
         weights: watch::Sender<Option<Arc<WeightsUpdate>>>,
-        shared: Arc<Progress>,
+        shared: Arc<SharedProgress>,
         mut stop: watch::Receiver<bool>,
     ) -> Result<WorkerExit, ServiceError> {
         let (run_over_tx, run_over_rx) = watch::channel(false);
@@ -541,7 +541,7 @@ impl Network {
         &mut self,
         client: &mut Client,
         outbox: &mut mpsc::Receiver<Outgoing>,
-        shared: &Progress,
+        shared: &SharedProgress,
         stop: &mut watch::Receiver<bool>,
         mut run_over: watch::Receiver<bool>,
     ) -> SessionEnd {

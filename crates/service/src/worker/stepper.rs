@@ -13,7 +13,7 @@ use uavirs_rl::api::{ActMode, Policy, PolicyWeights, TransitionLayout};
 use uavirs_rl::trainer::{RowParts, pack_row_parts};
 
 /// Shared between the network loop and the stepping thread.
-pub(super) struct Progress {
+pub(super) struct SharedProgress {
     /// Episodes the learner has counted (for the training progress ζ = n / N_E).
     pub(super) episodes: AtomicU64,
     pub(super) budget: u64,
@@ -27,7 +27,7 @@ pub(super) struct Stepper {
     pub(super) layout: TransitionLayout,
     pub(super) batch_slots: usize,
     pub(super) weights: watch::Receiver<Option<Arc<WeightsUpdate>>>,
-    pub(super) shared: Arc<Progress>,
+    pub(super) shared: Arc<SharedProgress>,
     pub(super) outbox: mpsc::Sender<Outgoing>,
     pub(super) buf: Buffers,
     /// Epoch of the learner that published the loaded weights.

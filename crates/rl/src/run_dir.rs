@@ -59,11 +59,11 @@ impl std::ops::Deref for EpisodeRecord {
     }
 }
 
-/// Appends one record as a JSON line and flushes it (a run may be read while it writes).
-pub fn write_record(w: &mut impl Write, r: &EpisodeRecord) -> std::io::Result<()> {
-    serde_json::to_writer(&mut *w, r)?;
-    w.write_all(b"\n")?;
-    w.flush()
+/// One record as a JSON line.
+fn encode_record(r: &EpisodeRecord) -> serde_json::Result<Vec<u8>> {
+    let mut line = serde_json::to_vec(r)?;
+    line.push(b'\n');
+    Ok(line)
 }
 
 /// Mean docs/model.md §7 figures over a set of episodes (`summary.json`, `uavirs eval --json`).
@@ -199,8 +199,10 @@ impl EpisodeLog {
     }
 
     pub fn append(&mut self, record: &EpisodeRecord) -> Result<(), RlError> {
-        let mut line = Vec::with_capacity(256);
-        write_record(&mut line, record).map_err(io(&self.path))?;
+        let line = encode_record(record).map_err(|e| RlError::Checkpoint {
+            path: self.path.display().to_string(),
+            reason: e.to_string(),
+        })?;
         if self.pending.len() >= MAX_PENDING_LINES {
             self.pending.pop_front();
             self.dropped += 1;

@@ -56,6 +56,7 @@ pub struct Trainer {
     wall_offset: f64,
     start: Instant,
     updates_at_start: u64,
+    /// The episodes of a run without a directory (with one, the summary reads the log).
     history: Vec<EpisodeMetrics>,
     // Preallocated step buffers.
     obs: Vec<f32>,
@@ -226,7 +227,10 @@ impl Trainer {
             if let Some(log) = &mut self.log {
                 log.append(&record)?;
             }
-            self.history.push(m);
+            if self.log.is_none() {
+                // Without a run directory the summary has only these to go on.
+                self.history.push(m);
+            }
             self.episodes_done += 1;
             let elapsed = self.start.elapsed().as_secs_f64().max(1e-9);
             let progress = Progress {

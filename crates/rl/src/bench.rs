@@ -58,7 +58,7 @@ pub fn fused_phase_times(
     cfg: &RunConfig,
     layout: TransitionLayout,
     iters: usize,
-) -> Result<crate::fused::PhaseTimes, crate::RlError> {
+) -> Result<crate::PhaseTimes, crate::RlError> {
     let mut cfg = cfg.clone();
     cfg.train.fused_update = true;
     let mut net = crate::offpolicy::ActorCritic::new(&cfg, layout)?;
@@ -82,7 +82,7 @@ pub fn fused_phase_times(
     let after = net.fused().map(|f| f.times).unwrap_or_default();
     let n = (after.updates - before.updates).max(1) as f64;
     let d = |a: f64, b: f64| (a - b) / n;
-    Ok(crate::fused::PhaseTimes {
+    Ok(crate::PhaseTimes {
         updates: after.updates - before.updates,
         target: d(after.target, before.target),
         critic_fwd: d(after.critic_fwd, before.critic_fwd),
@@ -305,32 +305,6 @@ pub fn gemm_rates(shapes: &[GemmShape], runs: usize, run_ms: f64) -> Vec<GemmRat
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    /// `cargo test --release -p uavirs-rl --lib fused_phase_breakdown -- --ignored --nocapture`
-    /// prints where the time of one paper-size fused update goes (not a timing assertion).
-    #[test]
-    #[ignore]
-    fn fused_phase_breakdown() {
-        let cfg = RunConfig::default();
-        let layout = crate::layout_of(&cfg.scenario);
-        let t = fused_phase_times(&cfg, layout, 20).unwrap();
-        let total = t.target
-            + t.critic_fwd
-            + t.critic_bwd
-            + t.critic_adam
-            + t.actor_fwd
-            + t.actor_critic_fwd
-            + t.actor_critic_bwd
-            + t.actor_bwd
-            + t.actor_adam
-            + t.polyak;
-        println!("{}", serde_json::to_string_pretty(&t).unwrap());
-        println!("total {total:.1} ms/update");
-        println!(
-            "full flat → ParamSet sync: {:.2} ms",
-            sync_ms(&cfg, layout).unwrap()
-        );
-    }
 
     #[test]
     fn gemm_rates_cover_every_shape_with_positive_rates() {

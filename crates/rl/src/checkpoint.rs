@@ -10,7 +10,8 @@ use crate::config::Algo;
 /// The counters' file in a checkpoint directory.
 pub const COUNTERS_FILE: &str = "counters.json";
 
-/// Counters every learner checkpoint carries; the trainer adds `episodes`.
+/// Counters every learner checkpoint carries; a run ([`crate::training::Training`]) adds
+/// `episodes` and `wall_s`.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct Counters {
     pub algo: String,
@@ -19,6 +20,9 @@ pub struct Counters {
     pub inserted: u64,
     #[serde(default)]
     pub episodes: u64,
+    /// Seconds trained over the run's life.
+    #[serde(default)]
+    pub wall_s: f64,
 }
 
 /// Where the checkpoint of `path` may be, best first: a run directory's `checkpoint/`, its
@@ -46,13 +50,14 @@ pub fn locate(path: &Path) -> std::path::PathBuf {
 
 pub fn write_counters(dir: &Path, algo: Algo, updates: u64, inserted: u64) -> Result<(), RlError> {
     let path = dir.join(COUNTERS_FILE);
-    // Keep an episode count a trainer already wrote into this directory.
-    let episodes = read_counters(dir).map(|c| c.episodes).unwrap_or(0);
+    // Keep the run's counters a trainer already wrote into this directory.
+    let run = read_counters(dir).unwrap_or_default();
     let c = Counters {
         algo: algo.name().to_string(),
         updates,
         inserted,
-        episodes,
+        episodes: run.episodes,
+        wall_s: run.wall_s,
     };
     write_json(&path, &c)
 }

@@ -24,8 +24,11 @@ pub mod replay;
 pub mod run_dir;
 pub mod schedule;
 pub mod trainer;
+pub mod training;
 
 pub use error::RlError;
+/// Where the time of a fused update goes (`uavirs bench update --phases`).
+pub use fused::PhaseTimes;
 /// Which GEMM path `train.precision = "bf16"` takes on this CPU.
 pub use fused::bf16::{Backend as Bf16Backend, backend as bf16_backend};
 

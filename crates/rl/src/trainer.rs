@@ -1,22 +1,21 @@
-//! The single-process trainer: VecEnv + Policy + Learner, driven exactly as the service does.
+//! The single-process trainer: VecEnv + Policy + [`Training`], the loop `learner serve`
+//! drives too.
 //!
-//! act → step → pack rows ([`TransitionLayout`]) → `insert` → updates to keep
-//! updates ≈ replay_ratio × inserted once `ready()` → refresh the policy from
-//! `export_policy()` every `publish_every` updates. Writes the run directory:
-//! `config.toml`, `metrics.jsonl` (one line per finished episode, flushed), `checkpoint/`
-//! (atomic) and `summary.json`.
+//! act → step → pack rows ([`TransitionLayout`]) → [`Training::insert`] → the updates the
+//! replay ratio asks for → refresh the policy when [`Training::publish_due`]. Writes the run
+//! directory: `config.toml`, `metrics.jsonl` (one line per finished episode), `checkpoint/`
+//! (at the start, every `checkpoint_every` episodes and at the end) and `summary.json`.
 
-use std::path::{Path, PathBuf};
-use std::time::Instant;
+use std::path::PathBuf;
 
-use uavirs_env::{EpisodeMetrics, StepOut, VecEnv};
+use uavirs_env::{StepOut, VecEnv};
 
 use crate::RlError;
 use crate::api::{ActMode, Learner, Policy, TransitionLayout};
 use crate::checkpoint::{self, Counters};
 use crate::config::RunConfig;
-use crate::run_dir::{self, EpisodeLog, EpisodeRecord, RunTotals, Summary};
-use crate::schedule::{PublishSchedule, RateLimiter};
+use crate::run_dir::{EpisodeRecord, Summary};
+use crate::training::{Export, Training, TrainingOptions, Update};
 
 /// What the episode callback sees besides the record.
 #[derive(Debug, Clone, Copy, Default)]
@@ -42,22 +41,12 @@ pub struct TrainerOptions {
 }
 
 pub struct Trainer {
-    cfg: RunConfig,
+    run: Training,
     layout: TransitionLayout,
     env: VecEnv,
     policy: Box<dyn Policy>,
-    learner: Box<dyn Learner>,
-    opts: TrainerOptions,
-    log: Option<EpisodeLog>,
-    episodes_done: u64,
-    inserted: u64,
-    limiter: RateLimiter,
-    publish: PublishSchedule,
-    wall_offset: f64,
-    start: Instant,
-    updates_at_start: u64,
-    /// The episodes of a run without a directory (with one, the summary reads the log).
-    history: Vec<EpisodeMetrics>,
+    /// Non-finite updates, weights or states so far (each rolled back).
+    nonfinite: u64,
     // Preallocated step buffers.
     obs: Vec<f32>,
     actions: Vec<f32>,
@@ -74,7 +63,6 @@ impl Trainer {
         let mut learner = crate::make_learner(&cfg, layout)?;
         let mut policy = crate::make_policy(&cfg, layout)?;
         let mut counters = Counters::default();
-        let mut wall_offset = 0.0;
         if opts.resume {
             let out = opts
                 .out
@@ -83,7 +71,10 @@ impl Trainer {
             let dir = checkpoint::locate(out);
             learner.load(&dir)?;
             counters = checkpoint::read_counters(&dir)?;
-            wall_offset = read_wall(&dir);
+            if counters.wall_s == 0.0 {
+                // Checkpoints of earlier versions kept it in a file of its own.
+                counters.wall_s = read_legacy_wall(&dir);
+            }
             if learner.updates() > 0 {
                 policy.load(&learner.export_policy()?)?;
             }
@@ -93,16 +84,17 @@ impl Trainer {
         let seed = cfg.train.seed.wrapping_add(salt);
         policy.set_seed(seed ^ 0x5eed_0001);
         let env = VecEnv::new(&cfg.scenario, seed, copies)?;
-        let log = match &opts.out {
-            Some(dir) => {
-                run_dir::create(dir, &cfg)?;
-                // A fresh run starts an empty log; a resumed one keeps the episodes its
-                // checkpoint counted.
-                Some(EpisodeLog::open(dir, counters.episodes)?)
-            }
-            None => None,
-        };
         let step = StepOut::new(&env);
+        let training = TrainingOptions {
+            out: opts.out,
+            save_replay: opts.checkpoint_replay,
+            budget: None,
+        };
+        let mut run = Training::new(cfg, learner, &counters, training)?;
+        if run.run_dir().is_some() {
+            // The state as started: what a non-finite update rolls back to.
+            run.checkpoint(|_, _| Ok(()))?;
+        }
         Ok(Self {
             obs: vec![0.0; copies * layout.state_dim],
             actions: vec![0.0; copies * layout.agents * layout.action_dim],
@@ -111,32 +103,18 @@ impl Trainer {
             step,
             env,
             layout,
-            updates_at_start: learner.updates(),
-            limiter: RateLimiter::new(cfg.train.replay_ratio),
-            publish: PublishSchedule::new(cfg.train.publish_every, learner.updates()),
             policy,
-            learner,
-            log,
-            episodes_done: counters.episodes,
-            inserted: counters.inserted,
-            wall_offset,
-            start: Instant::now(),
-            history: Vec::new(),
-            opts,
-            cfg,
+            run,
+            nonfinite: 0,
         })
     }
 
     pub fn learner(&self) -> &dyn Learner {
-        self.learner.as_ref()
+        self.run.learner()
     }
 
     pub fn episodes_done(&self) -> u64 {
-        self.episodes_done
-    }
-
-    fn wall_s(&self) -> f64 {
-        self.wall_offset + self.start.elapsed().as_secs_f64()
+        self.run.episodes()
     }
 
     /// Train until `cfg.train.episodes` episodes are done; `on_episode` sees each one.
@@ -145,27 +123,22 @@ impl Trainer {
         on_episode: &mut dyn FnMut(&EpisodeRecord, &Progress),
     ) -> Result<Summary, RlError> {
         self.env.reset();
-        let total = self.cfg.train.episodes;
-        while self.episodes_done < total {
+        while !self.run.finished() {
             self.step_once()?;
             self.train_step()?;
             self.finish_episodes(on_episode)?;
+            if self.run.take_checkpoint_due() {
+                self.checkpoint()?;
+            }
         }
         self.checkpoint()?;
-        if let Some(log) = &mut self.log {
-            log.write_pending()?;
-        }
-        let summary = self.summary();
-        if let Some(dir) = &self.opts.out {
-            run_dir::write_summary(dir, &summary)?;
-        }
-        Ok(summary)
+        self.run.write_summary()
     }
 
     /// act → step → pack → insert.
     fn step_once(&mut self) -> Result<(), RlError> {
         self.env.observe(&mut self.obs);
-        let progress = self.episodes_done as f32 / self.cfg.train.episodes as f32;
+        let progress = self.run.episodes() as f32 / self.run.budget() as f32;
         let copies = self.env.copies();
         self.policy.act(
             &self.obs,
@@ -184,34 +157,39 @@ impl Trainer {
             progress,
             &mut self.rows,
         );
-        self.learner.insert(&self.rows, self.policy.version())?;
-        self.inserted += copies as u64;
-        self.limiter.inserted(copies, self.learner.ready());
+        self.run.insert(&self.rows, self.policy.version())?;
         Ok(())
     }
 
-    /// Run the updates the replay ratio asks for, then publish if due.
+    /// Runs the updates that are due, publishing when due; a non-finite update rolls the
+    /// learner back to the last checkpoint (the policy keeps its last good weights).
     fn train_step(&mut self) -> Result<(), RlError> {
-        if self.learner.on_policy() {
-            while self.learner.ready() {
-                self.learner.update()?;
-                self.publish()?;
-            }
-            return Ok(());
-        }
-        while self.limiter.due() && self.learner.ready() {
-            self.learner.update()?;
-            self.limiter.spend();
-            if self.publish.due(self.learner.updates()) {
-                self.publish()?;
+        while self.run.update_due() {
+            match self.run.update()? {
+                Update::Nothing => break,
+                Update::NonFinite => self.roll_back("update")?,
+                Update::Done(_) if self.run.publish_due() => self.publish()?,
+                Update::Done(_) => {}
             }
         }
         Ok(())
     }
 
     fn publish(&mut self) -> Result<(), RlError> {
-        self.policy.load(&self.learner.export_policy()?)?;
-        self.publish.published(self.learner.updates());
+        match self.run.export()? {
+            Export::Weights(w) => self.policy.load(&w),
+            Export::NonFinite => self.roll_back("weights"),
+        }
+    }
+
+    fn roll_back(&mut self, what: &str) -> Result<(), RlError> {
+        let dir = self.run.roll_back()?;
+        self.nonfinite += 1;
+        // A run that keeps diverging would otherwise log every update: the 1st, 2nd, 4th, ...
+        if self.nonfinite.is_power_of_two() {
+            tracing::warn!(what, count = self.nonfinite, dir = %dir.display(),
+                "non-finite {what}: rolled back to the last checkpoint");
+        }
         Ok(())
     }
 
@@ -223,91 +201,43 @@ impl Trainer {
             let Some(m) = self.step.finished[i] else {
                 continue;
             };
-            let record = self.record(&m);
-            if let Some(log) = &mut self.log {
-                log.append(&record)?;
-            }
-            if self.log.is_none() {
-                // Without a run directory the summary has only these to go on.
-                self.history.push(m);
-            }
-            self.episodes_done += 1;
-            let elapsed = self.start.elapsed().as_secs_f64().max(1e-9);
-            let progress = Progress {
-                episodes_done: self.episodes_done,
-                episodes_total: self.cfg.train.episodes,
-                updates: self.learner.updates(),
-                updates_per_s: (self.learner.updates() - self.updates_at_start) as f64 / elapsed,
+            let Some(logged) = self.run.episode(&m) else {
+                continue;
             };
-            on_episode(&record, &progress);
-            let every = self.cfg.train.checkpoint_every;
-            if every > 0
-                && self.episodes_done.is_multiple_of(every)
-                && self.episodes_done < self.cfg.train.episodes
-            {
-                self.checkpoint()?;
-            }
+            logged.written?;
+            let progress = Progress {
+                episodes_done: self.run.episodes(),
+                episodes_total: self.run.budget(),
+                updates: self.run.learner().updates(),
+                updates_per_s: self.run.updates_per_s(),
+            };
+            on_episode(&logged.record, &progress);
         }
         Ok(())
     }
 
-    fn record(&self, m: &EpisodeMetrics) -> EpisodeRecord {
-        EpisodeRecord {
-            metrics: EpisodeMetrics {
-                episode: self.episodes_done,
-                ..*m
-            },
-            algo: self.cfg.train.algo.name().to_string(),
-            updates: self.learner.updates(),
-            wall_s: self.wall_s(),
-            policy_lag: self.learner.updates().saturating_sub(self.policy.version()),
-        }
-    }
-
     /// Write `out/checkpoint/` atomically (no-op without a run directory).
     pub fn checkpoint(&mut self) -> Result<(), RlError> {
-        let Some(dir) = &self.opts.out else {
+        if self.run.run_dir().is_none() {
             return Ok(());
-        };
-        let (episodes, inserted, wall) = (self.episodes_done, self.inserted, self.wall_s());
-        if let Some(log) = &mut self.log {
-            // The lines of the episodes the checkpoint counts are on disk with it.
-            log.write_pending()?;
         }
-        checkpoint::atomic_dir(&dir.join(run_dir::CHECKPOINT_DIR), |tmp| {
-            self.learner.save(tmp, self.opts.checkpoint_replay)?;
-            let mut c = checkpoint::read_counters(tmp)?;
-            c.episodes = episodes;
-            c.inserted = inserted;
-            checkpoint::write_json(&tmp.join(checkpoint::COUNTERS_FILE), &c)?;
-            std::fs::write(tmp.join("wall_s"), format!("{wall}"))?;
-            std::fs::write(tmp.join(run_dir::CONFIG_FILE), self.cfg.to_toml_string())?;
-            Ok(())
-        })
+        self.run.flush_log()?;
+        match self.run.checkpoint(|_, _| Ok(())) {
+            Ok(_) => Ok(()),
+            // The checkpoint in place is the last good state: go back to it and go on.
+            Err(RlError::NonFinite(_)) => self.roll_back("state"),
+            Err(e) => Err(e),
+        }
     }
 
     /// The run's summary: over every logged episode of the run when it has a directory (a
     /// resumed run too), else over this process's episodes.
     pub fn summary(&self) -> Summary {
-        let totals = RunTotals {
-            episodes: self.episodes_done,
-            updates: self.learner.updates(),
-            transitions: self.inserted,
-            wall_s: self.wall_s(),
-        };
-        let logged;
-        let episodes = match &self.opts.out {
-            Some(dir) => {
-                logged = run_dir::read_episodes(dir);
-                &logged
-            }
-            None => &self.history,
-        };
-        Summary::of(self.cfg.train.algo.name(), totals, episodes)
+        self.run.summary()
     }
 }
 
-fn read_wall(dir: &Path) -> f64 {
+fn read_legacy_wall(dir: &std::path::Path) -> f64 {
     std::fs::read_to_string(dir.join("wall_s"))
         .ok()
         .and_then(|s| s.trim().parse().ok())

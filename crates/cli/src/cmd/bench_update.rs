@@ -44,6 +44,10 @@ pub struct Args {
     /// paper-size MAPPO update takes seconds).
     #[arg(long)]
     pub iters: Option<usize>,
+    /// Also time each phase of the fused HMCA update (target, critic forward/backward/Adam,
+    /// actor ..., Polyak) and the sync of its flat buffers into the candle parameter sets.
+    #[arg(long)]
+    pub phases: bool,
     #[arg(long)]
     pub json: bool,
 }
@@ -61,6 +65,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         engine: args.engine.clone(),
         precision: args.precision.clone(),
         iters: args.iters,
+        phases: args.phases,
     })?;
     if args.json {
         println!("{}", serde_json::to_string(&out)?);
@@ -94,5 +99,37 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             out.gflop_per_s
         );
     }
+    if !args.json {
+        print_phases(&out);
+    }
     Ok(())
+}
+
+/// The `--phases` table: ms per update of each phase, and its share of their sum.
+fn print_phases(out: &uavirs_lab::bench::update::UpdateReport) {
+    let Some(p) = &out.phases_ms else { return };
+    let rows = [
+        ("target (actors, critics, TD)", p.target),
+        ("critic forward", p.critic_fwd),
+        ("critic backward", p.critic_bwd),
+        ("critic Adam", p.critic_adam),
+        ("actor forward", p.actor_fwd),
+        ("critic forward, fresh actions", p.actor_critic_fwd),
+        ("critic backward to actions", p.actor_critic_bwd),
+        ("actor backward", p.actor_bwd),
+        ("actor Adam", p.actor_adam),
+        ("Polyak", p.polyak),
+    ];
+    let total: f64 = rows.iter().map(|(_, ms)| ms).sum();
+    println!("phase                            ms/update  share");
+    for (name, ms) in rows {
+        println!(
+            "{name:<32} {ms:>9.2}  {:>4.1} %",
+            100.0 * ms / total.max(1e-12)
+        );
+    }
+    println!("{:<32} {total:>9.2}", "sum");
+    if let Some(sync) = out.sync_ms {
+        println!("flat buffers → candle parameter sets: {sync:.2} ms (before a checkpoint)");
+    }
 }

@@ -10,7 +10,7 @@ use uavirs_rl::trainer::{Trainer, TrainerOptions};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Algorithm: hmca, masac, maddpg, mappo, sal or random (default: the config's).
+    /// Algorithm: hmca, masac, maddpg, mappo, sal, random or heuristic (default: the config's).
     #[arg(long)]
     pub algo: Option<String>,
     /// Run configuration TOML with [scenario] and [train] tables (default: the embedded one,

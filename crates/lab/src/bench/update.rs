@@ -35,6 +35,9 @@ pub struct UpdateOptions {
     pub precision: String,
     /// Timed updates, after the warm-up (default 20; MAPPO 5).
     pub iters: Option<usize>,
+    /// Also time each phase of the fused HMCA update, and the sync of its flat buffers
+    /// into the candle parameter sets.
+    pub phases: bool,
 }
 
 /// One measurement, as `uavirs bench update --json` prints it.
@@ -68,6 +71,13 @@ pub struct UpdateReport {
     pub minibatch: Option<usize>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub epochs: Option<usize>,
+    /// `--phases`: mean milliseconds per update of each phase of the fused update.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub phases_ms: Option<uavirs_rl::PhaseTimes>,
+    /// `--phases`: milliseconds to copy the fused engine's flat buffers into the candle
+    /// parameter sets (what a checkpoint pays first; an export copies the actors only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub sync_ms: Option<f64>,
 }
 
 /// Set the matmul thread count before candle's first matmul reads it.
@@ -81,11 +91,21 @@ pub fn measure(o: &UpdateOptions) -> anyhow::Result<UpdateReport> {
     pin_threads(o.threads);
     uavirs_rl::tune_allocator();
     let algo: Algo = o.algo.parse()?;
+    check_phases(o, algo)?;
     if algo == Algo::Mappo {
         measure_mappo(o)
     } else {
         measure_off_policy(o, algo)
     }
+}
+
+/// Only the fused HMCA engine has phases to time.
+fn check_phases(o: &UpdateOptions, algo: Algo) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        !o.phases || (algo == Algo::Hmca && o.engine == "fused"),
+        "--phases times the fused engine's phases: it needs --algo hmca --engine fused"
+    );
+    Ok(())
 }
 
 /// Median and minimum of `times` (ms).
@@ -125,6 +145,14 @@ fn measure_off_policy(args: &UpdateOptions, algo: Algo) -> anyhow::Result<Update
     }
     let (median, min) = median_min(times);
     let gflop = uavirs_rl::bench::update_flops(&cfg, layout) / 1e9;
+    let (phases_ms, sync_ms) = if args.phases {
+        (
+            Some(uavirs_rl::bench::fused_phase_times(&cfg, layout, iters)?),
+            Some(uavirs_rl::bench::sync_ms(&cfg, layout)?),
+        )
+    } else {
+        (None, None)
+    };
     Ok(UpdateReport {
         algo: algo.name().into(),
         // Only HMCA has a fused engine; the others always run on candle.
@@ -157,6 +185,8 @@ fn measure_off_policy(args: &UpdateOptions, algo: Algo) -> anyhow::Result<Update
         ms_per_row: None,
         minibatch: None,
         epochs: None,
+        phases_ms,
+        sync_ms,
     })
 }
 
@@ -219,6 +249,8 @@ fn measure_mappo(args: &UpdateOptions) -> anyhow::Result<UpdateReport> {
         ms_per_row: Some(median / rollout as f64),
         minibatch: Some(minibatch),
         epochs: Some(epochs),
+        phases_ms: None,
+        sync_ms: None,
     })
 }
 
@@ -258,7 +290,33 @@ mod tests {
             engine: "fused".into(),
             precision: "fp32".into(),
             iters: Some(2),
+            phases: false,
         }
+    }
+
+    #[test]
+    fn phases_are_timed_for_the_fused_engine_only() {
+        // Not `measure`: it sets an environment variable, which tests on other threads read.
+        let with_phases = UpdateOptions {
+            phases: true,
+            ..args("hmca")
+        };
+        let out = measure_off_policy(&with_phases, Algo::Hmca).unwrap();
+        let p = out.phases_ms.expect("phases asked for");
+        assert!(p.updates > 0 && p.critic_bwd > 0.0 && p.actor_adam > 0.0);
+        assert!(out.sync_ms.unwrap() > 0.0);
+        for (algo, engine) in [("masac", "fused"), ("hmca", "candle"), ("mappo", "fused")] {
+            let asked = UpdateOptions {
+                phases: true,
+                engine: engine.into(),
+                ..args(algo)
+            };
+            let algo: Algo = algo.parse().unwrap();
+            assert!(check_phases(&asked, algo).is_err(), "{algo} on {engine}");
+        }
+        let plain = measure_off_policy(&args("hmca"), Algo::Hmca).unwrap();
+        let plain = serde_json::to_value(plain).unwrap();
+        assert!(plain.get("phases_ms").is_none() && plain.get("sync_ms").is_none());
     }
 
     #[test]

@@ -356,42 +356,6 @@ fn real_env_rows_link_into_per_copy_trajectories() {
     assert_eq!(learner.dropped(), 0);
 }
 
-/// Paper-size update time (8 UAVs, state 28, hidden 256, rollout 2000, minibatch 500, 5
-/// epochs). A measurement, not a check: run with
-/// `cargo test --release -p uavirs-rl mappo_paper_size_update_time -- --ignored --nocapture`.
-#[test]
-#[ignore]
-fn mappo_paper_size_update_time() {
-    let mut cfg = RunConfig::default();
-    cfg.train.algo = crate::config::Algo::Mappo;
-    let layout = crate::layout_of(&cfg.scenario);
-    let mut learner = MappoLearner::new(&cfg, layout).unwrap();
-    let rows = crate::bench::random_rows(layout, cfg.train.mappo_rollout, 1);
-    let mut times = Vec::new();
-    for i in 0..6 {
-        learner.insert(&rows, learner.updates()).unwrap();
-        let t = std::time::Instant::now();
-        learner.update().unwrap().unwrap();
-        if i > 0 {
-            times.push(t.elapsed().as_secs_f64());
-        }
-    }
-    times.sort_by(f64::total_cmp);
-    let steps = cfg.train.mappo_epochs * cfg.train.mappo_rollout / cfg.train.mappo_minibatch;
-    let median = times[times.len() / 2];
-    println!(
-        "mappo update ({} agents, state {}, hidden {}, rollout {}, {} minibatch steps): \
-         {:.0} ms median, {:.1} ms per minibatch step",
-        layout.agents,
-        layout.state_dim,
-        cfg.train.hidden,
-        cfg.train.mappo_rollout,
-        steps,
-        median * 1e3,
-        median * 1e3 / steps as f64
-    );
-}
-
 /// The trainer end to end on the small scenario of `tests/learns.rs` (2 UAVs, 25-slot
 /// episodes, 4 copies, 1200 episodes = 150 updates of 200 rows): MAPPO's deterministic
 /// policy must beat uniform random by a margin. Measured (seed 3): −2.25 against −3.11

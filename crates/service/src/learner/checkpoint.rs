@@ -1,15 +1,15 @@
-//! Checkpoints: the learner's own files plus the service counters, in the run directory's
-//! `checkpoint/` (`uavirs_rl::run_dir`), swapped in atomically and only when finite by
-//! `uavirs_rl::checkpoint::atomic_dir`; resume accepts `checkpoint/` or `checkpoint.old/`.
+//! Checkpoints: the run's (`uavirs_rl::training::Training::checkpoint`, swapped in atomically
+//! and only when finite) plus the service counters; resume accepts `checkpoint/` or
+//! `checkpoint.old/`.
 
 use crate::ServiceError;
 use crate::state::Registry;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use uavirs_rl::RlError;
-use uavirs_rl::api::Learner;
 use uavirs_rl::config::RunConfig;
 use uavirs_rl::run_dir;
+use uavirs_rl::training::Training;
 
 /// Service counters persisted beside the networks.
 #[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
@@ -43,26 +43,18 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> ServiceError + '_ {
     move |e| ServiceError::io(path, e)
 }
 
-/// Writes `learner` and `counters` into `run_dir/checkpoint` atomically (and only when the
-/// learner's state is finite: see [`uavirs_rl::checkpoint::atomic_dir`]).
-pub fn write(
-    run_dir: &Path,
-    learner: &dyn Learner,
-    cfg: &RunConfig,
-    counters: &ServiceCounters,
-    with_replay: bool,
-) -> Result<PathBuf, ServiceError> {
-    let dst = run_dir.join(run_dir::CHECKPOINT_DIR);
-    uavirs_rl::checkpoint::atomic_dir(&dst, |tmp| {
-        learner.save(tmp, with_replay)?;
-        write_counters(&tmp.join(uavirs_rl::checkpoint::COUNTERS_FILE), counters)?;
-        let config = tmp.join(run_dir::CONFIG_FILE);
-        std::fs::write(&config, cfg.to_toml_string()).map_err(|e| RlError::File {
-            path: config.display().to_string(),
-            source: e,
-        })
+/// Writes the run's checkpoint (`uavirs_rl::training::Training::checkpoint`: the learner's
+/// files, the run's counters and config, atomic and only when finite) with the service
+/// counters merged into its `counters.json`; `counters` gets the run's counters as written.
+pub fn write(run: &mut Training, counters: &mut ServiceCounters) -> Result<PathBuf, ServiceError> {
+    let dir = run.checkpoint(|tmp, written| {
+        counters.episodes = written.episodes;
+        counters.updates = written.updates;
+        counters.transitions_inserted = written.inserted;
+        counters.wall_s = written.wall_s;
+        write_counters(&tmp.join(uavirs_rl::checkpoint::COUNTERS_FILE), counters)
     })?;
-    Ok(dst)
+    Ok(dir)
 }
 
 /// Whether `path` holds something that looks like a checkpoint ([`find`] checks it).
@@ -135,6 +127,23 @@ pub fn read(dir: &Path) -> Result<Found, ServiceError> {
 mod tests {
     use super::*;
     use crate::stand_in::{StandIn, StandInLearner};
+    use uavirs_rl::api::Learner;
+    use uavirs_rl::training::TrainingOptions;
+
+    fn run_of(dir: &Path, learner: Box<dyn Learner>) -> Training {
+        let opts = TrainingOptions {
+            out: Some(dir.to_path_buf()),
+            ..TrainingOptions::default()
+        };
+        let start = uavirs_rl::checkpoint::Counters::default();
+        Training::new(RunConfig::default(), learner, &start, opts).unwrap()
+    }
+
+    fn episodes(run: &mut Training, n: usize) {
+        for _ in 0..n {
+            run.episode(&Default::default()).unwrap().written.unwrap();
+        }
+    }
 
     #[test]
     fn write_twice_then_find() {
@@ -142,16 +151,16 @@ mod tests {
         let _ = std::fs::remove_dir_all(&dir);
         let cfg = RunConfig::default();
         let learner = StandInLearner::new(&cfg, StandIn::default().layout(), 4);
-        let mut counters = ServiceCounters {
-            episodes: 3,
-            ..ServiceCounters::default()
-        };
+        let mut run = run_of(&dir, Box::new(learner));
+        let mut counters = ServiceCounters::default();
         counters.registry.register("w", 2, 1).unwrap();
-        write(&dir, &learner, &cfg, &counters, false).unwrap();
-        counters.episodes = 5;
-        write(&dir, &learner, &cfg, &counters, false).unwrap();
+        episodes(&mut run, 3);
+        write(&mut run, &mut counters).unwrap();
+        episodes(&mut run, 2);
+        write(&mut run, &mut counters).unwrap();
         let found = find(&dir).unwrap();
         assert_eq!(found.counters.episodes, 5);
+        assert_eq!(found.counters.registry, counters.registry);
         assert_eq!(found.config, cfg);
         assert!(!dir.join("checkpoint.tmp").exists() && !dir.join("checkpoint.old").exists());
         std::fs::remove_dir_all(&dir).unwrap();
@@ -202,13 +211,14 @@ mod tests {
         let _ = std::fs::remove_dir_all(&dir);
         let cfg = RunConfig::default();
         let good = StandInLearner::new(&cfg, StandIn::default().layout(), 4);
-        let counters = |episodes| ServiceCounters {
-            episodes,
-            ..ServiceCounters::default()
-        };
-        write(&dir, &good, &cfg, &counters(3), false).unwrap();
+        let mut counters = ServiceCounters::default();
+        let mut run = run_of(&dir, Box::new(good));
+        episodes(&mut run, 3);
+        write(&mut run, &mut counters).unwrap();
         let bad = NanState(StandInLearner::new(&cfg, StandIn::default().layout(), 4));
-        let err = write(&dir, &bad, &cfg, &counters(5), false).unwrap_err();
+        let mut run = run_of(&dir, Box::new(bad));
+        episodes(&mut run, 5);
+        let err = write(&mut run, &mut counters).unwrap_err();
         assert!(
             matches!(&err, ServiceError::Rl(RlError::NonFinite(f)) if f == "actor.safetensors"),
             "{err}"

@@ -22,13 +22,13 @@ use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::sync::atomic::Ordering;
 use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 use tokio::sync::{mpsc, oneshot, watch};
 use trainer::{Control, TrainerExit, TrainingThread};
 use uavirs_proto::v1::WeightsUpdate;
 use uavirs_proto::v1::learner_server::LearnerServer;
 use uavirs_rl::config::RunConfig;
-use uavirs_rl::schedule::{PublishSchedule, RateLimiter};
+use uavirs_rl::training::{Training, TrainingOptions};
 
 /// HTTP/2 flow-control windows (bytes) of the server and the workers' channels.
 pub const HTTP2_STREAM_WINDOW: u32 = 8 << 20;
@@ -144,7 +144,7 @@ fn prepare(opts: &LearnerOptions, backend: &dyn Backend) -> Result<Prepared, Ser
         });
     };
     // The newest checkpoint that reads and loads; a half-written or damaged one falls back to
-    // the previous (the swap in `checkpoint::write` keeps one of them whole).
+    // the previous (the swap in `uavirs_rl::checkpoint::atomic_dir` keeps one of them whole).
     let mut reasons = Vec::new();
     for dir in checkpoint::candidates(resume) {
         match resume_from(&dir, opts, backend) {
@@ -231,21 +231,32 @@ pub async fn start(
     }
     let budget = opts.episodes.unwrap_or(cfg.train.episodes);
     let resumed = counters.epoch > 1;
-    uavirs_rl::run_dir::create(&opts.out, &cfg)?;
+    let start = uavirs_rl::checkpoint::Counters {
+        algo: cfg.train.algo.name().to_string(),
+        updates: learner.updates(),
+        inserted: counters.transitions_inserted,
+        episodes: counters.episodes,
+        wall_s: counters.wall_s,
+    };
+    let run_opts = TrainingOptions {
+        out: Some(opts.out.clone()),
+        save_replay: opts.save_replay,
+        budget: Some(budget),
+    };
+    let run = Training::new(cfg.clone(), learner, &start, run_opts)?;
     if !resumed {
         // A new run in an old directory: the old run's log must not be replayed into it.
         let _ = std::fs::remove_dir_all(wal::dir_of(&opts.out));
     }
     let wal = Arc::new(Mutex::new(wal::Wal::open(&opts.out, opts.wal_fsync)?));
-    let log = uavirs_rl::run_dir::EpisodeLog::open(&opts.out, counters.episodes)?;
 
     let stats = Arc::new(Stats::default());
     seed_stats(
         &stats,
         &counters,
         budget,
-        learner.stored(),
-        learner.updates(),
+        run.learner().stored(),
+        run.learner().updates(),
     );
     let mut registry: Registry = counters.registry.clone();
     registry.reindex();
@@ -275,25 +286,16 @@ pub async fn start(
     let metrics_addr = spawn_metrics(opts.metrics_addr, stats.clone()).await?;
 
     let mut trainer = TrainingThread {
-        limiter: RateLimiter::new(cfg.train.replay_ratio),
-        publish_schedule: PublishSchedule::new(cfg.train.publish_every, learner.updates()),
-        learner,
-        cfg: cfg.clone(),
+        run,
         stats: stats.clone(),
         registry: registry.clone(),
         weights: weights_tx,
         out: opts.out.clone(),
-        log,
-        budget,
         counters,
-        save_replay: opts.save_replay,
-        started: Instant::now(),
         scratch: Vec::new(),
-        policy_lag: 0,
         checkpoint_retry: None,
         poisoned: false,
         wal: wal.clone(),
-        checkpoint_due: false,
     };
     trainer.replay_log()?;
     let service = Arc::new(LearnerService {

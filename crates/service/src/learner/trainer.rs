@@ -1,10 +1,13 @@
-//! The training loop: the only owner of the `Learner`, on a dedicated OS thread.
+//! The training thread: the only owner of the run (`uavirs_rl::training::Training`, the loop
+//! `uavirs train` drives too), on a dedicated OS thread.
 //!
-//! Candle updates are CPU-bound and must not run on the async runtime. The loop alternates
-//! between taking one batch from the bounded ingest queue and running one update, as the
-//! rate limiter decides; when it stops taking batches the queue fills, the gRPC handlers stop
-//! reading, and HTTP/2 flow control pushes back to the workers (docs/model.md §8: N_U updates per
-//! inserted transition).
+//! Updates are CPU-bound and must not run on the async runtime. The thread alternates between
+//! taking one batch from the bounded ingest queue and running one update, as the run's rate
+//! limiter decides; when it stops taking batches the queue fills, the gRPC handlers stop
+//! reading, and HTTP/2 flow control pushes back to the workers (docs/model.md §8: N_U updates
+//! per inserted transition). Around the run it adds what a service needs: de-duplication by
+//! (worker, sequence), the write-ahead log, acknowledgements, publication to every `Weights`
+//! stream, metrics, and checkpoint retries.
 
 use super::checkpoint::{self, ServiceCounters};
 use super::publication::Publication;
@@ -21,10 +24,7 @@ use tokio::sync::{mpsc, oneshot, watch};
 use tonic::Status;
 use uavirs_proto::v1::{Ack, TransitionBatch, WeightsUpdate};
 use uavirs_rl::RlError;
-use uavirs_rl::api::{Learner, UpdateStats};
-use uavirs_rl::config::RunConfig;
-use uavirs_rl::run_dir::{self, EpisodeLog, EpisodeRecord, RunTotals, Summary};
-use uavirs_rl::schedule::{PublishSchedule, RateLimiter};
+use uavirs_rl::training::{Export, Training, Update};
 
 /// One batch waiting for the training thread, with where to send its acknowledgement.
 pub struct IngestItem {
@@ -52,24 +52,18 @@ pub enum TrainerExit {
 
 /// Everything the training thread owns.
 pub struct TrainingThread {
-    pub learner: Box<dyn Learner>,
-    pub cfg: RunConfig,
+    /// The learner, its schedules, the episode log and the run's counters.
+    pub run: Training,
     pub stats: Arc<Stats>,
     pub registry: Arc<SharedRegistry>,
     /// Latest-wins publications, each encoded once for every `Weights` stream.
     pub weights: watch::Sender<Arc<Publication>>,
+    /// The run directory (also the run's).
     pub out: PathBuf,
-    pub log: EpisodeLog,
-    pub budget: u64,
+    /// What the service adds to the run's counters; its copies of the run's (episodes,
+    /// transitions, wall time) are filled in at each checkpoint.
     pub counters: ServiceCounters,
-    /// The replay-ratio and publication rules `uavirs train` uses too.
-    pub limiter: RateLimiter,
-    pub publish_schedule: PublishSchedule,
-    pub save_replay: bool,
-    pub started: Instant,
     pub scratch: Vec<f32>,
-    /// Behaviour lag of the latest inserted batch (see `Stats::policy_lag`).
-    pub policy_lag: u64,
     /// When to try again after a failed periodic checkpoint, and the back-off that led there.
     pub checkpoint_retry: Option<(Instant, Duration)>,
     /// The learner's state went non-finite with no checkpoint to roll back to: nothing it
@@ -77,8 +71,6 @@ pub struct TrainingThread {
     pub poisoned: bool,
     /// The write-ahead log; lock it before the registry where both are held.
     pub wal: Arc<Mutex<Wal>>,
-    /// An episode reached the checkpoint interval: checkpoint once the batch is applied.
-    pub checkpoint_due: bool,
 }
 
 /// Back-off of checkpoint retries: first, and at most.
@@ -87,13 +79,6 @@ const CHECKPOINT_RETRY_MAX: Duration = Duration::from_secs(300);
 /// Attempts at the final checkpoint (1 + 2 + 4 + 8 s of back-off, inside a container's
 /// 30 s stop grace period).
 const FINAL_CHECKPOINT_ATTEMPTS: u32 = 5;
-
-/// Whether an update's scalars are all finite.
-fn finite_stats(s: &UpdateStats) -> bool {
-    [s.critic_loss, s.actor_loss, s.alpha, s.mean_q]
-        .iter()
-        .all(|v| v.is_finite())
-}
 
 enum Next {
     Batch(Option<IngestItem>),
@@ -113,15 +98,13 @@ impl TrainingThread {
         // every later batch has a checkpoint and a log segment to be recovered from.
         self.periodic_checkpoint();
         loop {
-            if self.counters.episodes >= self.budget {
+            if self.run.finished() {
                 return self.finish();
             }
             if let Ok(c) = control.try_recv() {
                 return self.stop(c);
             }
-            let on_policy = self.learner.on_policy();
-            let due = self.learner.ready() && (on_policy || self.limiter.due());
-            if due && self.update_once()? {
+            if self.run.update_due() && self.update_once()? {
                 continue;
             }
             let waiting = Instant::now();
@@ -145,25 +128,21 @@ impl TrainingThread {
     }
 
     fn update_once(&mut self) -> Result<bool, ServiceError> {
-        let Some(stats) = self.learner.update()? else {
-            return Ok(false);
-        };
-        let on_policy = self.learner.on_policy();
-        if !on_policy {
-            self.limiter.spend();
-        }
-        if !finite_stats(&stats) {
-            self.on_nonfinite("loss");
-            return Ok(true);
-        }
-        let updates = self.learner.updates();
-        self.stats.updates.store(updates, Ordering::Relaxed);
-        self.stats
-            .replay_size
-            .store(self.learner.stored() as u64, Ordering::Relaxed);
-        if on_policy || self.publish_schedule.due(updates) {
-            // On-policy data must come from the newest actor: publish after every update.
-            self.publish()?;
+        match self.run.update()? {
+            Update::Nothing => return Ok(false),
+            Update::NonFinite => self.on_nonfinite("loss"),
+            Update::Done(_) => {
+                let learner = self.run.learner();
+                self.stats
+                    .updates
+                    .store(learner.updates(), Ordering::Relaxed);
+                self.stats
+                    .replay_size
+                    .store(learner.stored() as u64, Ordering::Relaxed);
+                if self.run.publish_due() {
+                    self.publish()?;
+                }
+            }
         }
         Ok(true)
     }
@@ -177,20 +156,16 @@ impl TrainingThread {
         if self.poisoned {
             return;
         }
-        let restored =
-            checkpoint::find(&self.out).and_then(|found| Ok(self.learner.load(&found.dir)?));
-        match restored {
-            Ok(()) => {
-                // The update counter went back with the networks: count from here.
-                self.restart_schedules();
-                self.stats
-                    .updates
-                    .store(self.learner.updates(), Ordering::Relaxed);
+        match self.run.roll_back() {
+            Ok(_) => {
+                // The update counter went back with the networks.
+                let updates = self.run.learner().updates();
+                self.stats.updates.store(updates, Ordering::Relaxed);
                 if loud {
                     tracing::error!(
                         what,
                         count,
-                        updates = self.learner.updates(),
+                        updates,
                         "non-finite update: rolled back to the last checkpoint"
                     );
                 }
@@ -203,26 +178,21 @@ impl TrainingThread {
         }
     }
 
-    /// The replay ratio and the publication rule count from the learner's state as it is now.
-    fn restart_schedules(&mut self) {
-        self.limiter = RateLimiter::new(self.cfg.train.replay_ratio);
-        self.publish_schedule =
-            PublishSchedule::new(self.cfg.train.publish_every, self.learner.updates());
-    }
-
     fn publish(&mut self) -> Result<(), ServiceError> {
         if self.poisoned {
             return Ok(());
         }
-        let w = self.learner.export_policy()?;
+        let w = match self.run.export()? {
+            Export::Weights(w) => w,
+            Export::NonFinite => {
+                self.on_nonfinite("weights");
+                return Ok(());
+            }
+        };
+        // Weights older than those out already (a rollback's) wait for newer ones.
         if w.version < self.weights.borrow().update.version {
             return Ok(());
         }
-        if !uavirs_rl::checkpoint::finite_safetensors(&w.bytes) {
-            self.on_nonfinite("weights");
-            return Ok(());
-        }
-        self.publish_schedule.published(self.learner.updates());
         self.counters.policy_version = w.version;
         self.stats
             .policy_version
@@ -300,15 +270,15 @@ impl TrainingThread {
                 return Ok(());
             }
         }
-        ack.episodes_done = self.counters.episodes;
+        ack.episodes_done = self.run.episodes();
         ack.policy_version = self.counters.policy_version;
-        ack.shutdown = self.counters.episodes >= self.budget;
+        ack.shutdown = self.run.finished();
         // The worker may have gone; its batch is applied regardless.
         item.ack.send(Ok(ack));
         let retry_due = self
             .checkpoint_retry
             .is_some_and(|(at, _)| Instant::now() >= at);
-        if std::mem::take(&mut self.checkpoint_due) || retry_due {
+        if self.run.take_checkpoint_due() || retry_due {
             self.periodic_checkpoint();
         }
         Ok(())
@@ -339,21 +309,21 @@ impl TrainingThread {
     pub fn replay_log(&mut self) -> Result<(), ServiceError> {
         let from = self.counters.wal_segment;
         let out = self.out.clone();
-        let (episodes, inserted) = (self.counters.episodes, self.counters.transitions_inserted);
+        let (episodes, inserted) = (self.run.episodes(), self.run.inserted());
         let seen = wal::replay(&out, from, |record| self.redo(record))?;
         // The start-up checkpoint follows at once and covers what was replayed. The networks
         // are the checkpoint's; the replayed rows do not owe updates (as on any resume, the
         // replay ratio counts from this process's first ready point).
-        self.checkpoint_due = false;
-        self.restart_schedules();
+        self.run.take_checkpoint_due();
+        self.run.restart_schedules();
         self.stats
             .wal_records_replayed
             .store(seen.records, Ordering::Relaxed);
         if seen.records > 0 {
             tracing::info!(
                 records = seen.records,
-                episodes = self.counters.episodes - episodes,
-                transitions = self.counters.transitions_inserted - inserted,
+                episodes = self.run.episodes() - episodes,
+                transitions = self.run.inserted() - inserted,
                 "replayed the write-ahead log"
             );
         }
@@ -386,13 +356,11 @@ impl TrainingThread {
 
     fn insert(&mut self, b: &TransitionBatch) -> Result<usize, ServiceError> {
         wire::decode_f32(&b.payload, &mut self.scratch);
-        let lag = self.learner.updates().saturating_sub(b.policy_version);
-        self.policy_lag = lag;
-        self.stats.policy_lag.store(lag, Ordering::Relaxed);
-        let kept = self.learner.insert(&self.scratch, b.policy_version)?;
-        self.limiter.inserted(kept, self.learner.ready());
+        let kept = self.run.insert(&self.scratch, b.policy_version)?;
+        self.stats
+            .policy_lag
+            .store(self.run.policy_lag(), Ordering::Relaxed);
         let stale = (b.rows as usize).saturating_sub(kept) as u64;
-        self.counters.transitions_inserted += kept as u64;
         self.counters.transitions_stale += stale;
         self.stats
             .transitions_ingested
@@ -402,49 +370,29 @@ impl TrainingThread {
             .fetch_add(stale, Ordering::Relaxed);
         self.stats
             .replay_size
-            .store(self.learner.stored() as u64, Ordering::Relaxed);
+            .store(self.run.learner().stored() as u64, Ordering::Relaxed);
         for e in &b.episodes {
-            self.episode(&wire::metrics(e))?;
+            self.episode(&wire::metrics(e));
         }
         Ok(kept)
     }
 
-    fn episode(&mut self, m: &EpisodeMetrics) -> Result<(), ServiceError> {
-        if self.counters.episodes >= self.budget {
-            return Ok(());
-        }
-        let record = EpisodeRecord {
-            metrics: EpisodeMetrics {
-                episode: self.counters.episodes,
-                ..*m
-            },
-            algo: self.cfg.train.algo.name().to_string(),
-            updates: self.learner.updates(),
-            wall_s: self.wall_s(),
-            policy_lag: self.policy_lag,
+    fn episode(&mut self, m: &EpisodeMetrics) {
+        let Some(logged) = self.run.episode(m) else {
+            return;
         };
-        let logged = self.log.append(&record);
-        self.note_log_write(logged);
-        self.counters.episodes += 1;
+        self.note_log_write(logged.written);
         let s = &self.stats;
-        s.episodes.store(self.counters.episodes, Ordering::Relaxed);
+        s.episodes.store(self.run.episodes(), Ordering::Relaxed);
         s.last_secrecy_rate.set(m.secrecy_rate);
         s.last_max_sll_db.set(m.max_sll_db);
         s.last_energy_j.set(m.energy_j);
         s.last_mean_reward.set(m.mean_reward);
-        let every = self.cfg.train.checkpoint_every;
-        if every > 0
-            && self.counters.episodes.is_multiple_of(every)
-            && self.counters.episodes < self.budget
-        {
-            self.checkpoint_due = true;
-        }
-        Ok(())
     }
 
     /// A full disk must not end the run: the line waits in memory and is counted.
     fn note_log_write(&mut self, result: Result<(), RlError>) {
-        let pending = self.log.pending() as u64;
+        let pending = self.run.log_pending() as u64;
         self.stats
             .log_lines_pending
             .store(pending, Ordering::Relaxed);
@@ -504,10 +452,6 @@ impl TrainingThread {
         }
     }
 
-    fn wall_s(&self) -> f64 {
-        self.counters.wall_s + self.started.elapsed().as_secs_f64()
-    }
-
     /// Writes the checkpoint with the counters as of now.
     pub fn checkpoint(&mut self) -> Result<PathBuf, ServiceError> {
         if self.poisoned {
@@ -517,20 +461,12 @@ impl TrainingThread {
         }
         // Lines logged before the checkpoint must be on disk with it: resume keeps exactly the
         // first `episodes` lines. A log still failing does not stop the checkpoint.
-        let flushed = self.log.write_pending();
+        let flushed = self.run.flush_log();
         self.note_log_write(flushed);
         let mut c = self.counters.clone();
-        c.updates = self.learner.updates();
-        c.wall_s = self.wall_s();
-        c.config_hash = self.cfg.hash();
+        c.config_hash = self.run.config().hash();
         (c.registry, c.wal_segment) = self.snapshot_registry()?;
-        let written = checkpoint::write(
-            &self.out,
-            self.learner.as_ref(),
-            &self.cfg,
-            &c,
-            self.save_replay,
-        );
+        let written = checkpoint::write(&mut self.run, &mut c);
         if let Err(ServiceError::Rl(RlError::NonFinite(_))) = &written {
             // The checkpoint in place is the last good state: go back to it.
             self.on_nonfinite("checkpoint");
@@ -570,25 +506,16 @@ impl TrainingThread {
 
     fn finish(mut self) -> Result<TrainerExit, ServiceError> {
         self.final_checkpoint()?;
-        let updates = self.learner.updates();
-        let totals = RunTotals {
-            episodes: self.counters.episodes,
-            updates,
-            transitions: self.counters.transitions_inserted,
-            wall_s: self.wall_s(),
-        };
-        let episodes = run_dir::read_episodes(&self.out);
-        let summary = Summary::of(self.cfg.train.algo.name(), totals, &episodes);
-        run_dir::write_summary(&self.out, &summary)?;
+        let summary = self.run.write_summary()?;
         self.tell_workers_to_stop();
         tracing::info!(
-            episodes = self.counters.episodes,
-            updates,
+            episodes = summary.episodes,
+            updates = summary.updates,
             "episode budget reached"
         );
         Ok(TrainerExit::Finished {
-            episodes: self.counters.episodes,
-            updates,
+            episodes: summary.episodes,
+            updates: summary.updates,
         })
     }
 
@@ -611,51 +538,16 @@ impl TrainingThread {
             return Err(ServiceError::Checkpoint(e));
         }
         Ok(TrainerExit::Stopped {
-            episodes: self.counters.episodes,
-            updates: self.learner.updates(),
+            episodes: self.run.episodes(),
+            updates: self.run.learner().updates(),
         })
     }
 
     fn stop_quietly(mut self) -> Result<TrainerExit, ServiceError> {
         self.final_checkpoint()?;
         Ok(TrainerExit::Stopped {
-            episodes: self.counters.episodes,
-            updates: self.learner.updates(),
+            episodes: self.run.episodes(),
+            updates: self.run.learner().updates(),
         })
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn non_finite_updates_and_weights_are_recognised() {
-        let good = UpdateStats {
-            critic_loss: 1.0,
-            actor_loss: -2.0,
-            alpha: 0.01,
-            mean_q: -30.0,
-        };
-        assert!(finite_stats(&good));
-        assert!(!finite_stats(&UpdateStats {
-            mean_q: f32::NAN,
-            ..good.clone()
-        }));
-        let tensor = |v: f32| {
-            let data: Vec<u8> = [0.5f32, v].iter().flat_map(|x| x.to_le_bytes()).collect();
-            let view =
-                safetensors::tensor::TensorView::new(safetensors::Dtype::F32, vec![2], &data)
-                    .unwrap();
-            safetensors::serialize([("w", view)], None).unwrap()
-        };
-        assert!(uavirs_rl::checkpoint::finite_safetensors(&tensor(1.0)));
-        assert!(!uavirs_rl::checkpoint::finite_safetensors(&tensor(
-            f32::INFINITY
-        )));
-        assert!(
-            uavirs_rl::checkpoint::finite_safetensors(&[]),
-            "not safetensors: the worker judges the format"
-        );
     }
 }

@@ -9,18 +9,20 @@
 pub mod api;
 pub mod bench;
 pub mod checkpoint;
+#[cfg(test)]
+mod classic_tests;
 pub mod config;
 mod error;
 pub mod evaluation;
 pub(crate) mod fused;
 pub(crate) mod gae;
 pub(crate) mod mappo;
-pub mod nets;
-pub mod offpolicy;
+pub(crate) mod nets;
+pub(crate) mod offpolicy;
 pub(crate) mod optim;
 pub mod policy;
 pub(crate) mod random;
-pub mod replay;
+pub(crate) mod replay;
 pub mod run_dir;
 pub mod schedule;
 pub mod trainer;

@@ -287,7 +287,8 @@ impl ActorCritic {
         self.fused.as_deref()
     }
 
-    /// The fused engine, mutably (e.g. to choose its GEMM parallelism).
+    /// The fused engine, mutably (the tests choose its GEMM kernel).
+    #[cfg(test)]
     pub fn fused_mut(&mut self) -> Option<&mut crate::fused::FusedHmca> {
         self.fused.as_deref_mut()
     }
@@ -605,6 +606,7 @@ impl OffPolicyLearner {
         })
     }
 
+    #[cfg(test)]
     pub fn replay(&self) -> &Replay {
         &self.replay
     }

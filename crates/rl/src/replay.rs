@@ -66,17 +66,8 @@ impl Replay {
         })
     }
 
-    pub fn layout(&self) -> TransitionLayout {
-        self.layout
-    }
     pub fn len(&self) -> usize {
         self.len
-    }
-    pub fn is_empty(&self) -> bool {
-        self.len == 0
-    }
-    pub fn capacity(&self) -> usize {
-        self.capacity
     }
     pub fn inserted(&self) -> u64 {
         self.inserted

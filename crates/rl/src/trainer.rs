@@ -291,3 +291,42 @@ pub fn pack_row_parts(l: TransitionLayout, p: &RowParts<'_>, rows: &mut [f32]) {
         row[l.progress()] = p.progress;
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A learning rate of 1e30 makes the first update overflow: the trainer rolls back to the
+    /// checkpoint it wrote at the start, every time, and the run still ends with a finite
+    /// checkpoint and every episode logged.
+    #[test]
+    fn a_non_finite_update_rolls_back_and_the_run_goes_on() {
+        let text = "[scenario.uav]\ncount = 2\n[scenario.episode]\nslots = 20\n\
+             [train]\nalgo = \"hmca\"\nepisodes = 6\nhidden = 16\nbatch = 32\n\
+             attention_dim = 8\nlearning_starts = 40\npublish_every = 5\nlr = 1e30\n\
+             checkpoint_every = 2\n";
+        let cfg = RunConfig::from_toml_str(text).unwrap();
+        let dir = std::env::temp_dir().join(format!("uavirs-trainer-nan-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let opts = TrainerOptions {
+            out: Some(dir.clone()),
+            copies: 1,
+            ..TrainerOptions::default()
+        };
+        let mut trainer = Trainer::new(cfg, opts).unwrap();
+        let summary = trainer.run(&mut |_, _| {}).unwrap();
+        assert_eq!(summary.episodes, 6);
+        assert!(trainer.nonfinite > 0, "lr 1e30 must overflow");
+        assert_eq!(summary.updates, 0, "every update was rolled back");
+        assert_eq!(crate::run_dir::read_episodes(&dir).len(), 6);
+        let ckpt = dir.join(crate::run_dir::CHECKPOINT_DIR);
+        for f in std::fs::read_dir(&ckpt).unwrap() {
+            let path = f.unwrap().path();
+            if path.extension().is_some_and(|e| e == "safetensors") {
+                let bytes = std::fs::read(&path).unwrap();
+                assert!(checkpoint::finite_safetensors(&bytes), "{}", path.display());
+            }
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}

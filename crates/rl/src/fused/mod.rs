@@ -99,7 +99,6 @@ pub struct FusedStats {
 
 /// The mini-batch in the engine's (agent-major) layout.
 pub struct FusedBatch {
-    pub size: usize,
     /// `[B, S]`
     pub s: Vec<f32>,
     /// `[B, S]`
@@ -198,7 +197,6 @@ impl FusedHmca {
             g_actor: vec![0.0; an],
             g_critic: vec![0.0; cn],
             batch: FusedBatch {
-                size: 0,
                 s: Vec::new(),
                 s2: Vec::new(),
                 a: Vec::new(),
@@ -256,6 +254,7 @@ impl FusedHmca {
     }
 
     /// The bf16 kernel in use (`None`: every GEMM is f32).
+    #[cfg(test)]
     pub fn bf16_kernel(&self) -> Option<bf16::Kernel> {
         self.bf16
     }
@@ -265,7 +264,6 @@ impl FusedHmca {
         let (na, nd) = (self.ad.agents, self.ad.action);
         self.batch_size = batch;
         self.batch = FusedBatch {
-            size: batch,
             s: vec![0.0; batch * self.ad.state],
             s2: vec![0.0; batch * self.ad.state],
             a: vec![0.0; na * batch * nd],

@@ -125,7 +125,8 @@ fn with_sorted_metadata(
     Ok(file)
 }
 
-/// safetensors metadata of a file (empty if none).
+/// safetensors metadata of a file (empty if none); the tests read it back.
+#[cfg(test)]
 pub fn safetensors_metadata(
     bytes: &[u8],
 ) -> Result<std::collections::HashMap<String, String>, RlError> {

@@ -18,7 +18,6 @@ use crate::RlError;
 
 mod io;
 
-pub use io::safetensors_metadata;
 #[cfg(test)]
 mod tests;
 
@@ -152,7 +151,9 @@ pub fn tanh_gaussian_sample(
 }
 
 /// Log-prob of given squashed actions `a` in (−1, 1) (e.g. MAPPO's stored actions): inverts the
-/// tanh, clamping |a| ≤ 1 − 1e-6 so a saturated action stays finite.
+/// tanh, clamping |a| ≤ 1 − 1e-6 so a saturated action stays finite. The tests' check of the
+/// change of variables.
+#[cfg(test)]
 pub fn tanh_gaussian_logp_of_action(
     mean: &Tensor,
     log_std: &Tensor,

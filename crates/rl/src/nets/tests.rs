@@ -31,7 +31,7 @@ fn safetensors_bytes_are_deterministic_and_reload() {
     }
     let len = u64::from_le_bytes(a[..8].try_into().unwrap()) as usize;
     assert_eq!(len % 8, 0, "header padded to 8 bytes");
-    assert_eq!(safetensors_metadata(&a).unwrap(), meta());
+    assert_eq!(io::safetensors_metadata(&a).unwrap(), meta());
 
     let other = arch.init(6).unwrap();
     other.load_safetensors(&a).unwrap();
@@ -42,7 +42,7 @@ fn safetensors_bytes_are_deterministic_and_reload() {
     // Without metadata: deterministic too, and readable.
     let plain = params.to_safetensors(None).unwrap();
     assert_eq!(plain, params.to_safetensors(Some(HashMap::new())).unwrap());
-    assert!(safetensors_metadata(&plain).unwrap().is_empty());
+    assert!(io::safetensors_metadata(&plain).unwrap().is_empty());
     other.load_safetensors(&plain).unwrap();
 }
 

@@ -2,14 +2,14 @@
 //! attention that sees itself, targets that learn, policy losses that leak across agents,
 //! checkpoints and exported policies that do not round-trip.
 
+use crate::api::{ActMode, Learner, TransitionLayout};
+use crate::config::{Algo, RunConfig};
+use crate::nets::{self, AttentionCriticArch, ParamSet};
+use crate::offpolicy::{ActorCritic, BatchTensors, OffPolicyLearner};
+use crate::replay::Batch;
 use candle_core::{Device, Tensor};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use uavirs_rl::api::{ActMode, Learner, TransitionLayout};
-use uavirs_rl::config::{Algo, RunConfig};
-use uavirs_rl::nets::{self, AttentionCriticArch, ParamSet};
-use uavirs_rl::offpolicy::{ActorCritic, BatchTensors, OffPolicyLearner};
-use uavirs_rl::replay::Batch;
 
 const LAYOUT: TransitionLayout = TransitionLayout {
     state_dim: 5,
@@ -249,14 +249,14 @@ fn exported_policy_round_trips_bit_identically() {
         Algo::Mappo,
     ] {
         let cfg = small_cfg(algo);
-        let mut learner = uavirs_rl::make_learner(&cfg, LAYOUT).unwrap();
+        let mut learner = crate::make_learner(&cfg, LAYOUT).unwrap();
         if !learner.on_policy() {
             let mut rng = ChaCha8Rng::seed_from_u64(5);
             learner.insert(&random_rows(&mut rng, 16), 0).unwrap();
             learner.update().unwrap().expect("ready");
         }
         let w = learner.export_policy().unwrap();
-        let mut policy = uavirs_rl::make_policy(&cfg, LAYOUT).unwrap();
+        let mut policy = crate::make_policy(&cfg, LAYOUT).unwrap();
         policy.load(&w).unwrap();
         assert_eq!(policy.version(), w.version);
         let obs: Vec<f32> = (0..2 * LAYOUT.state_dim)
@@ -268,7 +268,7 @@ fn exported_policy_round_trips_bit_identically() {
             .act(&obs, 2, ActMode::Deterministic, &mut a1, &mut lp)
             .unwrap();
         // A fresh policy loading the same bytes acts bit-identically.
-        let mut again = uavirs_rl::make_policy(&cfg, LAYOUT).unwrap();
+        let mut again = crate::make_policy(&cfg, LAYOUT).unwrap();
         again.load(&w).unwrap();
         let mut a2 = vec![0.0; a1.len()];
         again
@@ -283,14 +283,14 @@ fn exported_policy_round_trips_bit_identically() {
     }
     // …and weights of another shape.
     let cfg = small_cfg(Algo::Masac);
-    let w = uavirs_rl::make_learner(&cfg, LAYOUT)
+    let w = crate::make_learner(&cfg, LAYOUT)
         .unwrap()
         .export_policy()
         .unwrap();
     let mut bigger = small_cfg(Algo::Masac);
     bigger.train.hidden = 32;
     assert!(
-        uavirs_rl::make_policy(&bigger, LAYOUT)
+        crate::make_policy(&bigger, LAYOUT)
             .unwrap()
             .load(&w)
             .is_err()
@@ -343,9 +343,9 @@ fn checkpoint_round_trip_restores_networks_optimiser_and_counters() {
 #[test]
 fn untrained_policy_explores_uniformly_and_gravity_pulls_speed_to_v_me() {
     let cfg = small_cfg(Algo::Hmca);
-    let layout = uavirs_rl::layout_of(&cfg.scenario);
-    let mut learner = uavirs_rl::make_learner(&cfg, layout).unwrap();
-    let mut policy = uavirs_rl::make_policy(&cfg, layout).unwrap();
+    let layout = crate::layout_of(&cfg.scenario);
+    let mut learner = crate::make_learner(&cfg, layout).unwrap();
+    let mut policy = crate::make_policy(&cfg, layout).unwrap();
     let n = 256;
     let obs = vec![0.1; n * layout.state_dim];
     let mut act = vec![0.0; n * layout.agents * layout.action_dim];

@@ -111,17 +111,22 @@ impl Summary {
     /// The summary of a run whose episodes are `episodes` (in order): their last 10 %, at
     /// least one, averaged.
     pub fn of(algo: &str, totals: RunTotals, episodes: &[EpisodeMetrics]) -> Self {
-        let n = episodes.len();
-        let tail = n.div_ceil(10).max(1).min(n);
         Self {
             algo: algo.to_string(),
             episodes: totals.episodes,
             updates: totals.updates,
             transitions: totals.transitions,
             wall_s: totals.wall_s,
-            last_10pct: MeanMetrics::of(&episodes[n - tail..]),
+            last_10pct: MeanMetrics::of(last_tenth(episodes)),
         }
     }
+}
+
+/// The last 10 % of a run's episodes, rounded up, at least one (none of none): what
+/// `summary.json` and the experiments' final scores average.
+pub fn last_tenth<T>(episodes: &[T]) -> &[T] {
+    let n = episodes.len();
+    &episodes[n - n.div_ceil(10).max(1).min(n)..]
 }
 
 /// A run's totals when it ends.

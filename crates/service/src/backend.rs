@@ -6,6 +6,7 @@
 //! real HMCA stack and the deterministic stand-in used by protocol tests and benchmarks.
 
 use crate::ServiceError;
+use std::sync::Arc;
 pub use uavirs_env::EpisodeMetrics;
 use uavirs_rl::api::{Learner, Policy, TransitionLayout};
 use uavirs_rl::config::RunConfig;
@@ -58,4 +59,24 @@ pub trait Backend: Send + Sync + 'static {
         first_copy: u64,
         copies: usize,
     ) -> Result<Box<dyn RolloutEnv>, ServiceError>;
+}
+
+// The backends a binary can select by name (`--backend`).
+
+/// Names accepted by [`by_name`].
+pub const NAMES: &[&str] = &["real", "stand-in"];
+
+/// The default backend of the binaries.
+pub const DEFAULT: &str = "real";
+
+/// Looks a backend up by name.
+pub fn by_name(name: &str) -> Result<Arc<dyn Backend>, ServiceError> {
+    match name {
+        "real" => Ok(Arc::new(crate::real::Real)),
+        "stand-in" => Ok(Arc::new(crate::stand_in::StandIn::default())),
+        other => Err(ServiceError::Config(format!(
+            "unknown backend '{other}' (expected one of {})",
+            NAMES.join(", ")
+        ))),
+    }
 }

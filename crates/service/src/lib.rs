@@ -4,13 +4,13 @@
 //!   limiter, weight publication, checkpoints, `/metrics`.
 //! * [`worker`]: `worker --learner-addr` — K environment copies, local actor inference on the
 //!   latest weights, an acknowledged, re-sendable outbox, reconnect with backoff.
-//! * [`backend`]: what the service needs from the simulator and the learning crate.
+//! * [`backend`]: what the service needs from the simulator and the learning crate, and the
+//!   backends a binary selects by name ([`backend::by_name`]).
 //!
 //! The protocol is `proto/uavirs/v1/learner.proto` (crate `uavirs-proto`).
 
 pub mod auth;
 pub mod backend;
-pub mod backends;
 pub mod bench;
 pub mod error;
 pub mod health;

@@ -103,7 +103,7 @@ struct ServeArgs {
     #[arg(long, default_value = "interval", value_parser = parse_fsync)]
     wal_fsync: FsyncPolicy,
     /// What trains and what is simulated (`stand-in`: the protocol test double).
-    #[arg(long, default_value = uavirs_service::backends::DEFAULT)]
+    #[arg(long, default_value = uavirs_service::backend::DEFAULT)]
     backend: String,
 }
 
@@ -179,7 +179,7 @@ async fn serve(a: ServeArgs) -> Result<()> {
             a.listen
         );
     }
-    let backend = uavirs_service::backends::by_name(&a.backend)?;
+    let backend = uavirs_service::backend::by_name(&a.backend)?;
     let opts = LearnerOptions {
         listen: a.listen,
         metrics_addr: a.metrics_addr,

@@ -51,7 +51,7 @@ struct Cli {
     /// Largest gRPC message (MiB).
     #[arg(long, default_value_t = 64, value_parser = clap::value_parser!(u16).range(1..=1024))]
     max_message_mb: u16,
-    #[arg(long, default_value = uavirs_service::backends::DEFAULT)]
+    #[arg(long, default_value = uavirs_service::backend::DEFAULT)]
     backend: String,
     /// Announce this protocol version instead of ours (for testing refusals).
     #[arg(long, hide = true)]
@@ -110,7 +110,7 @@ async fn run(cli: Cli) -> Result<WorkerExit> {
         protocol_version: cli.protocol_version.unwrap_or(defaults.protocol_version),
         ..defaults
     };
-    let backend = uavirs_service::backends::by_name(&cli.backend)?;
+    let backend = uavirs_service::backend::by_name(&cli.backend)?;
     let stop = uavirs_cli::args::stop_signal().context("installing signal handlers")?;
     Ok(worker::run(opts, backend, stop).await?)
 }

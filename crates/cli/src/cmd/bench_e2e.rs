@@ -36,7 +36,7 @@ pub struct Args {
     #[arg(long)]
     config: Option<PathBuf>,
     /// What trains and what is simulated (`stand-in`: no networks, protocol only).
-    #[arg(long, default_value = uavirs_service::backends::DEFAULT)]
+    #[arg(long, default_value = uavirs_service::backend::DEFAULT)]
     backend: String,
     /// Print JSON on stdout.
     #[arg(long)]

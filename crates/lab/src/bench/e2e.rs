@@ -34,7 +34,7 @@ pub struct E2eOptions {
     pub algo: Option<Algo>,
     /// Run config TOML; default: the built-in defaults.
     pub config: Option<PathBuf>,
-    /// What trains and what is simulated (a name of `uavirs_service::backends`).
+    /// What trains and what is simulated (a name of `uavirs_service::backend::NAMES`).
     pub backend: String,
 }
 
@@ -158,7 +158,7 @@ async fn measure(a: &E2eOptions, cfg: &RunConfig, n: usize) -> Result<Point> {
         drain: Duration::ZERO,
         ..LearnerOptions::default()
     };
-    let backend = uavirs_service::backends::by_name(&a.backend)?;
+    let backend = uavirs_service::backend::by_name(&a.backend)?;
     let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
     let handle = learner::start(opts, backend, async {
         let _ = stop_rx.await;

@@ -87,7 +87,7 @@ impl CurveSummary {
         let episodes = (0..band.mean.len()).map(|e| e as f64).collect();
         let finals = runs
             .iter()
-            .filter_map(|r| tail_mean(&r.records, 0.1))
+            .filter_map(|r| tail_mean(&r.records))
             .map(|t| t.mean_reward);
         let stables = smoothed
             .iter()

@@ -47,13 +47,12 @@ pub fn read_metrics(run_dir: &Path) -> Result<Vec<EpisodeRecord>> {
     parse_metrics(&text).with_context(|| format!("parsing {}", path.display()))
 }
 
-/// The mean of the last `fraction` of the episodes (at least one): the end-of-training
+/// The mean of the last 10 % of the episodes (`uavirs_rl::run_dir::last_tenth`): the end-of-training
 /// figure `summary.json` carries too, recomputed here so a run without a summary (killed,
 /// still training) can be reported.
-pub fn tail_mean(records: &[EpisodeRecord], fraction: f64) -> Option<EpisodeRecord> {
+pub fn tail_mean(records: &[EpisodeRecord]) -> Option<EpisodeRecord> {
     let last = records.last()?;
-    let n = ((records.len() as f64 * fraction).ceil() as usize).clamp(1, records.len());
-    let tail: Vec<EpisodeMetrics> = records[records.len() - n..]
+    let tail: Vec<EpisodeMetrics> = uavirs_rl::run_dir::last_tenth(records)
         .iter()
         .map(|r| r.metrics)
         .collect();
@@ -104,12 +103,12 @@ mod tests {
     }
 
     #[test]
-    fn tail_mean_averages_the_last_fraction() {
-        let text: String = (0..10).map(|e| line(e, e as f64) + "\n").collect();
+    fn tail_mean_averages_the_last_tenth_as_the_summary_does() {
+        let text: String = (0..30).map(|e| line(e, e as f64) + "\n").collect();
         let r = parse_metrics(&text).unwrap();
-        let t = tail_mean(&r, 0.2).unwrap();
-        assert_eq!(t.mean_reward, 8.5);
-        assert!(tail_mean(&[], 0.1).is_none());
-        assert_eq!(tail_mean(&r, 0.0).unwrap().mean_reward, 9.0);
+        // 3 of 30, as summary.json counts.
+        assert_eq!(tail_mean(&r).unwrap().mean_reward, 28.0);
+        assert_eq!(tail_mean(&r[..5]).unwrap().mean_reward, 4.0);
+        assert!(tail_mean(&[]).is_none());
     }
 }

@@ -9,7 +9,7 @@ use rand::{Rng, SeedableRng};
 use uavirs_env::config::SllBudget;
 use uavirs_env::mdp::UniformActions;
 use uavirs_env::vaa::{SllWorkspace, Vaa};
-use uavirs_env::{ACTION_DIM, ScenarioConfig, StepOut, VecEnv};
+use uavirs_env::{ScenarioConfig, StepOut, VecEnv};
 
 const IRS: [f64; 3] = [110.0, 50.0, 20.0];
 
@@ -128,7 +128,7 @@ fn env_steps(c: &mut Criterion) {
             let mut env = VecEnv::new(&cfg, 1, copies).unwrap();
             let mut out = StepOut::new(&env);
             let mut policy = UniformActions::new(2);
-            let mut actions = vec![0.0; copies * n * ACTION_DIM];
+            let mut actions = vec![0.0; copies * n * cfg.action_dim()];
             group.throughput(Throughput::Elements(copies as u64));
             group.bench_function(
                 BenchmarkId::new(format!("uavs{n}"), format!("copies{copies}")),

@@ -57,7 +57,7 @@ impl Heuristic {
         }
     }
 
-    /// Actions (agents × 4 normalised values) for UAVs at `uavs`.
+    /// Actions (agents × `cfg.action_dim()` normalised values) for UAVs at `uavs`.
     pub fn act(&mut self, uavs: &[V3], out: &mut [f32]) {
         let mut planned = std::mem::take(&mut self.planned);
         planned.clear();
@@ -73,7 +73,8 @@ impl Heuristic {
                     ..wanted
                 });
             planned.push(self.landing(p, &safe));
-            write_normalised(&safe, &self.cfg, &mut out[m * 4..(m + 1) * 4]);
+            let d = self.cfg.action_dim();
+            write_normalised(&safe, &self.cfg, &mut out[m * d..(m + 1) * d]);
         }
         self.planned = planned;
     }
@@ -212,6 +213,11 @@ pub fn write_normalised(a: &UavAction, cfg: &ScenarioConfig, out: &mut [f32]) {
             out[1] = (2.0 * frac - 1.0) as f32;
             out[2] = (a.heading.rem_euclid(tau) / std::f64::consts::PI - 1.0) as f32;
         }
+        ActionMapping::SpeedHeading => {
+            out[1] = a.heading.cos() as f32;
+            out[2] = a.heading.sin() as f32;
+            out[4] = (2.0 * frac - 1.0) as f32;
+        }
     }
     out[3] = if u.l_max > 0.0 {
         (a.climb / u.l_max).clamp(-1.0, 1.0) as f32
@@ -230,7 +236,7 @@ mod tests {
         let mut env = Env::new(cfg, seed, 0);
         let n = cfg.num_uavs();
         let mut obs = vec![0.0; cfg.state_dim()];
-        let mut actions = vec![0.0; 4 * n];
+        let mut actions = vec![0.0; cfg.action_dim() * n];
         let mut rewards = vec![0.0; n];
         let (mut secrecy, mut violations, mut energy) = (0.0, 0, 0.0);
         for _ in 0..episodes {
@@ -251,8 +257,8 @@ mod tests {
     }
 
     #[test]
-    fn breaks_no_constraint_in_100_episodes_under_both_mappings() {
-        for mapping in [ActionMapping::Cartesian, ActionMapping::Polar] {
+    fn breaks_no_constraint_in_100_episodes_under_every_mapping() {
+        for mapping in ActionMapping::ALL {
             let mut cfg = ScenarioConfig::default();
             cfg.uav.action_mapping = mapping;
             cfg.sll.fast.samples = 16;
@@ -286,7 +292,7 @@ mod tests {
 
     #[test]
     fn write_normalised_inverts_the_mapping() {
-        for mapping in [ActionMapping::Cartesian, ActionMapping::Polar] {
+        for mapping in ActionMapping::ALL {
             let mut cfg = ScenarioConfig::default();
             cfg.uav.action_mapping = mapping;
             let a = UavAction {
@@ -295,7 +301,7 @@ mod tests {
                 heading: 2.0,
                 climb: -2.5,
             };
-            let mut out = [0.0; 4];
+            let mut out = vec![0.0; cfg.action_dim()];
             write_normalised(&a, &cfg, &mut out);
             let back = UavAction::from_normalised(&out, &cfg.uav);
             assert!((back.weight - 0.75).abs() < 1e-6);

@@ -28,5 +28,5 @@ pub mod vec_env;
 pub use config::ScenarioConfig;
 pub use error::EnvError;
 pub use heuristic::Heuristic;
-pub use mdp::{ACTION_DIM, EpisodeMetrics, SlotMetrics};
+pub use mdp::{EpisodeMetrics, SlotMetrics};
 pub use vec_env::{StepOut, VecEnv};

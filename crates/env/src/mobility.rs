@@ -21,9 +21,10 @@ pub struct UavAction {
 }
 
 impl UavAction {
-    /// Map a normalised action (I, h_1, h_2, l) ∈ [−1, 1]⁴ (clamped) onto the physical
-    /// ranges. I and l map affinely; (h_1, h_2) map onto the horizontal velocity by
-    /// `uav.action_mapping` (docs/model.md §5).
+    /// Map a normalised action (I, h_1, h_2, l) ∈ [−1, 1]⁴, or (I, h_1, h_2, l, a_v) ∈ [−1, 1]⁵
+    /// under the speed-heading mapping (clamped), onto the physical ranges. I and l map
+    /// affinely; (h_1, h_2) (and a_v) map onto the horizontal velocity by `uav.action_mapping`
+    /// (docs/model.md §5).
     pub(crate) fn from_normalised(a: &[f32], uav: &UavConfig) -> Self {
         let c = |x: f32| f64::from(x).clamp(-1.0, 1.0);
         let (speed, heading) = match uav.action_mapping {
@@ -37,6 +38,15 @@ impl UavAction {
                 0.5 * (c(a[1]) + 1.0) * uav.v_max,
                 (c(a[2]) + 1.0) * std::f64::consts::PI,
             ),
+            ActionMapping::SpeedHeading => {
+                let (hx, hy) = (c(a[1]), c(a[2]));
+                let heading = if hx != 0.0 || hy != 0.0 {
+                    hy.atan2(hx)
+                } else {
+                    0.0
+                };
+                (0.5 * (c(a[4]) + 1.0) * uav.v_max, heading)
+            }
         };
         Self {
             weight: 0.5 * (c(a[0]) + 1.0),
@@ -68,6 +78,7 @@ pub(crate) fn set_speed(a: &mut [f32], v: f64, fallback_heading: f64, uav: &UavC
             a[2] = (frac * heading.sin()) as f32;
         }
         ActionMapping::Polar => a[1] = (2.0 * frac - 1.0) as f32,
+        ActionMapping::SpeedHeading => a[4] = (2.0 * frac - 1.0) as f32,
     }
 }
 
@@ -262,6 +273,28 @@ mod tests {
         assert!(
             (m.speed - 4.0).abs() < 1e-5 && (m.heading.abs() - std::f64::consts::PI).abs() < 1e-6
         );
+    }
+
+    #[test]
+    fn speed_heading_mapping_takes_speed_from_the_fifth_output_and_heading_as_a_direction() {
+        let uav = UavConfig {
+            action_mapping: ActionMapping::SpeedHeading,
+            ..UavConfig::default()
+        };
+        // The untrained mean (all outputs 0) flies at v_max / 2 towards φ = 0, not a hover.
+        let rest = UavAction::from_normalised(&[0.0; 5], &uav);
+        assert_eq!(
+            (rest.weight, rest.speed, rest.heading, rest.climb),
+            (0.5, 10.0, 0.0, 0.0)
+        );
+        // The heading is the direction of (h_1, h_2), whatever its length.
+        let a = UavAction::from_normalised(&[1.0, -0.02, 0.02, 1.0, 1.0], &uav);
+        assert!((a.heading - 0.75 * std::f64::consts::PI).abs() < 1e-9);
+        assert_eq!((a.weight, a.speed, a.climb), (1.0, 20.0, 5.0));
+        let mut b = [0.0, 0.3, 0.4, 0.0, -1.0];
+        set_speed(&mut b, 10.21, 2.0, &uav);
+        let m = UavAction::from_normalised(&b, &uav);
+        assert!((m.speed - 10.21).abs() < 1e-5 && (m.heading - 0.4f64.atan2(0.3)).abs() < 1e-6);
     }
 
     #[test]

@@ -1,7 +1,7 @@
 //! K independent environment copies stepped together, each with its own RNG stream derived
 //! from (seed, copy index) only, so results do not depend on the thread count.
 
-use crate::mdp::{ACTION_DIM, Env, EpisodeMetrics, SlotMetrics};
+use crate::mdp::{Env, EpisodeMetrics, SlotMetrics};
 use crate::{EnvError, ScenarioConfig};
 
 /// The vectorised environment a rollout worker runs.
@@ -10,6 +10,8 @@ pub struct VecEnv {
     envs: Vec<Env>,
     agents: usize,
     state_dim: usize,
+    /// Normalised action values per UAV.
+    action_dim: usize,
     threads: usize,
 }
 
@@ -65,6 +67,7 @@ impl VecEnv {
             envs,
             agents: cfg.num_uavs(),
             state_dim: cfg.state_dim(),
+            action_dim: cfg.action_dim(),
             threads: 1,
         })
     }
@@ -74,6 +77,10 @@ impl VecEnv {
     }
     pub fn agents(&self) -> usize {
         self.agents
+    }
+    /// Normalised action values per UAV (`ScenarioConfig::action_dim`).
+    pub fn action_dim(&self) -> usize {
+        self.action_dim
     }
     pub fn state_dim(&self) -> usize {
         self.state_dim
@@ -105,9 +112,10 @@ impl VecEnv {
         }
     }
 
-    /// One slot in every copy. `actions` is [copies × agents × 4] in [−1, 1] (clamped).
+    /// One slot in every copy. `actions` is [copies × agents × action_dim] in [−1, 1]
+    /// (clamped).
     pub fn step(&mut self, actions: &[f32], out: &mut StepOut) -> Result<(), EnvError> {
-        let per_copy = self.agents * ACTION_DIM;
+        let per_copy = self.agents * self.action_dim;
         let expected = self.copies() * per_copy;
         if actions.len() != expected {
             return Err(EnvError::ActionLength {
@@ -144,11 +152,11 @@ impl VecEnv {
                 finished: f,
             });
         if self.threads == 1 {
-            work.for_each(|c| c.run(agents, state_dim));
+            work.for_each(|c| c.run(agents, state_dim, per_copy));
         } else {
             std::thread::scope(|scope| {
                 for c in work {
-                    scope.spawn(move || c.run(agents, state_dim));
+                    scope.spawn(move || c.run(agents, state_dim, per_copy));
                 }
             });
         }
@@ -178,8 +186,7 @@ struct Chunk<'a> {
 }
 
 impl Chunk<'_> {
-    fn run(self, agents: usize, state_dim: usize) {
-        let per_copy = agents * ACTION_DIM;
+    fn run(self, agents: usize, state_dim: usize, per_copy: usize) {
         for (i, env) in self.envs.iter_mut().enumerate() {
             let (metrics, finished) = env.step(
                 &self.actions[i * per_copy..(i + 1) * per_copy],
@@ -207,7 +214,7 @@ mod tests {
     fn run(env: &mut VecEnv, steps: usize, seed: u64) -> Vec<u32> {
         let mut out = StepOut::new(env);
         let mut policy = UniformActions::new(seed);
-        let mut a = vec![0.0; env.copies() * env.agents() * ACTION_DIM];
+        let mut a = vec![0.0; env.copies() * env.agents() * env.action_dim()];
         let mut bits = Vec::new();
         for _ in 0..steps {
             policy.fill(&mut a);
@@ -242,7 +249,7 @@ mod tests {
         let c = cfg();
         let mut env = VecEnv::new(&c, 1, 2).unwrap();
         let mut out = StepOut::new(&env);
-        let a = vec![0.0; 2 * env.agents() * ACTION_DIM];
+        let a = vec![0.0; 2 * env.agents() * env.action_dim()];
         let mut obs = vec![0.0; 2 * env.state_dim()];
         for slot in 1..=c.episode.slots * 2 {
             env.step(&a, &mut out).unwrap();
@@ -268,7 +275,7 @@ mod tests {
         let mut out = StepOut::new(&env);
         let e = env.step(&[0.0; 3], &mut out).unwrap_err();
         assert!(matches!(e, EnvError::ActionLength { .. }));
-        let mut a = vec![0.0; env.agents() * ACTION_DIM];
+        let mut a = vec![0.0; env.agents() * env.action_dim()];
         a[5] = f32::NAN;
         assert_eq!(
             env.step(&a, &mut out).unwrap_err(),

@@ -33,11 +33,12 @@ def heuristic_policy(env: uavirs.UavIrsParallelEnv, speed: float = 10.0, margin:
 
     Actions are normalised: I = 1 is full weight and l = 0 holds the altitude; the horizontal
     pair is the velocity over v_max, (v_x, v_y) / v_max, under the default Cartesian action
-    mapping, or (speed, heading) mapped from [0, v_max] and [0, 2 pi) under the polar one.
+    mapping, (speed, heading) mapped from [0, v_max] and [0, 2 pi) under the polar one, or
+    the heading's direction plus a fifth value, the speed, under the speed-heading one.
     """
     scenario = env.config["scenario"]
     box, dt = scenario["uav"], scenario["episode"]["dt"]
-    polar = box.get("action_mapping", "cartesian") == "polar"
+    mapping = box.get("action_mapping", "cartesian")
     irs = np.asarray(scenario["irs"]["position"][:2])
     lo, hi = box["area_min"] + margin, box["area_max"] - margin
 
@@ -49,13 +50,15 @@ def heuristic_policy(env: uavirs.UavIrsParallelEnv, speed: float = 10.0, margin:
             bearing = irs - p
             step = speed * dt * bearing / max(np.linalg.norm(bearing), 1e-9)
             velocity = (np.clip(p + step, lo, hi) - p) / dt  # stop short of the walls
-            if polar:
-                v = float(np.linalg.norm(velocity))
-                heading = math.atan2(velocity[1], velocity[0]) % (2 * math.pi) if v > 0 else 0.0
-                h1, h2 = 2 * v / box["v_max"] - 1, heading / math.pi - 1
+            v = float(np.linalg.norm(velocity))
+            heading = math.atan2(velocity[1], velocity[0]) % (2 * math.pi) if v > 0 else 0.0
+            if mapping == "polar":
+                action = [1.0, 2 * v / box["v_max"] - 1, heading / math.pi - 1, 0.0]
+            elif mapping == "speed_heading":
+                action = [1.0, math.cos(heading), math.sin(heading), 0.0, 2 * v / box["v_max"] - 1]
             else:
-                h1, h2 = velocity / box["v_max"]
-            out[agent] = np.array([1.0, h1, h2, 0.0], dtype=np.float32)
+                action = [1.0, *(velocity / box["v_max"]), 0.0]
+            out[agent] = np.array(action, dtype=np.float32)
         return out
 
     return act

@@ -6,15 +6,17 @@ use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use pyo3::{IntoPyObjectExt, intern};
-use uavirs_env::{ACTION_DIM, EpisodeMetrics, SlotMetrics};
+use uavirs_env::{EpisodeMetrics, SlotMetrics};
 
-/// What each of an agent's four action values means (for messages); the horizontal pair is
-/// (u_x, u_y) or (v, phi) depending on `uav.action_mapping`.
-const ACTION_NAMES: [&str; ACTION_DIM] = [
+/// What each of an agent's action values means (for messages); the horizontal pair is
+/// (u_x, u_y), (v, phi) or a heading direction depending on `uav.action_mapping`, and the
+/// fifth value exists under `speed_heading` only.
+const ACTION_NAMES: [&str; 5] = [
     "I (weight)",
     "h_1 (horizontal)",
     "h_2 (horizontal)",
     "l (climb)",
+    "a_v (speed)",
 ];
 
 /// The PettingZoo name of agent `m`.
@@ -124,15 +126,17 @@ pub fn shape_str(s: &[usize]) -> String {
     }
 }
 
-/// Read one slot's actions of `agents` UAVs into `out` (`agents × 4`): a dict `{"uav_m":
-/// action}` naming every agent exactly once, or one `[agents, 4]` array. Refuses unknown or
-/// missing agents, wrong shapes and non-finite values.
+/// Read one slot's actions of `agents` UAVs into `out` (`agents × action_dim`, its length
+/// tells): a dict `{"uav_m": action}` naming every agent exactly once, or one
+/// `[agents, action_dim]` array. Refuses unknown or missing agents, wrong shapes and
+/// non-finite values.
 pub fn read_actions(
     actions: &Bound<'_, PyAny>,
     agents: usize,
     seen: &mut [bool],
     out: &mut [f32],
 ) -> PyResult<()> {
+    let dim = out.len() / agents.max(1);
     if let Ok(dict) = actions.cast::<PyDict>() {
         seen.fill(false);
         for (key, value) in dict.iter() {
@@ -148,12 +152,7 @@ pub fn read_actions(
                     ))
                 })?;
             let what = format!("the action of {}", agent_name(m));
-            copy_shaped(
-                &value,
-                &[ACTION_DIM],
-                &what,
-                &mut out[m * ACTION_DIM..(m + 1) * ACTION_DIM],
-            )?;
+            copy_shaped(&value, &[dim], &what, &mut out[m * dim..(m + 1) * dim])?;
             seen[m] = true;
         }
         if let Some(m) = seen.iter().position(|s| !s) {
@@ -163,9 +162,9 @@ pub fn read_actions(
             )));
         }
     } else {
-        copy_shaped(actions, &[agents, ACTION_DIM], "actions", out)?;
+        copy_shaped(actions, &[agents, dim], "actions", out)?;
     }
-    check_finite(out, &[agents, ACTION_DIM], "action")
+    check_finite(out, &[agents, dim], "action")
 }
 
 /// Refuse NaN and infinities, naming the first offending index and, for actions, the agent

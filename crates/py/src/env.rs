@@ -3,8 +3,8 @@
 use numpy::{PyArray1, PyArray2};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
+use uavirs_env::ScenarioConfig;
 use uavirs_env::mdp::Env;
-use uavirs_env::{ACTION_DIM, ScenarioConfig};
 
 use crate::convert::{episode_dict, new_array, read_actions, slot_dict};
 
@@ -34,7 +34,7 @@ impl PyEnv {
         let (agents, state_dim) = (cfg.num_uavs(), cfg.state_dim());
         Ok(Self {
             env: Env::new(&cfg, seed, 0),
-            actions: vec![0.0; agents * ACTION_DIM],
+            actions: vec![0.0; agents * cfg.action_dim()],
             rewards: vec![0.0; agents],
             next_obs: vec![0.0; state_dim],
             seen: vec![false; agents],
@@ -68,6 +68,12 @@ impl PyEnv {
     #[getter]
     fn state_dim(&self) -> usize {
         self.state_dim
+    }
+
+    /// Normalised action values per agent (4; 5 under `uav.action_mapping = "speed_heading"`).
+    #[getter]
+    fn action_dim(&self) -> usize {
+        self.cfg.action_dim()
     }
 
     /// T, the slots of an episode.

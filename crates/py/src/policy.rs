@@ -7,7 +7,6 @@ use std::sync::Mutex;
 use numpy::{PyArray, PyArray3, PyArrayDyn, PyArrayMethods};
 use pyo3::exceptions::{PyFileNotFoundError, PyValueError};
 use pyo3::prelude::*;
-use uavirs_env::ACTION_DIM;
 use uavirs_env::mdp::UniformActions;
 use uavirs_rl::RlError;
 use uavirs_rl::api::{ActMode, Policy};
@@ -114,7 +113,7 @@ impl PyPolicy {
         Ok(())
     }
 
-    /// Actions `[n, agents, 4]` for `obs` `[n, state_dim]` (float32). Batch 1 runs the
+    /// Actions `[n, agents, action_dim]` for `obs` `[n, state_dim]` (float32). Batch 1 runs the
     /// batch-1 inference path exactly as a one-copy `uavirs eval` does, larger batches the
     /// batched one as `uavirs eval --envs n` does.
     #[pyo3(signature = (obs, deterministic = true, progress = 1.0))]
@@ -143,7 +142,8 @@ impl PyPolicy {
         self.obs.clear();
         self.obs.extend(view.iter());
         check_finite(&self.obs, &[n, d], "observation")?;
-        self.actions.resize(n * agents * ACTION_DIM, 0.0);
+        let dim = self.cfg.scenario.action_dim();
+        self.actions.resize(n * agents * dim, 0.0);
         self.logp.resize(n * agents, 0.0);
         if !progress.is_finite() {
             return Err(PyValueError::new_err("progress must be finite"));
@@ -160,7 +160,7 @@ impl PyPolicy {
         let (o, a, l) = (&self.obs, &mut self.actions, &mut self.logp);
         py.detach(move || policy.act(o, n, mode, a, l))
             .map_err(|e| PyValueError::new_err(e.to_string()))?;
-        Ok(new_array(py, [n, agents, ACTION_DIM], |out| {
+        Ok(new_array(py, [n, agents, dim], |out| {
             out.copy_from_slice(&self.actions);
         }))
     }

@@ -4,7 +4,7 @@ use numpy::{PyArray1, PyArray2, PyArray3};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use uavirs_env::{ACTION_DIM, ScenarioConfig, StepOut, VecEnv};
+use uavirs_env::{ScenarioConfig, StepOut, VecEnv};
 
 use crate::convert::{
     check_finite, copy_shaped, episode_arrays, new_array, replicate_rows, slot_arrays,
@@ -59,7 +59,7 @@ impl PyVecEnv {
         env.observe(&mut current);
         Ok(Self {
             out: StepOut::new(&env),
-            actions: vec![0.0; copies * env.agents() * ACTION_DIM],
+            actions: vec![0.0; copies * env.agents() * env.action_dim()],
             current,
             env,
             threads,
@@ -89,6 +89,11 @@ impl PyVecEnv {
     #[getter]
     fn agents(&self) -> usize {
         self.env.agents()
+    }
+    /// Normalised action values per agent (4; 5 under `uav.action_mapping = "speed_heading"`).
+    #[getter]
+    fn action_dim(&self) -> usize {
+        self.env.action_dim()
     }
     #[getter]
     fn state_dim(&self) -> usize {
@@ -121,7 +126,7 @@ impl PyVecEnv {
         actions: &Bound<'py, PyAny>,
     ) -> PyResult<StepTuple<'py>> {
         let (k, n, d) = (self.env.copies(), self.env.agents(), self.env.state_dim());
-        let shape = [k, n, ACTION_DIM];
+        let shape = [k, n, self.env.action_dim()];
         copy_shaped(actions, &shape, "actions", &mut self.actions)?;
         check_finite(&self.actions, &shape, "action")?;
         let (env, a, out, cur) = (

@@ -25,10 +25,10 @@ def test_example_runs(tmp_path, checkpoints):
     assert out.read_bytes().startswith(b"\x89PNG\r\n\x1a\n")
 
 
-@pytest.mark.parametrize("mapping", ["cartesian", "polar"])
+@pytest.mark.parametrize("mapping", ["cartesian", "polar", "speed_heading"])
 def test_heuristic_keeps_off_the_walls(mapping):
     """The heuristic of the example never touches the box (3 m margin), radiates fully and
-    heads for the IRS, under either action mapping."""
+    heads for the IRS, under every action mapping."""
     sys.path.insert(0, str(EXAMPLE.parent))
     try:
         import swarm

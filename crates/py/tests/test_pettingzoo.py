@@ -152,3 +152,15 @@ def test_velocity_observation_and_polar_mapping():
     env.step({a: env.action_space(a).sample() for a in env.agents})
     assert env.positions()["uavs"].shape == (n, 3)
     assert env.render().ndim == 3
+
+
+def test_speed_heading_mapping_has_five_action_values():
+    """The speed-heading mapping adds a fifth action value, the speed; the API tests pass."""
+    env = uavirs.parallel_env(uav__action_mapping="speed_heading", episode__slots=10)
+    assert env.action_space("uav_0").shape == (5,)
+    parallel_api_test(env, num_cycles=100)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="shape"):
+        env.step({a: np.zeros(4, np.float32) for a in env.agents})
+    vec = uavirs.VecEnv(2, uav__action_mapping="speed_heading")
+    assert vec.single_action_space.shape == (5,)

@@ -67,7 +67,7 @@ pub fn layout_of(scenario: &uavirs_env::ScenarioConfig) -> TransitionLayout {
     TransitionLayout {
         state_dim: scenario.state_dim(),
         agents: scenario.num_uavs(),
-        action_dim: uavirs_env::ACTION_DIM,
+        action_dim: scenario.action_dim(),
     }
 }
 

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use uavirs_env::mdp::UniformActions;
-use uavirs_env::{ACTION_DIM, EpisodeMetrics, ScenarioConfig, SlotMetrics, StepOut, VecEnv};
+use uavirs_env::{EpisodeMetrics, ScenarioConfig, SlotMetrics, StepOut, VecEnv};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -67,7 +67,7 @@ fn simulate(args: &Args) -> anyhow::Result<()> {
     let mut env = VecEnv::new(&cfg, args.seed, 1)?;
     let mut out = StepOut::new(&env);
     let mut policy = UniformActions::new(args.seed);
-    let mut actions = vec![0.0f32; env.agents() * ACTION_DIM];
+    let mut actions = vec![0.0f32; env.agents() * env.action_dim()];
     if !args.json {
         print_header(&mut w, &cfg, args.seed)?;
     }

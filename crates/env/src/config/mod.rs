@@ -75,6 +75,22 @@ pub enum ActionMapping {
     /// The paper's v = v_max (a_v + 1)/2, φ = (a_φ + 1)π: outputs 0 fly due west at v_max/2,
     /// and the heading wraps at φ = 0, the IRS's bearing in the default scenario.
     Polar,
+    /// Five outputs: (h_x, h_y) give the heading φ = atan2(h_y, h_x) (a direction, no wrap)
+    /// and a fifth output a_v the speed v = v_max (a_v + 1)/2, so the mean of a policy is a
+    /// speed (outputs 0 fly at v_max/2 towards φ = 0) instead of a hover.
+    SpeedHeading,
+}
+
+impl ActionMapping {
+    pub const ALL: [Self; 3] = [Self::Cartesian, Self::Polar, Self::SpeedHeading];
+
+    /// Normalised outputs per UAV: (I, h_1, h_2, l), plus a_v under `SpeedHeading`.
+    pub fn action_dim(self) -> usize {
+        match self {
+            Self::Cartesian | Self::Polar => 4,
+            Self::SpeedHeading => 5,
+        }
+    }
 }
 
 impl Default for UavConfig {
@@ -513,6 +529,11 @@ impl ScenarioConfig {
         self.uav.v_max
     }
 
+    /// Normalised action values per UAV (4, or 5 under the speed-heading mapping).
+    pub fn action_dim(&self) -> usize {
+        self.uav.action_mapping.action_dim()
+    }
+
     /// The horizontal speed (m/s) a normalised action of one UAV asks for, under the
     /// configured mapping.
     pub fn action_speed(&self, action: &[f32]) -> f64 {
@@ -608,16 +629,16 @@ mod tests {
     }
 
     #[test]
-    fn set_speed_then_read_it_back_under_both_mappings() {
-        for mapping in [ActionMapping::Cartesian, ActionMapping::Polar] {
+    fn set_speed_then_read_it_back_under_every_mapping() {
+        for mapping in ActionMapping::ALL {
             let mut cfg = ScenarioConfig::default();
             cfg.uav.action_mapping = mapping;
             for v in [0.0, 5.0, 10.21, 20.0] {
-                let mut a = [1.0, 0.3, -0.4, 0.0];
+                let mut a = [1.0, 0.3, -0.4, 0.0, 0.2];
                 cfg.set_action_speed(&mut a, v, 1.0);
                 assert!((cfg.action_speed(&a) - v).abs() < 1e-5, "{mapping:?} {v}");
             }
-            let mut a = [1.0, 0.0, 0.0, 0.0];
+            let mut a = [1.0, 0.0, 0.0, 0.0, 0.0];
             cfg.set_action_speed(&mut a, 25.0, 1.0);
             assert!((cfg.action_speed(&a) - 20.0).abs() < 1e-5);
         }
@@ -629,6 +650,13 @@ mod tests {
         cfg.uav.action_mapping = ActionMapping::Polar;
         cfg.reward.direction_term = DirectionTerm::ThreeD;
         let text = cfg.to_toml_string();
+        let mut five = ScenarioConfig::default();
+        five.uav.action_mapping = ActionMapping::SpeedHeading;
+        assert!(
+            five.to_toml_string()
+                .contains("action_mapping = \"speed_heading\"")
+        );
+        assert_eq!((five.action_dim(), cfg.action_dim()), (5, 4));
         assert!(text.contains("action_mapping = \"polar\""), "{text}");
         assert!(text.contains("direction_term = \"3d\""), "{text}");
         assert_eq!(ScenarioConfig::from_toml_str(&text).unwrap(), cfg);

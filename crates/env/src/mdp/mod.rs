@@ -14,9 +14,6 @@ use crate::mobility::{GroundNode, UavAction, collision_pairs, move_uav, sample_s
 use crate::power::PowerModel;
 use crate::vaa::{SllWorkspace, Vaa, amplitude_db};
 
-/// Normalised action dimensions per UAV: (I, v, φ, l).
-pub const ACTION_DIM: usize = 4;
-
 /// Figures of one slot of one copy.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct SlotMetrics {
@@ -262,10 +259,8 @@ impl Env {
         s.old.extend_from_slice(&self.uavs);
         let mut energy = 0.0;
         for m in 0..self.uavs.len() {
-            let a = UavAction::from_normalised(
-                &actions[m * ACTION_DIM..(m + 1) * ACTION_DIM],
-                &self.cfg.uav,
-            );
+            let d = self.cfg.action_dim();
+            let a = UavAction::from_normalised(&actions[m * d..(m + 1) * d], &self.cfg.uav);
             let (p, clipped) = move_uav(self.uavs[m], &a, &self.cfg.uav, dt);
             let moved = sub(p, s.old[m]);
             self.velocity[m] = [moved[0] / dt, moved[1] / dt, moved[2] / dt];

@@ -4,7 +4,7 @@
 use std::time::Instant;
 
 use uavirs_env::mdp::UniformActions;
-use uavirs_env::{ACTION_DIM, ScenarioConfig, StepOut, VecEnv};
+use uavirs_env::{ScenarioConfig, StepOut, VecEnv};
 
 /// What to time.
 #[derive(Debug, Clone)]
@@ -37,7 +37,7 @@ pub fn measure(o: &EnvOptions) -> anyhow::Result<EnvRate> {
     env.set_threads(o.threads);
     let mut out = StepOut::new(&env);
     let mut policy = UniformActions::new(7);
-    let mut actions = vec![0.0f32; env.copies() * env.agents() * ACTION_DIM];
+    let mut actions = vec![0.0f32; env.copies() * env.agents() * env.action_dim()];
     eprintln!(
         "bench env: {} UAVs x {} copies, {} steps on {} thread(s), SLL budget {:?}",
         o.uavs, o.envs, o.steps, o.threads, cfg.sll.reward_budget

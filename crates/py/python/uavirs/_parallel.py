@@ -77,7 +77,8 @@ class UavIrsParallelEnv(ParallelEnv[str, np.ndarray, np.ndarray]):
             a: spaces.Box(-1.0, 1.0, (d,), np.float32) for a in self.possible_agents
         }
         self.action_spaces = {
-            a: spaces.Box(-1.0, 1.0, (4,), np.float32) for a in self.possible_agents
+            a: spaces.Box(-1.0, 1.0, (self._native.action_dim,), np.float32)
+            for a in self.possible_agents
         }
         #: The global state's space (``state()``); equal to every agent's observation space.
         self.state_space = spaces.Box(-1.0, 1.0, (d,), np.float32)

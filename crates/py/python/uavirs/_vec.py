@@ -61,7 +61,9 @@ class VecEnv:
         self.possible_agents: list[str] = [f"uav_{m}" for m in range(n)]
         self.agents: list[str] = self.possible_agents[:]
         self.single_observation_space = spaces.Box(-1.0, 1.0, (d,), np.float32)
-        self.single_action_space = spaces.Box(-1.0, 1.0, (4,), np.float32)
+        self.single_action_space = spaces.Box(
+            -1.0, 1.0, (self._native.action_dim,), np.float32
+        )
         self.observation_space = spaces.Box(-1.0, 1.0, (k, n, d), np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, (k, n, 4), np.float32)
         self.state_space = spaces.Box(-1.0, 1.0, (k, d), np.float32)

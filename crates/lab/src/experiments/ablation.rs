@@ -70,6 +70,13 @@ pub const SWITCHES: &[Variant] = &[
     v("masac-speed-heading", Algo::Masac, |c| {
         c.scenario.uav.action_mapping = ActionMapping::SpeedHeading;
     }),
+    v("hmca-speed-heading-no-gravity", Algo::Hmca, |c| {
+        c.scenario.uav.action_mapping = ActionMapping::SpeedHeading;
+        c.train.gravity = Switch::Off;
+    }),
+    v("sal-speed-heading", Algo::Sal, |c| {
+        c.scenario.uav.action_mapping = ActionMapping::SpeedHeading;
+    }),
     v("hmca-3d-direction", Algo::Hmca, |c| {
         c.scenario.reward.direction_term = DirectionTerm::ThreeD;
     }),

@@ -243,6 +243,15 @@ fn draw_series<'a>(chart: &mut Chart<'a, 'a>, s: &Series, text: bool) -> Result<
         chart
             .draw_series(std::iter::once(Polygon::new(outline, c.mix(0.18).filled())))
             .map_err(plot_err)?;
+    } else if s.style == Mark::Dots {
+        // A band over one x has no area: draw dots' spreads as error bars.
+        chart
+            .draw_series(
+                s.band.iter().map(|&(x, lo, hi)| {
+                    PathElement::new(vec![(x, lo), (x, hi)], c.stroke_width(2))
+                }),
+            )
+            .map_err(plot_err)?;
     }
     let line = if s.faint {
         c.mix(0.3).stroke_width(1)

@@ -246,7 +246,10 @@ mod tests {
 
     #[test]
     fn cartesian_mapping_hovers_at_zero_and_saturates_at_v_max() {
-        let uav = UavConfig::default();
+        let uav = UavConfig {
+            action_mapping: ActionMapping::Cartesian,
+            ..UavConfig::default()
+        };
         let hover = UavAction::from_normalised(&[1.0, 0.0, 0.0, 0.0], &uav);
         assert_eq!((hover.weight, hover.speed, hover.climb), (1.0, 0.0, 0.0));
         let east = UavAction::from_normalised(&[0.0, 0.5, 0.0, 0.0], &uav);
@@ -262,7 +265,10 @@ mod tests {
 
     #[test]
     fn set_speed_keeps_heading_and_uses_fallback_at_rest() {
-        let uav = UavConfig::default();
+        let uav = UavConfig {
+            action_mapping: ActionMapping::Cartesian,
+            ..UavConfig::default()
+        };
         let mut a = [1.0, 0.3, 0.4, 0.0];
         set_speed(&mut a, 10.0, 0.0, &uav);
         let m = UavAction::from_normalised(&a, &uav);

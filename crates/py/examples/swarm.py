@@ -32,13 +32,13 @@ def heuristic_policy(env: uavirs.UavIrsParallelEnv, speed: float = 10.0, margin:
     """Full weight, head for the IRS at ``speed`` m/s, never closer than ``margin`` m to a wall.
 
     Actions are normalised: I = 1 is full weight and l = 0 holds the altitude; the horizontal
-    pair is the velocity over v_max, (v_x, v_y) / v_max, under the default Cartesian action
-    mapping, (speed, heading) mapped from [0, v_max] and [0, 2 pi) under the polar one, or
-    the heading's direction plus a fifth value, the speed, under the speed-heading one.
+    pair is the heading's direction and a fifth value the speed under the default
+    speed-heading action mapping, the velocity over v_max, (v_x, v_y) / v_max, under the
+    Cartesian one, and (speed, heading) mapped from [0, v_max] and [0, 2 pi) under the polar one.
     """
     scenario = env.config["scenario"]
     box, dt = scenario["uav"], scenario["episode"]["dt"]
-    mapping = box.get("action_mapping", "cartesian")
+    mapping = box.get("action_mapping", "speed_heading")
     irs = np.asarray(scenario["irs"]["position"][:2])
     lo, hi = box["area_min"] + margin, box["area_max"] - margin
 

@@ -19,19 +19,20 @@ def env():
 
 
 def _ok(n=3):
-    return {f"uav_{m}": np.zeros(4, np.float32) for m in range(n)}
+    # Five action values per agent under the default speed-heading mapping.
+    return {f"uav_{m}": np.zeros(5, np.float32) for m in range(n)}
 
 
 def test_wrong_action_shapes(env):
     bad = _ok()
     bad["uav_1"] = np.zeros(3)
-    with pytest.raises(ValueError, match=r"action of uav_1 has shape \(3,\), expected \(4,\)"):
+    with pytest.raises(ValueError, match=r"action of uav_1 has shape \(3,\), expected \(5,\)"):
         env.step(bad)
-    bad["uav_1"] = np.zeros((1, 4))
-    with pytest.raises(ValueError, match=r"shape \(1, 4\)"):
+    bad["uav_1"] = np.zeros((1, 5))
+    with pytest.raises(ValueError, match=r"shape \(1, 5\)"):
         env.step(bad)
-    with pytest.raises(ValueError, match=r"actions has shape \(2, 4\), expected \(3, 4\)"):
-        env.step(np.zeros((2, 4)))
+    with pytest.raises(ValueError, match=r"actions has shape \(2, 5\), expected \(3, 5\)"):
+        env.step(np.zeros((2, 5)))
     bad["uav_1"] = "fast"
     with pytest.raises(TypeError, match="action of uav_1 must be an array of numbers"):
         env.step(bad)
@@ -42,18 +43,18 @@ def test_wrong_action_shapes(env):
 
 def test_non_finite_actions(env):
     bad = _ok()
-    bad["uav_2"] = np.array([0, 0, np.nan, 0], np.float32)
+    bad["uav_2"] = np.array([0, 0, np.nan, 0, 0], np.float32)
     with pytest.raises(ValueError, match=r"\[2, 2\] \(h_2 \(horizontal\) of uav_2\) is NaN"):
         env.step(bad)
-    bad["uav_2"] = [0, np.inf, 0, 0]
+    bad["uav_2"] = [0, np.inf, 0, 0, 0]
     with pytest.raises(ValueError, match="inf"):
         env.step(bad)
     venv = uavirs.VecEnv(2, uav__count=3)
-    acts = np.zeros((2, 3, 4))
+    acts = np.zeros((2, 3, 5))
     acts[1, 0, 3] = np.nan
     with pytest.raises(ValueError, match=r"\[1, 0, 3\] \(l \(climb\) of uav_0\)"):
         venv.step(acts)
-    with pytest.raises(ValueError, match=r"actions has shape \(2, 3\), expected \(2, 3, 4\)"):
+    with pytest.raises(ValueError, match=r"actions has shape \(2, 3\), expected \(2, 3, 5\)"):
         venv.step(np.zeros((2, 3)))
     with pytest.raises(TypeError):
         venv.step(None)
@@ -61,11 +62,11 @@ def test_non_finite_actions(env):
 
 def test_unknown_and_missing_agents(env):
     bad = _ok()
-    bad["uav_7"] = np.zeros(4)
+    bad["uav_7"] = np.zeros(5)
     with pytest.raises(ValueError, match=r"unknown agent 'uav_7' in actions \(agents are uav_0 \.\.\. uav_2\)"):
         env.step(bad)
     with pytest.raises(ValueError, match="unknown agent 42"):
-        env.step({**_ok(), 42: np.zeros(4)})
+        env.step({**_ok(), 42: np.zeros(5)})
     missing = _ok()
     del missing["uav_0"]
     with pytest.raises(ValueError, match="no action for agent uav_0"):
@@ -164,7 +165,7 @@ def test_the_interpreter_survives_a_barrage():
 import numpy as np, uavirs
 env = uavirs.parallel_env(uav__count=2); env.reset(seed=0)
 for bad in [None, 1, "x", {}, {"uav_0": None}, {"uav_0": [1, 2, 3, 4], "uav_1": [np.nan] * 4},
-            np.zeros((2, 4, 1)), {"uav_0": np.zeros(4), "uav_1": np.zeros(4), "uav_2": 0}]:
+            np.zeros((2, 4, 1)), {"uav_0": np.zeros(5), "uav_1": np.zeros(5), "uav_2": 0}]:
     try:
         env.step(bad)
     except (ValueError, TypeError):

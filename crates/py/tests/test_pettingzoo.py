@@ -98,7 +98,7 @@ def test_observations_actions_and_infos():
         assert obs[a].dtype == np.float32 and obs[a].shape == (d,)
         assert env.observation_space(a).contains(obs[a])
         assert np.array_equal(obs[a], env.state())
-    obs, rew, term, trunc, infos = env.step({a: np.zeros(4, np.float32) for a in env.agents})
+    obs, rew, term, trunc, infos = env.step({a: np.zeros(5, np.float32) for a in env.agents})
     assert set(rew) == set(env.possible_agents)
     assert all(isinstance(r, float) for r in rew.values())
     assert not any(term.values()) and not any(trunc.values())
@@ -136,7 +136,8 @@ def test_render_draws_the_scene():
     assert img.shape[1] == 480 and 100 < img.shape[0] < 480
     colours = {tuple(c) for c in img.reshape(-1, 3)[:: 7]}
     assert len(colours) > 5
-    env.step({a: np.array([1, 0.5, 0, 0], np.float32) for a in env.agents})
+    # Full weight, heading east at v_max / 2 (speed-heading mapping: the fifth value is speed).
+    env.step({a: np.array([1, 1, 0, 0, 0], np.float32) for a in env.agents})
     assert not np.array_equal(env.render(), img)
     env.close()
 

@@ -34,7 +34,7 @@ def test_vecenv_episode_equals_uavirs_simulate(cli, tiny_config, tiny_toml, seed
     penv = uavirs.parallel_env(tiny_config)
     penv.reset(seed=seed)
     for rust in slots:
-        a = acts.sample((1, 4, 4))
+        a = acts.sample((1, 4, venv.action_dim))
         _, _, _, _, vinfo = venv.step(a)
         _, _, _, _, pinfo = penv.step(a[0])
         for f in SLOT_FIELDS:
@@ -101,7 +101,7 @@ def test_policy_layouts_agree(checkpoints, tiny_config):
     venv = uavirs.VecEnv(3, tiny_config, seed=2)
     obs = venv.observe()
     batched = policy.act(obs)
-    assert batched.shape == (3, 4, 4) and batched.dtype == np.float32
+    assert batched.shape == (3, 4, venv.action_dim) and batched.dtype == np.float32
     assert np.array_equal(batched, policy.act(venv.state()))
     assert np.all(np.abs(batched) <= 1)
     # Batch 1 in its three spellings: dict, [D] and [1, D].
@@ -109,7 +109,7 @@ def test_policy_layouts_agree(checkpoints, tiny_config):
     pobs, _ = penv.reset(seed=1)
     as_dict = policy.act(pobs)
     single = policy.act(pobs["uav_0"])
-    assert single.shape == (4, 4)
+    assert single.shape == (4, venv.action_dim)
     for m, a in enumerate(penv.agents):
         assert np.array_equal(as_dict[a], single[m])
     assert np.array_equal(policy.act(pobs["uav_0"][None, :])[0], single)

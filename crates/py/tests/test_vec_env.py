@@ -13,7 +13,7 @@ def _episode_bits(venv: uavirs.VecEnv, steps: int, seed: int) -> list[bytes]:
     k, n = venv.num_envs, venv.num_agents
     bits = []
     for _ in range(steps):
-        obs, rew, _, trunc, infos = venv.step(acts.sample((k, n, 4)))
+        obs, rew, _, trunc, infos = venv.step(acts.sample((k, n, venv.action_dim)))
         bits += [obs.tobytes(), rew.tobytes(), trunc.tobytes(), infos["secrecy_rate"].tobytes()]
     return bits
 
@@ -26,7 +26,7 @@ def test_shapes_dtypes_and_spaces(tiny_config):
     assert obs.shape == (k, n, d) and obs.dtype == np.float32 and infos == {}
     assert venv.observation_space.contains(obs)
     assert np.array_equal(obs[:, 0], venv.state()) and np.array_equal(obs[:, 0], obs[:, 3])
-    obs, rew, term, trunc, infos = venv.step(np.zeros((k, n, 4), np.float64))
+    obs, rew, term, trunc, infos = venv.step(np.zeros((k, n, venv.action_dim), np.float64))
     assert rew.shape == (k, n) and rew.dtype == np.float32
     assert term.shape == trunc.shape == (k, n) and term.dtype == trunc.dtype == np.bool_
     assert not term.any() and not trunc.any()
@@ -43,7 +43,7 @@ def test_same_step_autoreset(tiny_config):
     acts = uavirs.UniformActions(9)
     for slot in range(1, 2 * t + 1):
         before = venv.observe()
-        obs, _, _, trunc, infos = venv.step(acts.sample((2, 4, 4)))
+        obs, _, _, trunc, infos = venv.step(acts.sample((2, 4, venv.action_dim)))
         end = slot % t == 0
         assert trunc.all() == end and trunc.any() == end
         if end:
@@ -91,7 +91,7 @@ def test_parallel_env_follows_the_one_copy_vecenv(tiny_config):
     for _ in range(2 * t + 3):
         if not penv.agents:
             penv.reset()
-        a = acts.sample((1, 4, 4))
+        a = acts.sample((1, 4, venv.action_dim))
         vo, vr, _, vt, vi = venv.step(a)
         po, pr, _, pt, pi = penv.step({f"uav_{m}": a[0, m] for m in range(4)})
         final = vi["final_obs"][0] if vt.any() else vo[0]

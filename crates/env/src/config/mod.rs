@@ -70,14 +70,15 @@ pub struct UavConfig {
 #[serde(rename_all = "snake_case")]
 pub enum ActionMapping {
     /// (u_x, u_y) ↦ v = v_max · min(1, ‖u‖), φ = atan2(u_y, u_x): outputs 0 hover, no wrap.
-    #[default]
     Cartesian,
     /// The paper's v = v_max (a_v + 1)/2, φ = (a_φ + 1)π: outputs 0 fly due west at v_max/2,
     /// and the heading wraps at φ = 0, the IRS's bearing in the default scenario.
     Polar,
     /// Five outputs: (h_x, h_y) give the heading φ = atan2(h_y, h_x) (a direction, no wrap)
     /// and a fifth output a_v the speed v = v_max (a_v + 1)/2, so the mean of a policy is a
-    /// speed (outputs 0 fly at v_max/2 towards φ = 0) instead of a hover.
+    /// speed (outputs 0 fly at v_max/2 towards φ = 0) instead of a hover. The default: see
+    /// docs/model.md §5 for the evidence.
+    #[default]
     SpeedHeading,
 }
 
@@ -106,7 +107,7 @@ impl Default for UavConfig {
             v_max: 20.0,
             l_max: 5.0,
             start_attempts: 10_000,
-            action_mapping: ActionMapping::Cartesian,
+            action_mapping: ActionMapping::SpeedHeading,
         }
     }
 }

@@ -1,15 +1,23 @@
 use super::*;
-use crate::config::FadingMode;
+use crate::config::{ActionMapping, FadingMode};
+
+/// A scenario whose actions are (I, u_x, u_y, l): the tests below write actions in the
+/// Cartesian mapping's coordinates (zeros hover).
+fn cartesian() -> ScenarioConfig {
+    let mut cfg = ScenarioConfig::default();
+    cfg.uav.action_mapping = ActionMapping::Cartesian;
+    cfg
+}
 
 fn env_with(positions: &[V3]) -> Env {
-    let mut cfg = ScenarioConfig::default();
+    let mut cfg = cartesian();
     cfg.uav.count = positions.len();
     let mut env = Env::new(&cfg, 3, 0);
     env.uavs.copy_from_slice(positions);
     env
 }
 
-/// Action (I, v, φ, l) in normalised coordinates that hovers with full weight.
+/// Action (I, u_x, u_y, l) in normalised Cartesian coordinates that hovers with full weight.
 const HOVER: [f32; 4] = [1.0, 0.0, 0.0, 0.0];
 
 #[test]
@@ -58,7 +66,7 @@ fn heading_cosine_is_horizontal_by_default() {
 
 #[test]
 fn velocity_observation_appends_the_last_displacement() {
-    let mut cfg = ScenarioConfig::default();
+    let mut cfg = cartesian();
     cfg.uav.count = 2;
     cfg.observation.velocity = true;
     let mut env = Env::new(&cfg, 3, 0);

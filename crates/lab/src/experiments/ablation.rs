@@ -64,18 +64,11 @@ pub const SWITCHES: &[Variant] = &[
     v("hmca-polar", Algo::Hmca, |c| {
         c.scenario.uav.action_mapping = ActionMapping::Polar;
     }),
-    v("hmca-speed-heading", Algo::Hmca, |c| {
-        c.scenario.uav.action_mapping = ActionMapping::SpeedHeading;
+    v("hmca-cartesian", Algo::Hmca, |c| {
+        c.scenario.uav.action_mapping = ActionMapping::Cartesian;
     }),
-    v("masac-speed-heading", Algo::Masac, |c| {
-        c.scenario.uav.action_mapping = ActionMapping::SpeedHeading;
-    }),
-    v("hmca-speed-heading-no-gravity", Algo::Hmca, |c| {
-        c.scenario.uav.action_mapping = ActionMapping::SpeedHeading;
-        c.train.gravity = Switch::Off;
-    }),
-    v("sal-speed-heading", Algo::Sal, |c| {
-        c.scenario.uav.action_mapping = ActionMapping::SpeedHeading;
+    v("masac-cartesian", Algo::Masac, |c| {
+        c.scenario.uav.action_mapping = ActionMapping::Cartesian;
     }),
     v("hmca-3d-direction", Algo::Hmca, |c| {
         c.scenario.reward.direction_term = DirectionTerm::ThreeD;
@@ -89,7 +82,7 @@ hmca-secrecy10: reward ε₁ = 10, ζ₂ = 0; *-no-gravity / *-gravity: \
 gravity exploration off / on; hmca-next-current: soft-target next actions from the current \
 actors; hmca-kv-embeddings: attention keys/values from the embeddings e_n (MAAC); \
 hmca-auto-alpha: automatic entropy tuning; hmca-polar: polar action mapping; \
-*-speed-heading: 5 outputs, speed its own coordinate and heading a direction; \
+*-cartesian: the Cartesian action mapping (4 outputs; the default until 2026-12-21); \
 hmca-3d-direction: 3-D heading incentive; hmca-publish-1: workers get weights after every \
 update; ALGO-lrX: learning rate X";
 

@@ -33,12 +33,13 @@ class UavIrsParallelEnv(ParallelEnv[str, np.ndarray, np.ndarray]):
     Agents are the UAVs ``"uav_0"`` ... ``"uav_{N-1}"``. Every agent observes the whole
     normalised state of docs/model.md §7 (float32 in [-1, 1]: UAV x, y, z, then the user's and
     each eavesdropper's x, y, then, with ``observation.velocity``, each UAV's velocity); its own
-    position is ``obs[3 m : 3 m + 3]``. An action is four values in [-1, 1]: the excitation
-    weight I (mapped onto [0, 1]), two horizontal coordinates and the climb rate l (onto
-    [-l_max, l_max]). The horizontal pair is ``(u_x, u_y)``, velocity ``v_max * u`` clipped to
-    v_max, under ``uav.action_mapping = "cartesian"`` (the default), or ``(v, phi)`` onto
-    [0, v_max] and [0, 2 pi) under ``"polar"``. Values outside [-1, 1] are clipped, NaN is
-    refused.
+    position is ``obs[3 m : 3 m + 3]``. An action is ``action_space(agent).shape[0]`` values in
+    [-1, 1]: the excitation weight I (mapped onto [0, 1]), two horizontal coordinates, the climb
+    rate l (onto [-l_max, l_max]) and, under the default ``uav.action_mapping =
+    "speed_heading"``, a fifth value, the speed (onto [0, v_max]), the horizontal pair then
+    being the heading's direction. The pair is ``(u_x, u_y)``, velocity ``v_max * u`` clipped
+    to v_max, under ``"cartesian"``, and ``(v, phi)`` onto [0, v_max] and [0, 2 pi) under
+    ``"polar"`` (four values each). Values outside [-1, 1] are clipped, NaN is refused.
 
     Episodes never terminate; they are truncated after ``min(max_cycles, T)`` slots
     (``max_cycles`` defaults to T = ``episode.slots``). Each step's ``infos[agent]`` holds the
@@ -130,7 +131,8 @@ class UavIrsParallelEnv(ParallelEnv[str, np.ndarray, np.ndarray]):
         dict[str, bool],
         dict[str, dict[str, Any]],
     ]:
-        """One slot for every agent: ``actions`` maps each live agent to its ``[4]`` action."""
+        """One slot for every agent: ``actions`` maps each live agent to its ``[A]`` action
+        (A = 5 under the default mapping, 4 under ``cartesian`` and ``polar``)."""
         if not self.agents:
             raise RuntimeError("the episode is over (every agent was truncated): call reset()")
         obs, rewards, info, episode = self._native.step(actions)

@@ -60,9 +60,11 @@ class Policy:
     def act(self, observations: Any, deterministic: bool = True, progress: float = 1.0) -> Any:
         """Actions for observations, in the layout they came in.
 
-        * a dict ``{agent: obs}`` (a ``parallel_env`` observation) → ``{agent: [4]}``;
-        * ``[state_dim]`` → ``[N, 4]``; ``[n, state_dim]`` → ``[n, N, 4]``;
-        * ``[n, N, state_dim]`` (a ``VecEnv`` observation) → ``[n, N, 4]``.
+        * a dict ``{agent: obs}`` (a ``parallel_env`` observation) → ``{agent: [A]}``;
+        * ``[state_dim]`` → ``[N, A]``; ``[n, state_dim]`` → ``[n, N, A]``;
+        * ``[n, N, state_dim]`` (a ``VecEnv`` observation) → ``[n, N, A]``,
+
+        A being the action values per agent (5 under the default mapping, else 4).
 
         ``deterministic=False`` samples as in training (``progress`` is the training progress
         n / N_E that HMCA's gravity exploration uses; 1.0 disables it).

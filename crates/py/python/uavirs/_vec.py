@@ -58,14 +58,15 @@ class VecEnv:
         self.num_envs: int = k
         self.num_agents: int = n
         self.state_dim: int = d
+        #: Normalised action values per agent: 5 under the default ``speed_heading`` action
+        #: mapping, 4 under ``cartesian`` and ``polar``.
+        self.action_dim: int = self._native.action_dim
         self.possible_agents: list[str] = [f"uav_{m}" for m in range(n)]
         self.agents: list[str] = self.possible_agents[:]
         self.single_observation_space = spaces.Box(-1.0, 1.0, (d,), np.float32)
-        self.single_action_space = spaces.Box(
-            -1.0, 1.0, (self._native.action_dim,), np.float32
-        )
+        self.single_action_space = spaces.Box(-1.0, 1.0, (self.action_dim,), np.float32)
         self.observation_space = spaces.Box(-1.0, 1.0, (k, n, d), np.float32)
-        self.action_space = spaces.Box(-1.0, 1.0, (k, n, 4), np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, (k, n, self.action_dim), np.float32)
         self.state_space = spaces.Box(-1.0, 1.0, (k, d), np.float32)
         self._zeros = np.zeros((k, n), dtype=bool)
 

@@ -38,7 +38,7 @@ def python_vecenv(envs: int, steps: int) -> float:
     # As `bench env`: default scenario, seed 1, UniformActions(7), warm-up, then time.
     venv = uavirs.VecEnv(envs, seed=1, threads=1)
     acts = uavirs.UniformActions(7)
-    shape = (envs, venv.num_agents, 4)
+    shape = (envs, venv.num_agents, venv.action_dim)
     for _ in range(min(steps, 200) // 10):
         venv.step(acts.sample(shape))
     t0 = time.perf_counter()
@@ -51,8 +51,8 @@ def python_parallel(steps: int, sample: bool) -> float:
     env = uavirs.parallel_env()
     obs, _ = env.reset(seed=1)
     agents = env.possible_agents
-    pre = uavirs.UniformActions(7).sample((steps, len(agents), 4))
     spaces = [env.action_space(a) for a in agents]
+    pre = uavirs.UniformActions(7).sample((steps, len(agents), spaces[0].shape[0]))
     t0 = time.perf_counter()
     for t in range(steps):
         if not env.agents:

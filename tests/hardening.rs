@@ -325,12 +325,14 @@ fn a_non_finite_update_rolls_back_and_the_run_goes_on() {
     let run = dir.join("run");
     let mut learner = start_learner(&run, &cfg, 0, &[]);
     let mut worker = start_worker(&learner.grpc, "w", &[]);
-    wait_metrics(&learner.metrics, "a non-finite update", |x| {
-        m(x, "uavirs_updates_nonfinite_total") >= 1.0
-    });
+    // The whole run can take tens of milliseconds, over before a first scrape of /metrics:
+    // judge it by its log and its files once it has ended.
     assert!(learner.proc.wait_exit().success(), "{}", learner.proc.log());
     let log = learner.proc.log();
-    assert!(log.contains("rolled back to the last checkpoint"), "{log}");
+    assert!(
+        log.contains("non-finite update: rolled back to the last checkpoint"),
+        "{log}"
+    );
     assert!(run.join("summary.json").is_file(), "the run must finish");
     assert!(
         checkpoint_is_finite(&run.join("checkpoint")),

@@ -44,6 +44,17 @@ pub const SWITCHES: &[Variant] = &[
         c.scenario.reward.secrecy_weight = 10.0;
         c.scenario.reward.centre_weight = 0.0;
     }),
+    v("hmca-no-centre", Algo::Hmca, |c| {
+        c.scenario.reward.centre_weight = 0.0
+    }),
+    v("hmca-secrecy5", Algo::Hmca, |c| {
+        c.scenario.reward.secrecy_weight = 5.0;
+        c.scenario.reward.centre_weight = 0.0;
+    }),
+    v("sal-secrecy5", Algo::Sal, |c| {
+        c.scenario.reward.secrecy_weight = 5.0;
+        c.scenario.reward.centre_weight = 0.0;
+    }),
     v("sal", Algo::Sal, |_| {}),
     v("masac", Algo::Masac, |_| {}),
     v("maddpg", Algo::Maddpg, |_| {}),
@@ -78,7 +89,7 @@ pub const SWITCHES: &[Variant] = &[
 
 /// What each variant id changes, for `--help` and the notes.
 pub const LEGEND: &str = "*-velocity: the state also holds each UAV's last velocity; \
-hmca-secrecy10: reward ε₁ = 10, ζ₂ = 0; *-no-gravity / *-gravity: \
+hmca-secrecy10: reward ε₁ = 10, ζ₂ = 0; *-secrecy5: ε₁ = 5, ζ₂ = 0; hmca-no-centre: ζ₂ = 0; *-no-gravity / *-gravity: \
 gravity exploration off / on; hmca-next-current: soft-target next actions from the current \
 actors; hmca-kv-embeddings: attention keys/values from the embeddings e_n (MAAC); \
 hmca-auto-alpha: automatic entropy tuning; hmca-polar: polar action mapping; \

@@ -222,9 +222,13 @@ impl Env {
         }
     }
 
-    /// Play one slot. `actions` holds agents × 4 normalised values, `rewards` one per agent,
-    /// `next_obs` the state reached. Returns the slot metrics and, on slot T, the episode
-    /// metrics — after which the copy has already been reset.
+    /// Play one slot. `actions` holds agents × `action_dim()` normalised values, `rewards` one
+    /// per agent, `next_obs` the state reached. Returns the slot metrics and, on slot T, the
+    /// episode metrics — after which the copy has already been reset.
+    ///
+    /// # Panics
+    /// If `actions` is shorter than agents × `action_dim()` (a caller's bug; `VecEnv::step`
+    /// checks its input and returns an error instead).
     pub fn step(
         &mut self,
         actions: &[f32],
@@ -258,8 +262,8 @@ impl Env {
         s.old.clear();
         s.old.extend_from_slice(&self.uavs);
         let mut energy = 0.0;
+        let d = self.cfg.action_dim();
         for m in 0..self.uavs.len() {
-            let d = self.cfg.action_dim();
             let a = UavAction::from_normalised(&actions[m * d..(m + 1) * d], &self.cfg.uav);
             let (p, clipped) = move_uav(self.uavs[m], &a, &self.cfg.uav, dt);
             let moved = sub(p, s.old[m]);

@@ -140,7 +140,8 @@ pub fn fly(
     let n = scenario.num_uavs();
     let mut heuristic = Heuristic::new(scenario);
     let mut uniform = UniformActions::new(seed);
-    let mut actions = vec![0.0f32; 4 * n];
+    let d = scenario.action_dim();
+    let mut actions = vec![0.0f32; d * n];
     let mut rewards = vec![0.0f32; n];
     let mut obs = vec![0.0f32; scenario.state_dim()];
     let mut out = Vec::with_capacity(episodes);
@@ -174,7 +175,7 @@ fn hover(scenario: &ScenarioConfig, out: &mut [f32]) {
         weight: 1.0,
         ..UavAction::default()
     };
-    for a in out.chunks_exact_mut(4) {
+    for a in out.chunks_exact_mut(scenario.action_dim()) {
         write_normalised(&still, scenario, a);
     }
 }
@@ -185,7 +186,8 @@ fn go_and_hover(scenario: &ScenarioConfig, uavs: &[V3], target: [f64; 2], out: &
     let v_me = scenario.min_power_speed();
     let dt = scenario.episode.dt;
     let n = uavs.len() as f64;
-    for (m, (p, a)) in uavs.iter().zip(out.chunks_exact_mut(4)).enumerate() {
+    let d = scenario.action_dim();
+    for (m, (p, a)) in uavs.iter().zip(out.chunks_exact_mut(d)).enumerate() {
         let angle = std::f64::consts::TAU * m as f64 / n;
         let goal = [target[0] + 3.0 * angle.cos(), target[1] + 3.0 * angle.sin()];
         let (dx, dy) = (goal[0] - p[0], goal[1] - p[1]);
@@ -197,5 +199,26 @@ fn go_and_hover(scenario: &ScenarioConfig, uavs: &[V3], target: [f64; 2], out: &
             climb: 0.0,
         };
         write_normalised(&action, scenario, a);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use uavirs_env::config::ActionMapping;
+
+    /// Every scripted policy flies under every action mapping (their action widths differ).
+    #[test]
+    fn every_policy_flies_under_every_mapping() {
+        for mapping in ActionMapping::ALL {
+            let mut scenario = ScenarioConfig::default();
+            scenario.uav.action_mapping = mapping;
+            scenario.episode.slots = 5;
+            for policy in POLICIES {
+                let eps = fly(policy, &scenario, 1, 1);
+                assert_eq!(eps.len(), 1, "{policy} under {mapping:?}");
+                assert!(eps[0].energy_j > 0.0, "{policy} under {mapping:?}");
+            }
+        }
     }
 }

@@ -52,7 +52,7 @@ pub fn random_rows(layout: TransitionLayout, n: usize, seed: u64) -> Vec<f32> {
         .collect()
 }
 
-/// Mean wall time per phase of the fused HMCA update (ms per update) over `iters` updates
+/// Mean wall time per phase of the fused update (ms per update) over `iters` updates
 /// after 3 warm-up ones, on random batches at the sizes of `cfg` (fused_update forced on).
 pub fn fused_phase_times(
     cfg: &RunConfig,

@@ -165,9 +165,10 @@ pub struct TrainConfig {
     pub publish_every: u64,
     /// Checkpoint every this many episodes (0: only at the end).
     pub checkpoint_every: u64,
-    /// HMCA: run the update with the hand-fused forward/backward over flat buffers
-    /// (`crate::fused`) instead of candle's autograd. Same maths, same random numbers; the
-    /// candle path stays as the reference the fused one is tested against.
+    /// Off-policy learners (HMCA, MASAC, SAL, MADDPG): run the update with the hand-fused
+    /// forward/backward over flat buffers (`crate::fused`) instead of candle's autograd. Same
+    /// maths, same random numbers; the candle path stays as the reference the fused one is
+    /// tested against (and runs what the engine lacks: the attention-embeddings ablation).
     pub fused_update: bool,
     /// Fused engine GEMMs: `fp32`, or `bf16` (bf16 inputs, f32 accumulation on AMX tiles;
     /// weights, gradients and Adam stay f32). Without AMX, bf16 falls back to fp32 GEMMs.

@@ -23,6 +23,7 @@ use rand_chacha::ChaCha8Rng;
 use crate::RlError;
 use crate::api::{Learner, PolicyWeights, TransitionLayout, UpdateStats};
 use crate::config::{Algo, AttentionInput, NextActions, RunConfig, TrainConfig};
+use crate::fused::FusedEngine;
 use crate::nets::{self, AttentionCriticArch, MlpCriticArch, ParamSet, TanhActorArch};
 use crate::optim::{Adam, polyak};
 use crate::replay::{Batch, Replay};
@@ -76,6 +77,13 @@ impl CriticArch {
         match self {
             CriticArch::Attention(a) => a.twins,
             CriticArch::Mlp(m) => m.twins,
+        }
+    }
+
+    pub fn agents(&self) -> usize {
+        match self {
+            CriticArch::Attention(a) => a.agents,
+            CriticArch::Mlp(m) => m.agents,
         }
     }
 
@@ -198,10 +206,10 @@ pub struct ActorCritic {
     temperature: Temperature,
     rng: ChaCha8Rng,
     pub updates: u64,
-    /// HMCA with `fused_update`: the hand-fused engine, whose flat buffers are the live
-    /// parameters; the `ParamSet`s above are the canonical (checkpoint/export) copy, brought
-    /// up to date lazily (see [`ActorCritic::sync`]).
-    fused: Option<Box<crate::fused::FusedHmca>>,
+    /// With `fused_update` (and a network the engine implements): the hand-fused engine,
+    /// whose flat buffers are the live parameters; the `ParamSet`s above are the canonical
+    /// (checkpoint/export) copy, brought up to date lazily (see [`ActorCritic::sync`]).
+    fused: Option<Box<FusedEngine>>,
     /// The fused actor (resp. critic and both targets) is newer than the `ParamSet`.
     actor_stale: AtomicBool,
     rest_stale: AtomicBool,
@@ -239,22 +247,17 @@ impl ActorCritic {
         // Same seed as the policy's init, so version 0 of both agree.
         let actor = ParamSet::init(&actor_arch.shapes(), t.seed)?;
         let critic = ParamSet::init(&critic_arch.shapes(), t.seed.wrapping_add(1))?;
-        let fused = match critic_arch {
-            // The fused engine implements the paper's critic (keys and values from actions);
-            // the embeddings ablation runs on candle.
-            CriticArch::Attention(att)
-                if t.fused_update
-                    && t.algo == Algo::Hmca
-                    && !att.kv_from_embeddings
-                    && layout.agents <= crate::fused::MAX_AGENTS =>
-            {
-                let mut f = crate::fused::FusedHmca::new(actor_arch, att, t.batch)?;
-                f.next_from_current = t.next_actions == NextActions::Current;
-                f.pull(&actor, &actor, &critic, &critic)?;
-                f.set_precision(t.precision);
-                Some(Box::new(f))
-            }
-            _ => None,
+        // What the fused engine does not implement (the attention critic's embeddings
+        // ablation) runs on candle.
+        let fused = if t.fused_update && FusedEngine::supports(actor_arch, &critic_arch) {
+            let mut f = FusedEngine::new(actor_arch, &critic_arch, t.batch)?;
+            f.next_from_current = t.next_actions == NextActions::Current;
+            f.action_reg = t.maddpg_action_reg;
+            f.pull(&actor, &actor, &critic, &critic)?;
+            f.set_precision(t.precision);
+            Some(Box::new(f))
+        } else {
+            None
         };
         Ok(Self {
             algo: t.algo,
@@ -283,13 +286,13 @@ impl ActorCritic {
     }
 
     /// The fused engine, if any (phase timings, flat buffers).
-    pub fn fused(&self) -> Option<&crate::fused::FusedHmca> {
+    pub fn fused(&self) -> Option<&FusedEngine> {
         self.fused.as_deref()
     }
 
     /// The fused engine, mutably (the tests choose its GEMM kernel).
     #[cfg(test)]
-    pub fn fused_mut(&mut self) -> Option<&mut crate::fused::FusedHmca> {
+    pub fn fused_mut(&mut self) -> Option<&mut FusedEngine> {
         self.fused.as_deref_mut()
     }
 

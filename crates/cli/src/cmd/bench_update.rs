@@ -32,7 +32,7 @@ pub struct Args {
     /// Threads for candle's matmuls (sets RAYON_NUM_THREADS; default 1, the fastest here).
     #[arg(long, default_value_t = 1)]
     pub threads: usize,
-    /// HMCA update engine: `fused` (hand-written forward/backward over flat buffers) or
+    /// Off-policy update engine: `fused` (hand-written forward/backward over flat buffers) or
     /// `candle` (autograd; the reference implementation).
     #[arg(long, default_value = "fused", value_parser = ["fused", "candle"])]
     pub engine: String,

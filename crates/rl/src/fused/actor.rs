@@ -1,5 +1,6 @@
-//! The tanh-Gaussian actors (all agents) by hand: forward with stored activations, backward
-//! to the flat weight gradients.
+//! The tanh-squashed actors (all agents) by hand: forward with stored activations, backward
+//! to the flat weight gradients. Gaussian heads (the SAC family) sample with reparameterised
+//! noise; deterministic heads (MADDPG) output tanh of the head.
 
 use super::gemm::{Bf16Ws, Parallelism, n, t};
 use super::simd::{bias_add, bias_relu, col_sums, relu_mask};
@@ -12,11 +13,25 @@ pub struct ActorDims {
     pub state: usize,
     pub hidden: usize,
     pub action: usize,
+    /// Gaussian head (mean, log σ) or, `false`, a deterministic one (pre-tanh action).
+    pub stochastic: bool,
 }
 
-/// Offsets of the six tensors (l1.w, l1.b, l2.w, l2.b, out.w, out.b) in a flat buffer.
+impl ActorDims {
+    /// Width of the head: 2D (mean, log σ) or D.
+    pub fn head(&self) -> usize {
+        if self.stochastic {
+            2 * self.action
+        } else {
+            self.action
+        }
+    }
+}
+
+/// Offsets of the six tensors of a three-layer MLP (l1.w, l1.b, l2.w, l2.b, out.w, out.b) in
+/// a flat buffer: the actors', and the MLP critics' ([`super::mlp_critic`]).
 #[derive(Debug, Clone, Copy)]
-pub struct ActorLayout {
+pub struct MlpLayout {
     pub w1: usize,
     pub b1: usize,
     pub w2: usize,
@@ -25,7 +40,7 @@ pub struct ActorLayout {
     pub b3: usize,
 }
 
-impl ActorLayout {
+impl MlpLayout {
     pub fn from_offsets(o: &[usize]) -> Self {
         Self {
             w1: o[0],
@@ -44,15 +59,15 @@ pub struct ActorAct {
     /// `[A, B, H]` after ReLU.
     pub h1: Vec<f32>,
     pub h2: Vec<f32>,
-    /// Head output `[A, B, 2D]` (mean, raw log σ).
+    /// Head output `[A, B, 2D]` (mean, raw log σ), or `[A, B, D]` (deterministic).
     pub out: Vec<f32>,
-    /// Clamped log σ `[A, B, D]`.
+    /// Clamped log σ `[A, B, D]` (Gaussian head).
     pub ls: Vec<f32>,
     /// Squashed action tanh(u) `[A, B, D]`.
     pub act: Vec<f32>,
-    /// log π `[A, B]`.
+    /// log π `[A, B]` (0 for a deterministic head).
     pub logp: Vec<f32>,
-    /// Gradient scratch: head `[A, B, 2D]`, hidden `[A, B, H]` ×2.
+    /// Gradient scratch: head `[A, B, head]`, hidden `[A, B, H]` ×2.
     pub dout: Vec<f32>,
     pub dh2: Vec<f32>,
     pub dh1: Vec<f32>,
@@ -67,11 +82,11 @@ impl ActorAct {
             batch,
             h1: vec![0.0; a * batch * h],
             h2: vec![0.0; a * batch * h],
-            out: vec![0.0; a * batch * 2 * k],
+            out: vec![0.0; a * batch * d.head()],
             ls: vec![0.0; a * batch * k],
             act: vec![0.0; a * batch * k],
             logp: vec![0.0; a * batch],
-            dout: vec![0.0; a * batch * 2 * k],
+            dout: vec![0.0; a * batch * d.head()],
             dh2: vec![0.0; a * batch * h],
             dh1: vec![0.0; a * batch * h],
             bf: Bf16Ws::default(),
@@ -109,10 +124,11 @@ fn clamp_grad(x: f32) -> f32 {
     }
 }
 
-/// Forward of all actors on `obs` `[B, S]` with noise `eps` `[A, B, D]`: actions, log π.
+/// Forward of all actors on `obs` `[B, S]` with noise `eps` `[A, B, D]` (read by Gaussian
+/// heads only): actions, log π.
 pub fn forward(
     d: ActorDims,
-    l: &ActorLayout,
+    l: &MlpLayout,
     p: &[f32],
     obs: &[f32],
     eps: &[f32],
@@ -120,7 +136,7 @@ pub fn forward(
     par: Parallelism,
 ) {
     let (s, h, k, b) = (d.state, d.hidden, d.action, w.batch);
-    let o2 = 2 * k;
+    let o2 = d.head();
     let half_log_2pi = (0.5 * (2.0 * std::f64::consts::PI).ln()) as f32;
     let ln2x2 = (2.0 * std::f64::consts::LN_2) as f32;
     for m in 0..d.agents {
@@ -163,6 +179,14 @@ pub fn forward(
             par,
         );
         bias_add(out, &p[l.b3 + m * o2..l.b3 + (m + 1) * o2]);
+        if !d.stochastic {
+            let act = &mut w.act[m * b * k..(m + 1) * b * k];
+            for (a, &u) in act.iter_mut().zip(&*out) {
+                *a = u.tanh();
+            }
+            w.logp[m * b..(m + 1) * b].fill(0.0);
+            continue;
+        }
         for r in 0..b {
             let row = &out[r * o2..(r + 1) * o2];
             let base = (m * b + r) * k;
@@ -184,12 +208,14 @@ pub fn forward(
 }
 
 /// Backward from `dact` `[A, B, D]` (loss gradient w.r.t. the squashed actions) and
-/// `dlogp[m]` (gradient w.r.t. each log π of agent m, the same for every sample) to the
-/// weight gradients `g` (same layout as the parameters, overwritten).
+/// `dlogp[m]` to the weight gradients `g` (same layout as the parameters, overwritten).
+/// `dlogp[m]` is the gradient w.r.t. each log π of agent m (Gaussian head), or, for a
+/// deterministic head, w.r.t. Σ head² (MADDPG's pre-activation penalty); the same for every
+/// sample.
 #[allow(clippy::too_many_arguments)]
 pub fn backward(
     d: ActorDims,
-    l: &ActorLayout,
+    l: &MlpLayout,
     p: &[f32],
     obs: &[f32],
     eps: &[f32],
@@ -200,12 +226,20 @@ pub fn backward(
     par: Parallelism,
 ) {
     let (s, h, k, b) = (d.state, d.hidden, d.action, w.batch);
-    let o2 = 2 * k;
+    let o2 = d.head();
     for m in 0..d.agents {
         let dl = dlogp[m];
         let dout = &mut w.dout[m * b * o2..(m + 1) * b * o2];
         let out = &w.out[m * b * o2..(m + 1) * b * o2];
         for r in 0..b {
+            if !d.stochastic {
+                for j in 0..k {
+                    let i = r * k + j;
+                    let a = w.act[m * b * k + i];
+                    dout[i] = -(dact[m * b * k + i] * (a * a - 1.0)) + out[i] * dl * 2.0;
+                }
+                continue;
+            }
             let base = (m * b + r) * k;
             for j in 0..k {
                 let a = w.act[base + j];

@@ -1,15 +1,19 @@
-//! The HMCA learner update by hand: forward and backward of the tanh-Gaussian actors and the
-//! twin self-attention critics over flat `f32` buffers, GEMMs from the `gemm` crate, every
-//! activation and gradient in a preallocated workspace (no allocation per update).
+//! The off-policy learner update by hand: forward and backward of the tanh-squashed actors
+//! (Gaussian, or deterministic for MADDPG) and the twin critics (self-attention for HMCA, MLP
+//! for MASAC, SAL and MADDPG; [`critics::CriticNet`]) over flat `f32` buffers, GEMMs from the
+//! `gemm` crate, every activation and gradient in a preallocated workspace (no allocation per
+//! update).
 //!
-//! The maths is exactly [`crate::offpolicy::ActorCritic::update_on`] for `Algo::Hmca` (the
-//! candle autograd path is the reference; tests below compare the two): soft TD target from
-//! the target actors and twin target critics, critic MSE step, policy step through the
-//! updated critic (own fresh action, others' replayed actions, no critic weight gradients),
-//! Adam, then the caller's temperature update and Polyak averaging.
+//! The maths is exactly [`crate::offpolicy::ActorCritic::update_on`] (the candle autograd
+//! path is the reference; tests below compare the two): TD target from the target actors and
+//! twin target critics (soft with a Gaussian actor), critic MSE step, policy step through the
+//! updated critic (own fresh action, others' replayed actions, no critic weight gradients;
+//! MADDPG's pre-activation penalty), Adam, then the caller's temperature update and Polyak
+//! averaging. One update loop serves every critic.
 //!
-//! Parameter buffers hold the tensors of `TanhActorArch::shapes()` / `AttentionCriticArch::shapes()`
-//! back to back in that order, so syncing with the candle `ParamSet`s is one copy per tensor.
+//! Parameter buffers hold the tensors of `TanhActorArch::shapes()` and the critic's
+//! `shapes()` back to back in that order, so syncing with the candle `ParamSet`s is one copy
+//! per tensor.
 
 // Index-heavy numeric kernels: explicit index loops and long argument lists read best here.
 #![allow(clippy::needless_range_loop, clippy::too_many_arguments)]
@@ -18,7 +22,9 @@ pub mod actor;
 pub mod adam;
 pub mod bf16;
 pub mod critic;
+pub mod critics;
 pub mod gemm;
+pub mod mlp_critic;
 pub mod simd;
 mod timing;
 
@@ -36,10 +42,11 @@ use std::time::Instant;
 use rand::Rng;
 
 use crate::RlError;
-use crate::nets::{AttentionCriticArch, ParamSet, Shapes, TanhActorArch};
+use crate::nets::{ParamSet, Shapes, TanhActorArch};
+use crate::offpolicy::CriticArch;
 use crate::optim::{Adam, update_in_place, with_f32};
-use actor::{ActorAct, ActorDims, ActorLayout};
-use critic::{CriticAct, CriticDims, CriticLayout};
+use actor::{ActorAct, ActorDims, MlpLayout};
+use critics::{CriticNet, CriticWs};
 use gemm::Parallelism;
 
 /// Start offsets of each tensor of `shapes` in a flat buffer, plus the total at the end.
@@ -109,29 +116,31 @@ pub struct FusedBatch {
     pub r: Vec<f32>,
 }
 
-/// Flat parameters, targets, gradients and the workspace of the fused HMCA update.
-pub struct FusedHmca {
+/// Flat parameters, targets, gradients and the workspace of the fused update.
+pub struct FusedEngine {
     pub ad: ActorDims,
-    pub cd: CriticDims,
+    pub cn: CriticNet,
     pub batch_size: usize,
     pub actor_off: Vec<usize>,
     pub critic_off: Vec<usize>,
-    al: ActorLayout,
-    cl: CriticLayout,
+    al: MlpLayout,
     pub actor: Vec<f32>,
     pub actor_target: Vec<f32>,
     /// The soft target's next actions come from the current actor, not the target one.
     pub next_from_current: bool,
+    /// MADDPG's pre-activation penalty: `action_reg` × mean over (sample, action) of head²
+    /// per agent (deterministic actors only).
+    pub action_reg: f64,
     pub critic: Vec<f32>,
     pub critic_target: Vec<f32>,
     g_actor: Vec<f32>,
     g_critic: Vec<f32>,
     pub batch: FusedBatch,
     aw: ActorAct,
-    cw: CriticAct,
+    cw: CriticWs,
     /// Workspace and noise of the target pass (separate so it can overlap the critic pass).
     aw_t: ActorAct,
-    cw_t: CriticAct,
+    cw_t: CriticWs,
     eps_t: Vec<f32>,
     eps: Vec<f32>,
     y: Vec<f32>,
@@ -144,21 +153,22 @@ pub struct FusedHmca {
     bf16: Option<bf16::Kernel>,
 }
 
-impl FusedHmca {
-    pub fn new(
-        actor: TanhActorArch,
-        critic: AttentionCriticArch,
-        batch: usize,
-    ) -> Result<Self, RlError> {
-        if !actor.stochastic
-            || actor.agents != critic.agents
-            || actor.state_dim != critic.state_dim
-            || actor.action_dim != critic.action_dim
+impl FusedEngine {
+    /// Whether the fused engine implements this actor and critic (else candle runs).
+    pub fn supports(actor: TanhActorArch, critic: &CriticArch) -> bool {
+        actor.agents == critic.agents() && CriticNet::supports(critic)
+    }
+
+    pub fn new(actor: TanhActorArch, critic: &CriticArch, batch: usize) -> Result<Self, RlError> {
+        let critic_off = offsets(&critic.shapes());
+        let cn = CriticNet::new(critic, &critic_off)?;
+        if actor.agents != cn.agents()
+            || actor.state_dim != cn.state()
+            || actor.action_dim != cn.action()
             || batch == 0
-            || actor.agents > MAX_AGENTS
         {
             return Err(RlError::Shape(
-                "fused HMCA: actor and critic shapes disagree".into(),
+                "fused engine: actor and critic shapes disagree".into(),
             ));
         }
         let ad = ActorDims {
@@ -166,36 +176,28 @@ impl FusedHmca {
             state: actor.state_dim,
             hidden: actor.hidden,
             action: actor.action_dim,
-        };
-        let cd = CriticDims {
-            agents: critic.agents,
-            state: critic.state_dim,
-            action: critic.action_dim,
-            hidden: critic.hidden,
-            att: critic.attention_dim,
-            twins: critic.twins,
+            stochastic: actor.stochastic,
         };
         let actor_off = offsets(&actor.shapes());
-        let critic_off = offsets(&critic.shapes());
         let an = *actor_off.last().unwrap_or(&0);
-        let cn = *critic_off.last().unwrap_or(&0);
+        let ncp = *critic_off.last().unwrap_or(&0);
         let threads = rayon::current_num_threads();
         // The batch-sized workspace starts empty; `resize` allocates it, here and later.
         let mut fused = Self {
             ad,
-            cd,
+            cn,
             batch_size: 0,
-            al: ActorLayout::from_offsets(&actor_off),
-            cl: CriticLayout::from_offsets(&critic_off),
+            al: MlpLayout::from_offsets(&actor_off),
             actor_off,
             critic_off,
             actor: vec![0.0; an],
             actor_target: vec![0.0; an],
             next_from_current: false,
-            critic: vec![0.0; cn],
-            critic_target: vec![0.0; cn],
+            action_reg: 0.0,
+            critic: vec![0.0; ncp],
+            critic_target: vec![0.0; ncp],
             g_actor: vec![0.0; an],
-            g_critic: vec![0.0; cn],
+            g_critic: vec![0.0; ncp],
             batch: FusedBatch {
                 s: Vec::new(),
                 s2: Vec::new(),
@@ -203,9 +205,9 @@ impl FusedHmca {
                 r: Vec::new(),
             },
             aw: ActorAct::new(ad, 0),
-            cw: CriticAct::new(cd, 0),
+            cw: cn.workspace(0),
             aw_t: ActorAct::new(ad, 0),
-            cw_t: CriticAct::new(cd, 0),
+            cw_t: cn.workspace(0),
             eps_t: Vec::new(),
             eps: Vec::new(),
             y: Vec::new(),
@@ -248,9 +250,9 @@ impl FusedHmca {
     pub fn set_bf16_kernel(&mut self, kern: Option<bf16::Kernel>) {
         self.bf16 = kern;
         self.aw.bf.kern = kern;
-        self.cw.bf.kern = kern;
+        self.cw.set_bf16_kernel(kern);
         self.aw_t.bf.kern = kern;
-        self.cw_t.bf.kern = kern;
+        self.cw_t.set_bf16_kernel(kern);
     }
 
     /// The bf16 kernel in use (`None`: every GEMM is f32).
@@ -270,13 +272,13 @@ impl FusedHmca {
             r: vec![0.0; na * batch],
         };
         self.aw = ActorAct::new(self.ad, batch);
-        self.cw = CriticAct::new(self.cd, batch);
+        self.cw = self.cn.workspace(batch);
         self.aw_t = ActorAct::new(self.ad, batch);
-        self.cw_t = CriticAct::new(self.cd, batch);
+        self.cw_t = self.cn.workspace(batch);
         self.eps_t = vec![0.0; na * batch * nd];
         self.eps = vec![0.0; na * batch * nd];
         self.y = vec![0.0; na * batch];
-        self.dqv = vec![0.0; self.cd.copies() * batch];
+        self.dqv = vec![0.0; self.cn.copies() * batch];
         self.dact = vec![0.0; na * batch * nd];
         self.set_bf16_kernel(self.bf16);
     }
@@ -290,7 +292,9 @@ impl FusedHmca {
             || b.actions.len() != self.batch.a.len()
             || b.rewards.len() != self.batch.r.len()
         {
-            return Err(RlError::Shape("fused HMCA: batch of the wrong size".into()));
+            return Err(RlError::Shape(
+                "fused engine: batch of the wrong size".into(),
+            ));
         }
         self.batch.s.copy_from_slice(&b.states);
         self.batch.s2.copy_from_slice(&b.next_states);
@@ -321,11 +325,11 @@ impl FusedHmca {
     fn ctx(&self) -> Ctx {
         Ctx {
             ad: self.ad,
-            cd: self.cd,
+            cn: self.cn,
             al: self.al,
-            cl: self.cl,
             nb: self.batch_size,
             par: self.par,
+            action_reg: self.action_reg,
         }
     }
 
@@ -352,9 +356,12 @@ impl FusedHmca {
         let mut times = self.times;
         times.updates += 1;
         let mut lap = Lap(Instant::now());
-        // Same draws, same order as the candle path: target noise, then the policy's.
-        draw_noise(rng, &mut self.eps_t);
-        draw_noise(rng, &mut self.eps);
+        // Same draws, same order as the candle path: target noise, then the policy's (a
+        // deterministic actor draws none).
+        if self.ad.stochastic {
+            draw_noise(rng, &mut self.eps_t);
+            draw_noise(rng, &mut self.eps);
+        }
         let Self {
             actor,
             actor_target,
@@ -379,10 +386,8 @@ impl FusedHmca {
             ..
         } = self;
         let batch = &*batch;
-        let (ad, cd) = (cx.ad, cx.cd);
-        // With one agent the attention is not in the graph: wq, wk, wv get no gradient.
-        let attention_used = ad.agents > 1;
-        let has_grad = move |i: usize| attention_used || !(2..=4).contains(&i);
+        let (ad, cn) = (cx.ad, cx.cn);
+        let has_grad = |i: usize| cn.has_grad(i);
         let next_actor: &[f32] = if *next_from_current {
             actor
         } else {
@@ -390,8 +395,8 @@ impl FusedHmca {
         };
 
         // 1. TD target (target nets) and the critic's forward pass.
-        let crit_fwd = |cw: &mut CriticAct, par| {
-            critic::forward(cd, &cx.cl, critic, &batch.s, &batch.a, &batch.a, cw, par);
+        let crit_fwd = |cw: &mut CriticWs, par| {
+            cw.forward(critic, &batch.s, &batch.a, &batch.a, par);
         };
         if two {
             rayon::join(
@@ -435,23 +440,14 @@ impl FusedHmca {
         if two {
             rayon::join(
                 || {
-                    critic::backward(
-                        cd,
-                        &cx.cl,
-                        critic,
-                        &batch.a,
-                        dqv,
-                        cw,
-                        g_critic,
-                        Parallelism::None,
-                    );
+                    cw.backward(critic, &batch.a, dqv, g_critic, Parallelism::None);
                     adam::adam_step(critic_opt, critic, g_critic, critic_off, has_grad);
                 },
                 || actor::forward(ad, &cx.al, actor, &batch.s, eps, aw, Parallelism::None),
             );
             lap.lap(&mut times.critic_bwd);
         } else {
-            critic::backward(cd, &cx.cl, critic, &batch.a, dqv, cw, g_critic, cx.par);
+            cw.backward(critic, &batch.a, dqv, g_critic, cx.par);
             lap.lap(&mut times.critic_bwd);
             adam::adam_step(critic_opt, critic, g_critic, critic_off, has_grad);
             lap.lap(&mut times.critic_adam);
@@ -502,15 +498,15 @@ impl FusedHmca {
     }
 }
 
-/// Sizes, layouts and GEMM parallelism of one update.
+/// Sizes, layouts, GEMM parallelism and constants of one update.
 #[derive(Clone, Copy)]
 struct Ctx {
     ad: ActorDims,
-    cd: CriticDims,
-    al: ActorLayout,
-    cl: CriticLayout,
+    cn: CriticNet,
+    al: MlpLayout,
     nb: usize,
     par: Parallelism,
+    action_reg: f64,
 }
 
 /// Standard normal noise `[A, B, D]` in the order of `nets::normal_tensor`.
@@ -520,7 +516,8 @@ pub fn draw_noise(rng: &mut impl Rng, buf: &mut [f32]) {
     }
 }
 
-/// y = r + γ (min_j Q̄_j(s', ā') − α log π̄(ā'|s')) into `y`.
+/// y = r + γ (min_j Q̄_j(s', ā') − α log π̄(ā'|s')) into `y` (log π̄ = 0 for a deterministic
+/// actor: y = r + γ min_j Q̄_j(s', ā')).
 #[allow(clippy::too_many_arguments)]
 fn td_target(
     cx: Ctx,
@@ -529,21 +526,20 @@ fn td_target(
     batch: &FusedBatch,
     eps_t: &[f32],
     aw: &mut ActorAct,
-    cw: &mut CriticAct,
+    cw: &mut CriticWs,
     alphas: &[f32],
     gamma: f32,
     y: &mut [f32],
 ) {
     let (na, nb) = (cx.ad.agents, cx.nb);
     actor::forward(cx.ad, &cx.al, actor_t, &batch.s2, eps_t, aw, cx.par);
-    critic::forward(
-        cx.cd, &cx.cl, critic_t, &batch.s2, &aw.act, &aw.act, cw, cx.par,
-    );
+    cw.forward(critic_t, &batch.s2, &aw.act, &aw.act, cx.par);
+    let qv = cw.qv();
     for m in 0..na {
         for r in 0..nb {
-            let mut q = cw.qv[m * nb + r];
-            for j in 1..cx.cd.twins {
-                q = q.min(cw.qv[(j * na + m) * nb + r]);
+            let mut q = qv[m * nb + r];
+            for j in 1..cx.cn.twins() {
+                q = q.min(qv[(j * na + m) * nb + r]);
             }
             let next_v = q - aw.logp[m * nb + r] * alphas[m];
             y[m * nb + r] = batch.r[m * nb + r] + next_v * gamma;
@@ -553,15 +549,16 @@ fn td_target(
 
 /// From the critic's Q (forward done): loss Σ_twins Σ_m mean_b (Q − y)², ∂L/∂Q into `dqv`,
 /// and mean Q.
-fn critic_dq(cx: Ctx, cw: &CriticAct, y: &[f32], dqv: &mut [f32]) -> (f32, f32) {
-    let (na, nc, nb) = (cx.cd.agents, cx.cd.copies(), cx.nb);
+fn critic_dq(cx: Ctx, cw: &CriticWs, y: &[f32], dqv: &mut [f32]) -> (f32, f32) {
+    let (na, nc, nb) = (cx.cn.agents(), cx.cn.copies(), cx.nb);
+    let qv = cw.qv();
     let inv_b = (1.0 / nb as f64) as f32;
     let mut loss = 0.0f32;
     let mut qsum = 0.0f32;
     for c in 0..nc {
         let m = c % na;
         for r in 0..nb {
-            let q = cw.qv[c * nb + r];
+            let q = qv[c * nb + r];
             let diff = q - y[m * nb + r];
             loss += diff * diff;
             qsum += q;
@@ -578,7 +575,7 @@ struct PolicyGrad<'a> {
     batch: &'a FusedBatch,
     eps: &'a [f32],
     aw: &'a mut ActorAct,
-    cw: &'a mut CriticAct,
+    cw: &'a mut CriticWs,
     dqv: &'a mut [f32],
     dact: &'a mut [f32],
     dlogp: &'a mut [f32],
@@ -586,8 +583,9 @@ struct PolicyGrad<'a> {
 }
 
 /// Σ_m mean_b(α_m log π_m − min_j Q_j(s, ã_m, a_−m)) through the critic (actor forward
-/// already in `aw`), and its gradient w.r.t. the actor weights into `g_actor`.
-/// Returns (loss, mean log π per agent).
+/// already in `aw`), and its gradient w.r.t. the actor weights into `g_actor`. A
+/// deterministic actor (MADDPG) has no log π and adds its pre-activation penalty
+/// `action_reg / (B·D) · Σ head²` per agent instead. Returns (loss, mean log π per agent).
 fn policy_grad(
     cx: Ctx,
     pg: &mut PolicyGrad<'_>,
@@ -595,15 +593,18 @@ fn policy_grad(
     times: &mut PhaseTimes,
     lap: &mut Lap,
 ) -> (f32, Vec<f32>) {
-    let (ad, cd, nb, par) = (cx.ad, cx.cd, cx.nb, cx.par);
-    let (na, twins) = (ad.agents, cd.twins);
+    let (ad, nb, par) = (cx.ad, cx.nb, cx.par);
+    let (na, twins) = (ad.agents, cx.cn.twins());
     let inv_b = (1.0 / nb as f64) as f32;
     let b = pg.batch;
-    critic::forward(cd, &cx.cl, pg.critic, &b.s, &pg.aw.act, &b.a, pg.cw, par);
+    pg.cw.forward(pg.critic, &b.s, &pg.aw.act, &b.a, par);
     let mut actor_loss = 0.0f32;
     let mut mean_logp = vec![0.0f32; na];
     let dmin = -inv_b;
-    let qv = &pg.cw.qv;
+    let qv = pg.cw.qv();
+    // MADDPG's penalty coefficient per head entry: reg / (B·D), as candle's f64 → f32.
+    let reg = (cx.action_reg / (nb * ad.action) as f64) as f32;
+    let head = ad.head();
     for m in 0..na {
         let mut per_agent = 0.0f32;
         let mut lp_sum = 0.0f32;
@@ -630,10 +631,16 @@ fn policy_grad(
         }
         actor_loss += per_agent * inv_b;
         mean_logp[m] = lp_sum / nb as f32;
-        pg.dlogp[m] = alphas[m] * inv_b;
+        if ad.stochastic {
+            pg.dlogp[m] = alphas[m] * inv_b;
+        } else {
+            let out = &pg.aw.out[m * nb * head..(m + 1) * nb * head];
+            actor_loss += out.iter().map(|x| x * x).sum::<f32>() * reg;
+            pg.dlogp[m] = reg;
+        }
     }
     lap.lap(&mut times.actor_critic_fwd);
-    critic::backward_to_own(cd, &cx.cl, pg.critic, &b.a, pg.dqv, pg.cw, pg.dact, par);
+    pg.cw.backward_to_own(pg.critic, &b.a, pg.dqv, pg.dact, par);
     lap.lap(&mut times.actor_critic_bwd);
     actor::backward(
         ad, &cx.al, pg.actor, &b.s, pg.eps, pg.dact, pg.dlogp, pg.aw, pg.g_actor, par,

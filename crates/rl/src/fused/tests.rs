@@ -1,5 +1,6 @@
 //! The fused update against candle's autograd: gradients, parameters after 1 and 3 updates,
-//! Adam moments, statistics, on a small config, one agent, and a non-trivial size.
+//! Adam moments, statistics, on a small config, one agent, and a non-trivial size; HMCA
+//! (attention critic) and MASAC, SAL, MADDPG (MLP critics, MADDPG's deterministic actor).
 
 use candle_core::Tensor;
 use rand::{Rng, SeedableRng};
@@ -8,7 +9,7 @@ use rand_chacha::ChaCha8Rng;
 use super::*;
 use crate::api::TransitionLayout;
 use crate::config::{Algo, RunConfig};
-use crate::offpolicy::{ActorCritic, BatchTensors, CriticArch};
+use crate::offpolicy::{ActorCritic, BatchTensors};
 use crate::replay::Batch;
 
 #[derive(Clone, Copy)]
@@ -50,9 +51,16 @@ fn layout(sz: Size) -> TransitionLayout {
     }
 }
 
+/// The MLP-critic learners the fused engine runs besides HMCA.
+const MLP_ALGOS: [Algo; 3] = [Algo::Masac, Algo::Sal, Algo::Maddpg];
+
 fn cfg(sz: Size, fused: bool, auto_alpha: bool) -> RunConfig {
+    cfg_of(Algo::Hmca, sz, fused, auto_alpha)
+}
+
+fn cfg_of(algo: Algo, sz: Size, fused: bool, auto_alpha: bool) -> RunConfig {
     let mut cfg = RunConfig::default();
-    cfg.train.algo = Algo::Hmca;
+    cfg.train.algo = algo;
     cfg.train.hidden = sz.hidden;
     cfg.train.attention_dim = sz.att;
     cfg.train.batch = sz.batch;
@@ -156,11 +164,9 @@ fn tensor_vec(t: &Tensor) -> Vec<f32> {
     t.flatten_all().unwrap().to_vec1().unwrap()
 }
 
-fn engine_for(net: &ActorCritic, batch: usize) -> FusedHmca {
-    let CriticArch::Attention(att) = net.critic_arch else {
-        panic!("not hmca")
-    };
-    let mut f = FusedHmca::new(net.actor_arch, att, batch).unwrap();
+fn engine_for(net: &ActorCritic, batch: usize) -> FusedEngine {
+    let mut f = FusedEngine::new(net.actor_arch, &net.critic_arch, batch).unwrap();
+    f.action_reg = net.cfg.maddpg_action_reg;
     f.pull(
         &net.actor,
         &net.actor_target,
@@ -175,8 +181,12 @@ fn engine_for(net: &ActorCritic, batch: usize) -> FusedHmca {
 /// `bf16` the large GEMMs run on the bf16 tile kernel (AMX, or the portable one). Returns the
 /// fused critic and actor gradients.
 fn check_gradients(sz: Size, bf16: bool) -> (Vec<f32>, Vec<f32>) {
+    check_gradients_of(Algo::Hmca, sz, bf16)
+}
+
+fn check_gradients_of(algo: Algo, sz: Size, bf16: bool) -> (Vec<f32>, Vec<f32>) {
     let tol = if bf16 { BF16 } else { FP32 };
-    let c = cfg(sz, false, false);
+    let c = cfg_of(algo, sz, false, false);
     let mut net = ActorCritic::new(&c, layout(sz)).unwrap();
     // Move away from the init (targets ≠ online) with a couple of candle updates.
     for s in 0..2 {
@@ -190,7 +200,8 @@ fn check_gradients(sz: Size, bf16: bool) -> (Vec<f32>, Vec<f32>) {
         f.set_bf16_kernel(Some(bf16::Kernel::best()));
     }
     f.load_batch(&batch).unwrap();
-    // Replay the candle learner's noise stream: same seed, two updates of two draws each.
+    // Replay the candle learner's noise stream: same seed, two updates of two draws each
+    // (MADDPG draws none and its actor reads no noise: the draws are harmless there).
     let mut rng = ChaCha8Rng::seed_from_u64(c.train.seed ^ 0x1ea2_0002);
     for _ in 0..4 {
         draw_noise(&mut rng, &mut f.eps);
@@ -229,7 +240,7 @@ fn check_gradients(sz: Size, bf16: bool) -> (Vec<f32>, Vec<f32>) {
         let got = &f.g_critic[f.critic_off[i]..f.critic_off[i + 1]];
         match grads.get(var.as_tensor()) {
             Some(g) => close_grad(name, got, &tensor_vec(g), tol),
-            None => assert!(sz.agents == 1 && (2..=4).contains(&i), "{name}: no grad"),
+            None => assert!(!f.cn.has_grad(i), "{name}: no grad"),
         }
     }
 
@@ -269,11 +280,24 @@ fn gradients_match_candle_medium() {
     check_gradients(MEDIUM, false);
 }
 
+#[test]
+fn gradients_match_candle_mlp_critics() {
+    for algo in MLP_ALGOS {
+        for sz in [SMALL, SINGLE, MEDIUM] {
+            check_gradients_of(algo, sz, false);
+        }
+    }
+}
+
 /// The bf16 path within bf16 tolerances of candle's f32 autograd, and really taken (its
 /// gradients differ from the fp32 engine's).
 fn check_bf16_gradients(sz: Size) {
-    let (c32, a32) = check_gradients(sz, false);
-    let (c16, a16) = check_gradients(sz, true);
+    check_bf16_gradients_of(Algo::Hmca, sz);
+}
+
+fn check_bf16_gradients_of(algo: Algo, sz: Size) {
+    let (c32, a32) = check_gradients_of(algo, sz, false);
+    let (c16, a16) = check_gradients_of(algo, sz, true);
     assert!(
         c32 != c16 && a32 != a16,
         "bf16 gradients equal the fp32 ones"
@@ -283,6 +307,12 @@ fn check_bf16_gradients(sz: Size) {
 #[test]
 fn bf16_gradients_match_candle_medium() {
     check_bf16_gradients(MEDIUM);
+}
+
+#[test]
+fn bf16_gradients_match_candle_mlp_critics_medium() {
+    check_bf16_gradients_of(Algo::Masac, MEDIUM);
+    check_bf16_gradients_of(Algo::Maddpg, MEDIUM);
 }
 
 #[test]
@@ -343,8 +373,12 @@ fn precision_fp32_by_default_and_bf16_only_with_amx() {
 
 /// Parameters (all four sets), Adam moments and statistics after 1 and 3 updates.
 fn check_updates(sz: Size, auto_alpha: bool) {
-    let mut fused = ActorCritic::new(&cfg(sz, true, auto_alpha), layout(sz)).unwrap();
-    let mut cand = ActorCritic::new(&cfg(sz, false, auto_alpha), layout(sz)).unwrap();
+    check_updates_of(Algo::Hmca, sz, auto_alpha);
+}
+
+fn check_updates_of(algo: Algo, sz: Size, auto_alpha: bool) {
+    let mut fused = ActorCritic::new(&cfg_of(algo, sz, true, auto_alpha), layout(sz)).unwrap();
+    let mut cand = ActorCritic::new(&cfg_of(algo, sz, false, auto_alpha), layout(sz)).unwrap();
     assert!(fused.is_fused() && !cand.is_fused());
     for step in 0..3u64 {
         let bt = BatchTensors::from_batch(&random_batch(sz, 40 + step), layout(sz)).unwrap();
@@ -404,10 +438,42 @@ fn updates_match_candle_medium() {
 }
 
 #[test]
+fn updates_match_candle_mlp_critics() {
+    for algo in MLP_ALGOS {
+        check_updates_of(algo, SMALL, false);
+        check_updates_of(algo, SMALL, true);
+        check_updates_of(algo, SINGLE, true);
+        check_updates_of(algo, MEDIUM, false);
+    }
+}
+
+/// Every off-policy learner runs on the fused engine by default; the attention-embeddings
+/// ablation, which it does not implement, falls back to candle.
+#[test]
+fn fused_engine_covers_every_off_policy_learner_but_the_embeddings_ablation() {
+    let sz = SMALL;
+    for algo in [Algo::Hmca, Algo::Masac, Algo::Sal, Algo::Maddpg] {
+        let net = ActorCritic::new(&cfg_of(algo, sz, true, false), layout(sz)).unwrap();
+        assert!(net.is_fused(), "{algo} not fused");
+        let net = ActorCritic::new(&cfg_of(algo, sz, false, false), layout(sz)).unwrap();
+        assert!(!net.is_fused(), "{algo} fused without fused_update");
+    }
+    let mut c = cfg(sz, true, false);
+    c.train.attention_input = crate::config::AttentionInput::Embeddings;
+    assert!(!ActorCritic::new(&c, layout(sz)).unwrap().is_fused());
+}
+
+#[test]
 fn fused_update_is_deterministic() {
+    for algo in [Algo::Hmca, Algo::Masac, Algo::Maddpg] {
+        check_deterministic(algo);
+    }
+}
+
+fn check_deterministic(algo: Algo) {
     let sz = SMALL;
     let run = || {
-        let mut net = ActorCritic::new(&cfg(sz, true, true), layout(sz)).unwrap();
+        let mut net = ActorCritic::new(&cfg_of(algo, sz, true, true), layout(sz)).unwrap();
         let mut stats = Vec::new();
         for step in 0..3 {
             let bt = BatchTensors::from_batch(&random_batch(sz, step), layout(sz)).unwrap();
@@ -425,14 +491,20 @@ fn fused_update_is_deterministic() {
     };
     let a = run();
     let b = run();
-    assert!(a == b, "two fused runs from the same seed differ");
+    assert!(a == b, "{algo}: two fused runs from the same seed differ");
 }
 
 #[test]
 fn one_and_two_threads_give_bit_identical_updates() {
+    for algo in [Algo::Hmca, Algo::Masac, Algo::Maddpg] {
+        check_threads(algo);
+    }
+}
+
+fn check_threads(algo: Algo) {
     let sz = MEDIUM;
     let run = |par: Parallelism| {
-        let mut net = ActorCritic::new(&cfg(sz, true, true), layout(sz)).unwrap();
+        let mut net = ActorCritic::new(&cfg_of(algo, sz, true, true), layout(sz)).unwrap();
         net.fused_mut().unwrap().par = par;
         let mut stats = Vec::new();
         for step in 0..3 {
@@ -451,11 +523,14 @@ fn one_and_two_threads_give_bit_identical_updates() {
     };
     let a = run(Parallelism::None);
     let b = run(Parallelism::Rayon(2));
-    assert!(a == b, "the two-thread schedule changed the numbers");
+    assert!(
+        a == b,
+        "{algo}: the two-thread schedule changed the numbers"
+    );
 }
 
 /// Entry points into single phases of the update, to compare each with the candle path.
-impl FusedHmca {
+impl FusedEngine {
     /// The TD target into `self.y` from the noise in `self.eps_t` (tests).
     fn td_target(&mut self, alphas: &[f32], gamma: f32) {
         let cx = self.ctx();
@@ -477,27 +552,10 @@ impl FusedHmca {
     fn critic_grad(&mut self) -> (f32, f32) {
         let cx = self.ctx();
         let b = &self.batch;
-        critic::forward(
-            cx.cd,
-            &cx.cl,
-            &self.critic,
-            &b.s,
-            &b.a,
-            &b.a,
-            &mut self.cw,
-            cx.par,
-        );
+        self.cw.forward(&self.critic, &b.s, &b.a, &b.a, cx.par);
         let out = critic_dq(cx, &self.cw, &self.y, &mut self.dqv);
-        critic::backward(
-            cx.cd,
-            &cx.cl,
-            &self.critic,
-            &b.a,
-            &self.dqv,
-            &mut self.cw,
-            &mut self.g_critic,
-            cx.par,
-        );
+        self.cw
+            .backward(&self.critic, &b.a, &self.dqv, &mut self.g_critic, cx.par);
         out
     }
 

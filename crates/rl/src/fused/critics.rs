@@ -1,0 +1,178 @@
+//! The fused engine's critic: the twin self-attention critics of HMCA ([`super::critic`]) or
+//! the twin MLP critics of MASAC, SAL and MADDPG ([`super::mlp_critic`]). The update loop
+//! calls these four operations and never looks inside.
+
+use super::actor::MlpLayout;
+use super::critic::{self, CriticAct, CriticDims, CriticLayout};
+use super::gemm::Parallelism;
+use super::mlp_critic::{self, MlpAct, MlpDims};
+use super::{MAX_AGENTS, offsets};
+use crate::RlError;
+use crate::offpolicy::CriticArch;
+
+/// Sizes and flat layout of the critic (copy `c = j·A + m`: agent m of twin j).
+#[derive(Debug, Clone, Copy)]
+pub enum CriticNet {
+    Attention(CriticDims, CriticLayout),
+    Mlp(MlpDims, MlpLayout),
+}
+
+impl CriticNet {
+    /// The engine's critic for `arch`, whose flat layout has the tensor `offsets` of
+    /// `arch.shapes()`; an error for what the engine does not implement.
+    pub fn new(arch: &CriticArch, offsets: &[usize]) -> Result<Self, RlError> {
+        match *arch {
+            // The paper's critic: keys and values from actions (the embeddings ablation
+            // runs on candle).
+            CriticArch::Attention(a) if !a.kv_from_embeddings && a.agents <= MAX_AGENTS => {
+                let d = CriticDims {
+                    agents: a.agents,
+                    state: a.state_dim,
+                    action: a.action_dim,
+                    hidden: a.hidden,
+                    att: a.attention_dim,
+                    twins: a.twins,
+                };
+                Ok(Self::Attention(d, CriticLayout::from_offsets(offsets)))
+            }
+            CriticArch::Mlp(a) => {
+                let d = MlpDims {
+                    agents: a.agents,
+                    state: a.state_dim,
+                    action: a.action_dim,
+                    hidden: a.hidden,
+                    twins: a.twins,
+                    centralised: a.centralised,
+                };
+                Ok(Self::Mlp(d, MlpLayout::from_offsets(offsets)))
+            }
+            CriticArch::Attention(_) => Err(RlError::Config(format!(
+                "the fused engine has no attention critic with keys and values from \
+                 embeddings or more than {MAX_AGENTS} agents"
+            ))),
+        }
+    }
+
+    /// Whether the fused engine implements `arch`.
+    pub fn supports(arch: &CriticArch) -> bool {
+        Self::new(arch, &offsets(&arch.shapes())).is_ok()
+    }
+
+    pub fn agents(&self) -> usize {
+        match self {
+            Self::Attention(d, _) => d.agents,
+            Self::Mlp(d, _) => d.agents,
+        }
+    }
+
+    pub fn action(&self) -> usize {
+        match self {
+            Self::Attention(d, _) => d.action,
+            Self::Mlp(d, _) => d.action,
+        }
+    }
+
+    pub fn state(&self) -> usize {
+        match self {
+            Self::Attention(d, _) => d.state,
+            Self::Mlp(d, _) => d.state,
+        }
+    }
+
+    pub fn twins(&self) -> usize {
+        match self {
+            Self::Attention(d, _) => d.twins,
+            Self::Mlp(d, _) => d.twins,
+        }
+    }
+
+    pub fn copies(&self) -> usize {
+        self.twins() * self.agents()
+    }
+
+    /// Whether tensor `i` gets a gradient in the critic step: with one agent the attention
+    /// is not in the graph, so wq, wk, wv get none (candle's GradStore has no entry).
+    pub fn has_grad(&self, i: usize) -> bool {
+        match self {
+            Self::Attention(d, _) => d.agents > 1 || !(2..=4).contains(&i),
+            Self::Mlp(..) => true,
+        }
+    }
+
+    /// A workspace for `batch` rows.
+    pub fn workspace(&self, batch: usize) -> CriticWs {
+        match *self {
+            Self::Attention(d, l) => CriticWs::Attention(d, l, Box::new(CriticAct::new(d, batch))),
+            Self::Mlp(d, l) => CriticWs::Mlp(d, l, Box::new(MlpAct::new(d, batch))),
+        }
+    }
+}
+
+/// Activations and scratch of one critic pass; it carries the sizes and layout it was made
+/// for, so a pass can never mix two critics.
+pub enum CriticWs {
+    Attention(CriticDims, CriticLayout, Box<CriticAct>),
+    Mlp(MlpDims, MlpLayout, Box<MlpAct>),
+}
+
+impl CriticWs {
+    /// Q `[N, B]` of the last forward pass.
+    pub fn qv(&self) -> &[f32] {
+        match self {
+            Self::Attention(.., w) => &w.qv,
+            Self::Mlp(.., w) => &w.qv,
+        }
+    }
+
+    /// Route the large GEMMs of this workspace through a bf16 kernel (`None`: f32).
+    pub fn set_bf16_kernel(&mut self, kern: Option<super::bf16::Kernel>) {
+        match self {
+            Self::Attention(.., w) => w.bf.kern = kern,
+            Self::Mlp(.., w) => w.bf.kern = kern,
+        }
+    }
+
+    /// Q of every copy for state `s` `[B, S]`, `own` and `others` `[A, B, D]`: agent m's
+    /// Q takes its own action from `own`, everybody else's from `others`.
+    pub fn forward(&mut self, p: &[f32], s: &[f32], own: &[f32], others: &[f32], par: Parallelism) {
+        match self {
+            Self::Attention(d, l, w) => critic::forward(*d, l, p, s, own, others, w, par),
+            Self::Mlp(d, l, w) => mlp_critic::forward(*d, l, p, s, own, others, w, par),
+        }
+    }
+
+    /// Backward of the last forward pass from `dqv = ∂L/∂Q` `[N, B]` into the weight
+    /// gradients `g` (overwritten; tensors without a gradient, see
+    /// [`CriticNet::has_grad`], untouched).
+    pub fn backward(
+        &mut self,
+        p: &[f32],
+        others: &[f32],
+        dqv: &[f32],
+        g: &mut [f32],
+        par: Parallelism,
+    ) {
+        match self {
+            Self::Attention(d, l, w) => critic::backward(*d, l, p, others, dqv, w, g, par),
+            Self::Mlp(d, l, w) => mlp_critic::backward(*d, l, p, dqv, w, g, par),
+        }
+    }
+
+    /// Backward of the last forward pass to the own actions only: `down` `[A, B, D]` =
+    /// Σ_twins ∂L/∂own (overwritten); the critic weights are constants.
+    pub fn backward_to_own(
+        &mut self,
+        p: &[f32],
+        others: &[f32],
+        dqv: &[f32],
+        down: &mut [f32],
+        par: Parallelism,
+    ) {
+        match self {
+            Self::Attention(d, l, w) => {
+                critic::backward_to_own(*d, l, p, others, dqv, w, down, par);
+            }
+            Self::Mlp(d, l, w) => mlp_critic::backward_to_own(*d, l, p, dqv, w, down, par),
+        }
+    }
+}

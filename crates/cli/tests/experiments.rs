@@ -61,7 +61,7 @@ fn assert_csv(path: &Path) {
     );
     let mut rows = 0;
     for line in lines {
-        // Our CSVs never quote (no commas in cells), so a plain split is exact.
+        // Our CSVs never need quotes (no commas in cells), so a plain split is exact.
         let cells: Vec<&str> = line.split(',').collect();
         assert_eq!(cells.len(), header.len(), "{}: {line}", path.display());
         assert!(
@@ -120,6 +120,42 @@ fn synthetic_every_experiment_writes_csv_and_png() {
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert_png(&png);
+    std::fs::remove_dir_all(&out).ok();
+}
+
+#[test]
+fn synthetic_ablation_and_reward_write_their_tables() {
+    let out = scratch("ablation");
+    let dir = out.to_str().unwrap();
+    let o = uavirs(&[
+        "experiment",
+        "ablation",
+        "--preset",
+        "tiny",
+        "--synthetic",
+        "--seeds",
+        "2",
+        "--variants",
+        "random,heuristic,hmca,hmca-secrecy5",
+        "--out",
+        dir,
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_csv(&out.join("ablation.csv"));
+    assert_csv(&out.join("ablation_summary.csv"));
+    assert_png(&out.join("ablation.png"));
+    let summary = std::fs::read_to_string(out.join("ablation_summary.csv")).unwrap();
+    assert!(summary.starts_with("variant,reward_mean"), "{summary}");
+    assert!(summary.contains("irs_distance_m_mean"), "{summary}");
+    assert_eq!(
+        summary.lines().count(),
+        5,
+        "a header and 4 variants:\n{summary}"
+    );
+    // The reward experiment flies its scripted policies under the default (5-output) mapping.
+    let o = uavirs(&["experiment", "reward", "--preset", "tiny", "--out", dir]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_csv(&out.join("reward.csv"));
     std::fs::remove_dir_all(&out).ok();
 }
 

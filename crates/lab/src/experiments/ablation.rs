@@ -9,9 +9,10 @@
 
 use super::context::{Context, Outputs};
 use super::draw::{Corner, Figure, Mark, Panel, Series};
-use super::evaluate::summarise;
+use super::evaluate::{Trajectory, summarise};
 use super::stats::mean_std;
 use super::table::{Table, num, pm};
+use super::trajectory::centre_distance;
 use anyhow::Result;
 use uavirs_env::EpisodeMetrics;
 use uavirs_env::config::{ActionMapping, DirectionTerm};
@@ -143,16 +144,18 @@ fn all_configs(ctx: &Context) -> Vec<(String, RunConfig)> {
 /// A variant's evaluation, per seed.
 struct Row {
     name: String,
-    /// Per seed: (reward, secrecy Mbit/s, SLL dB, energy kJ, % violations).
-    seeds: Vec<[f64; 5]>,
+    /// Per seed: (reward, secrecy Mbit/s, SLL dB, energy kJ, % violations, swarm centre to
+    /// IRS in m).
+    seeds: Vec<[f64; 6]>,
 }
 
-const COLUMNS: [&str; 5] = [
+const COLUMNS: [&str; 6] = [
     "reward",
     "secrecy_mbps",
     "max_sll_db",
     "energy_kj",
     "violations_pct",
+    "irs_distance_m",
 ];
 
 pub fn run(ctx: &Context) -> Result<Outputs> {
@@ -161,21 +164,14 @@ pub fn run(ctx: &Context) -> Result<Outputs> {
         let mut seeds = Vec::new();
         for run in ctx.train_seeds(&cfg)? {
             let mut policy = ctx.policy(&run)?;
-            let (eps, _) = ctx.evaluate(&run, policy.as_mut(), &run.config.scenario, false)?;
-            seeds.push(figures(&run.config, &eps));
+            let (eps, paths) = ctx.evaluate(&run, policy.as_mut(), &run.config.scenario, true)?;
+            seeds.push(figures(&run.config, &eps, &paths));
         }
         println!("  {name}: {}", cells(&seeds).join(" | "));
         rows.push(Row { name, seeds });
     }
-    let mut raw = Table::new(&[
-        "variant",
-        "seed",
-        "reward",
-        "secrecy_mbps",
-        "max_sll_db",
-        "energy_kj",
-        "violations_pct",
-    ]);
+    let raw_header: Vec<&str> = ["variant", "seed"].into_iter().chain(COLUMNS).collect();
+    let mut raw = Table::new(&raw_header);
     let mut summary_header = vec!["variant".to_string()];
     for c in COLUMNS {
         summary_header.push(format!("{c}_mean"));
@@ -190,6 +186,7 @@ pub fn run(ctx: &Context) -> Result<Outputs> {
         "max SLL (dB)",
         "energy (kJ)",
         "% UAV-slots in violation",
+        "centre→IRS (m)",
     ]);
     for r in &rows {
         for (seed, f) in r.seeds.iter().enumerate() {
@@ -222,8 +219,10 @@ pub fn run(ctx: &Context) -> Result<Outputs> {
     })
 }
 
-/// The five figures of one seed's evaluation episodes.
-fn figures(cfg: &RunConfig, eps: &[EpisodeMetrics]) -> [f64; 5] {
+/// The figures of one seed's evaluation episodes; the last is the horizontal distance from
+/// the swarm centre to the IRS, averaged over every slot (model §9 claim 4: the UAVs should
+/// drift towards the IRS).
+fn figures(cfg: &RunConfig, eps: &[EpisodeMetrics], paths: &[Trajectory]) -> [f64; 6] {
     let m = |f: fn(&EpisodeMetrics) -> f64| summarise(eps, f).0;
     let uav_slots = (cfg.scenario.num_uavs() * cfg.scenario.episode.slots) as f64;
     [
@@ -232,11 +231,22 @@ fn figures(cfg: &RunConfig, eps: &[EpisodeMetrics]) -> [f64; 5] {
         m(|e| e.max_sll_db),
         m(|e| e.energy_j) / 1e3,
         100.0 * m(|e| f64::from(e.violations)) / uav_slots,
+        mean_irs_distance(paths, cfg.scenario.irs.position),
     ]
 }
 
-fn cells(seeds: &[[f64; 5]]) -> Vec<String> {
-    let digits = [3, 2, 2, 1, 1];
+fn mean_irs_distance(paths: &[Trajectory], irs: [f64; 3]) -> f64 {
+    let (sum, n) = paths
+        .iter()
+        .flat_map(|p| &p.uavs)
+        .fold((0.0, 0usize), |(s, n), uavs| {
+            (s + centre_distance(uavs, irs), n + 1)
+        });
+    sum / n.max(1) as f64
+}
+
+fn cells(seeds: &[[f64; 6]]) -> Vec<String> {
+    let digits = [3, 2, 2, 1, 1, 1];
     (0..COLUMNS.len())
         .map(|i| {
             let (m, s) = mean_std(seeds.iter().map(|f| f[i]));

@@ -25,7 +25,7 @@ pub const POLICIES: [&str; 5] = ["random", "heuristic", "hover", "centre", "wall
 pub type Weighting = (&'static str, f64, f64, f64, f64, f64);
 
 pub const WEIGHTINGS: [Weighting; 5] = [
-    ("paper ε=(1,1,1) ζ=(0.5,0.5)", 1.0, 1.0, 1.0, 0.5, 0.5),
+    ("paper ε=1 ζ=0.5", 1.0, 1.0, 1.0, 0.5, 0.5),
     ("ε₁=10", 10.0, 1.0, 1.0, 0.5, 0.5),
     ("ζ₂=0", 1.0, 1.0, 1.0, 0.5, 0.0),
     ("ε₁=5 ζ₂=0", 5.0, 1.0, 1.0, 0.5, 0.0),

@@ -63,7 +63,7 @@ pub fn run(ctx: &Context) -> Result<Outputs> {
 }
 
 /// Horizontal distance from the swarm centre to the IRS.
-fn centre_distance(uavs: &[[f64; 3]], irs: [f64; 3]) -> f64 {
+pub(super) fn centre_distance(uavs: &[[f64; 3]], irs: [f64; 3]) -> f64 {
     let n = uavs.len().max(1) as f64;
     let cx = uavs.iter().map(|p| p[0]).sum::<f64>() / n;
     let cy = uavs.iter().map(|p| p[1]).sum::<f64>() / n;

@@ -144,6 +144,12 @@ pub struct TrainConfig {
     pub gravity: Switch,
     /// σ_0 of gravity exploration (m/s).
     pub gravity_sigma: f64,
+    /// Guided exploration (beyond the paper; 0 = off): while the training progress ζ is below
+    /// this fraction, each exploring slot of an environment copy is flown by the scripted
+    /// `heuristic` controller with probability 1 − ζ / guide_fraction, by the policy
+    /// otherwise. Off-policy learners only: the replay then holds transitions near the IRS
+    /// that an untrained policy rarely reaches.
+    pub guide_fraction: f64,
     /// HMCA: keys and values of the attention critic.
     pub attention_input: AttentionInput,
     /// SAC family: the actors that give the soft target's next actions.
@@ -225,6 +231,7 @@ impl Default for TrainConfig {
             replay_ratio: 1.0,
             gravity: Switch::Paper,
             gravity_sigma: 2.0,
+            guide_fraction: 0.0,
             attention_input: AttentionInput::Actions,
             next_actions: NextActions::Target,
             maddpg_noise: 0.1,
@@ -293,6 +300,14 @@ impl TrainConfig {
         }
         if self.publish_every == 0 {
             return bad("publish_every must be at least 1");
+        }
+        if !(0.0..=1.0).contains(&self.guide_fraction) {
+            return bad("guide_fraction must lie in [0, 1]");
+        }
+        if self.guide_fraction > 0.0 && self.algo == Algo::Mappo {
+            return bad(
+                "guide_fraction needs an off-policy learner (MAPPO learns from its own actions only)",
+            );
         }
         Ok(())
     }

@@ -46,7 +46,7 @@ pub const SWITCHES: &[Variant] = &[
         c.scenario.reward.centre_weight = 0.0;
     }),
     v("hmca-no-centre", Algo::Hmca, |c| {
-        c.scenario.reward.centre_weight = 0.0
+        c.scenario.reward.centre_weight = 0.0;
     }),
     v("hmca-secrecy5", Algo::Hmca, |c| {
         c.scenario.reward.secrecy_weight = 5.0;
@@ -54,6 +54,15 @@ pub const SWITCHES: &[Variant] = &[
     }),
     v("sal-secrecy5", Algo::Sal, |c| {
         c.scenario.reward.secrecy_weight = 5.0;
+        c.scenario.reward.centre_weight = 0.0;
+    }),
+    v("hmca-guided", Algo::Hmca, |c| c.train.guide_fraction = 0.3),
+    v("hmca-guided-no-centre", Algo::Hmca, |c| {
+        c.train.guide_fraction = 0.3;
+        c.scenario.reward.centre_weight = 0.0;
+    }),
+    v("masac-guided-no-centre", Algo::Masac, |c| {
+        c.train.guide_fraction = 0.3;
         c.scenario.reward.centre_weight = 0.0;
     }),
     v("sal", Algo::Sal, |_| {}),
@@ -90,7 +99,8 @@ pub const SWITCHES: &[Variant] = &[
 
 /// What each variant id changes, for `--help` and the notes.
 pub const LEGEND: &str = "*-velocity: the state also holds each UAV's last velocity; \
-hmca-secrecy10: reward ε₁ = 10, ζ₂ = 0; *-secrecy5: ε₁ = 5, ζ₂ = 0; hmca-no-centre: ζ₂ = 0; *-no-gravity / *-gravity: \
+hmca-secrecy10: reward ε₁ = 10, ζ₂ = 0; *-secrecy5: ε₁ = 5, ζ₂ = 0; hmca-no-centre: ζ₂ = 0; *-guided: guided exploration (the heuristic flies a slot with \
+probability 1 − ζ/0.3 during the first 30 % of training); *-no-gravity / *-gravity: \
 gravity exploration off / on; hmca-next-current: soft-target next actions from the current \
 actors; hmca-kv-embeddings: attention keys/values from the embeddings e_n (MAAC); \
 hmca-auto-alpha: automatic entropy tuning; hmca-polar: polar action mapping; \

@@ -99,6 +99,8 @@ pub struct ActorPolicy {
     maddpg_noise: f32,
     /// Off-policy algorithms act uniformly at random while `version == 0`.
     uniform_warmup: bool,
+    /// Guided exploration (`train.guide_fraction`): the scripted controller and the fraction.
+    guide: Option<(uavirs_env::Heuristic, f32)>,
     /// Host copy of the weights for the batch-1 path (rebuilt on load).
     host: HostActor,
     /// Use the candle path for batch 1 too (tests compare the two).
@@ -127,6 +129,12 @@ impl ActorPolicy {
             gravity: cfg.train.uses_gravity().then(|| Gravity::from_config(cfg)),
             maddpg_noise: cfg.train.maddpg_noise as f32,
             uniform_warmup: algo != Algo::Mappo,
+            guide: (cfg.train.guide_fraction > 0.0).then(|| {
+                (
+                    uavirs_env::Heuristic::new(&cfg.scenario),
+                    cfg.train.guide_fraction as f32,
+                )
+            }),
         })
     }
 
@@ -306,6 +314,54 @@ impl Policy for ActorPolicy {
         logp: &mut [f32],
     ) -> Result<(), RlError> {
         self.check_shapes(obs, n, actions, logp)?;
+        self.act_policy(obs, n, mode, actions, logp)?;
+        if let ActMode::Explore { progress } = mode {
+            self.apply_guide(obs, progress, actions);
+        }
+        Ok(())
+    }
+
+    fn load(&mut self, weights: &PolicyWeights) -> Result<(), RlError> {
+        self.load_weights(weights)
+    }
+
+    fn set_seed(&mut self, seed: u64) {
+        self.rng = ChaCha8Rng::seed_from_u64(seed);
+    }
+}
+
+impl ActorPolicy {
+    /// Guided exploration: each copy's slot is the heuristic's with probability
+    /// 1 − progress / fraction. The logp stays the policy's (only MAPPO reads it, and MAPPO
+    /// refuses a guide).
+    fn apply_guide(&mut self, obs: &[f32], progress: f32, actions: &mut [f32]) {
+        let Some((controller, fraction)) = &mut self.guide else {
+            return;
+        };
+        let p = 1.0 - progress / *fraction;
+        if p <= 0.0 {
+            return;
+        }
+        let a = self.arch;
+        let per_copy = a.agents * a.action_dim;
+        for (o, act) in obs
+            .chunks_exact(a.state_dim)
+            .zip(actions.chunks_exact_mut(per_copy))
+        {
+            if self.rng.random::<f32>() < p {
+                controller.act_from_observation(o, act);
+            }
+        }
+    }
+
+    fn act_policy(
+        &mut self,
+        obs: &[f32],
+        n: usize,
+        mode: ActMode,
+        actions: &mut [f32],
+        logp: &mut [f32],
+    ) -> Result<(), RlError> {
         let explore = matches!(mode, ActMode::Explore { .. });
         if explore && self.version == 0 && self.uniform_warmup {
             self.act_uniform(actions, logp);
@@ -350,7 +406,7 @@ impl Policy for ActorPolicy {
         Ok(())
     }
 
-    fn load(&mut self, weights: &PolicyWeights) -> Result<(), RlError> {
+    fn load_weights(&mut self, weights: &PolicyWeights) -> Result<(), RlError> {
         if weights.algo != self.algo.name() {
             return Err(RlError::Weights(format!(
                 "weights are for '{}', this policy is '{}'",
@@ -363,10 +419,6 @@ impl Policy for ActorPolicy {
         self.host = HostActor::new(&self.params, self.arch)?;
         self.version = weights.version;
         Ok(())
-    }
-
-    fn set_seed(&mut self, seed: u64) {
-        self.rng = ChaCha8Rng::seed_from_u64(seed);
     }
 }
 

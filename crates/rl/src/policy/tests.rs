@@ -67,3 +67,46 @@ fn batch1_host_path_matches_candle() {
         println!("{algo:?}: max |Δaction| {worst_a:e}, max relative |Δlogp| {worst_lp:e}");
     }
 }
+
+/// Guided exploration: at progress 0 every exploring copy flies the heuristic's actions; past
+/// `guide_fraction` none does; in between, about 1 − progress / fraction of them; the
+/// deterministic mode is never guided.
+#[test]
+fn guided_exploration_follows_its_schedule() {
+    let mut cfg = RunConfig::default();
+    cfg.train.hidden = 16;
+    cfg.scenario.uav.count = 3;
+    cfg.train.guide_fraction = 0.5;
+    let layout = crate::layout_of(&cfg.scenario);
+    let mut policy = ActorPolicy::new(&cfg, layout).unwrap();
+    let mut heuristic = HeuristicPolicy::new(&cfg, layout);
+    let n = 200;
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let obs: Vec<f32> = (0..n * layout.state_dim)
+        .map(|_| rng.random_range(-0.9..0.9))
+        .collect();
+    let per_copy = layout.agents * layout.action_dim;
+    let mut scripted = vec![0.0; n * per_copy];
+    let mut lp = vec![0.0; n * layout.agents];
+    let explore = ActMode::Explore { progress: 0.0 };
+    heuristic
+        .act(&obs, n, explore, &mut scripted, &mut lp)
+        .unwrap();
+    let mut guided_copies = |mode: ActMode| {
+        let mut actions = vec![0.0; n * per_copy];
+        policy.act(&obs, n, mode, &mut actions, &mut lp).unwrap();
+        actions
+            .chunks_exact(per_copy)
+            .zip(scripted.chunks_exact(per_copy))
+            .filter(|(a, h)| a == h)
+            .count()
+    };
+    assert_eq!(guided_copies(ActMode::Explore { progress: 0.0 }), n);
+    assert_eq!(guided_copies(ActMode::Explore { progress: 0.5 }), 0);
+    assert_eq!(guided_copies(ActMode::Deterministic), 0);
+    let half = guided_copies(ActMode::Explore { progress: 0.25 });
+    assert!(
+        (70..=130).contains(&half),
+        "{half} of {n} copies guided at p = 0.5"
+    );
+}

@@ -97,6 +97,16 @@ pub fn fused_phase_times(
     })
 }
 
+/// The engine an off-policy learner of `cfg` updates on: `"fused"` or `"candle"` (the
+/// attention-embeddings ablation and `fused_update = false` run on candle).
+pub fn engine_name(
+    cfg: &RunConfig,
+    layout: TransitionLayout,
+) -> Result<&'static str, crate::RlError> {
+    let net = crate::offpolicy::ActorCritic::new(cfg, layout)?;
+    Ok(if net.is_fused() { "fused" } else { "candle" })
+}
+
 /// Milliseconds to copy all four fused parameter sets into their candle `ParamSet`s (the
 /// lazy sync the learner does before a save; an export copies the actor only). Best of 5.
 pub fn sync_ms(cfg: &RunConfig, layout: TransitionLayout) -> Result<f64, crate::RlError> {

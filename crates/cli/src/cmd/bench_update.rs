@@ -44,7 +44,7 @@ pub struct Args {
     /// paper-size MAPPO update takes seconds).
     #[arg(long)]
     pub iters: Option<usize>,
-    /// Also time each phase of the fused HMCA update (target, critic forward/backward/Adam,
+    /// Also time each phase of the fused update (target, critic forward/backward/Adam,
     /// actor ..., Polyak) and the sync of its flat buffers into the candle parameter sets.
     #[arg(long)]
     pub phases: bool,

@@ -29,13 +29,13 @@ pub struct UpdateOptions {
     pub hidden: usize,
     /// Threads for candle's matmuls (sets RAYON_NUM_THREADS).
     pub threads: usize,
-    /// HMCA update engine: `fused` or `candle`.
+    /// Off-policy update engine: `fused` or `candle` (the report says which one ran).
     pub engine: String,
     /// Fused engine GEMMs: `fp32` or `bf16`.
     pub precision: String,
     /// Timed updates, after the warm-up (default 20; MAPPO 5).
     pub iters: Option<usize>,
-    /// Also time each phase of the fused HMCA update, and the sync of its flat buffers
+    /// Also time each phase of the fused update, and the sync of its flat buffers
     /// into the candle parameter sets.
     pub phases: bool,
 }
@@ -99,11 +99,12 @@ pub fn measure(o: &UpdateOptions) -> anyhow::Result<UpdateReport> {
     }
 }
 
-/// Only the fused HMCA engine has phases to time.
+/// Only the fused engine (every off-policy learner) has phases to time.
 fn check_phases(o: &UpdateOptions, algo: Algo) -> anyhow::Result<()> {
     anyhow::ensure!(
-        !o.phases || (algo == Algo::Hmca && o.engine == "fused"),
-        "--phases times the fused engine's phases: it needs --algo hmca --engine fused"
+        !o.phases || (algo.off_policy() && o.engine == "fused"),
+        "--phases times the fused engine's phases: it needs an off-policy --algo \
+         (hmca, masac, sal, maddpg) and --engine fused"
     );
     Ok(())
 }
@@ -130,6 +131,7 @@ fn measure_off_policy(args: &UpdateOptions, algo: Algo) -> anyhow::Result<Update
     cfg.train.precision = args.precision.parse()?;
     cfg.validate()?;
     let layout = uavirs_rl::layout_of(&cfg.scenario);
+    let engine = uavirs_rl::bench::engine_name(&cfg, layout)?;
     let mut learner = uavirs_rl::make_learner(&cfg, layout)?;
     let rows = uavirs_rl::bench::random_rows(layout, 4 * args.batch, 1);
     learner.insert(&rows, 0)?;
@@ -155,15 +157,9 @@ fn measure_off_policy(args: &UpdateOptions, algo: Algo) -> anyhow::Result<Update
     };
     Ok(UpdateReport {
         algo: algo.name().into(),
-        // Only HMCA has a fused engine; the others always run on candle.
-        engine: if algo == Algo::Hmca {
-            args.engine.clone()
-        } else {
-            "candle".into()
-        },
+        engine: engine.into(),
         precision: args.precision.clone(),
-        gemm: if algo == Algo::Hmca
-            && cfg.train.fused_update
+        gemm: if engine == "fused"
             && cfg.train.precision == uavirs_rl::config::Precision::Bf16
             && uavirs_rl::bf16_backend() == uavirs_rl::Bf16Backend::Amx
         {
@@ -305,7 +301,14 @@ mod tests {
         let p = out.phases_ms.expect("phases asked for");
         assert!(p.updates > 0 && p.critic_bwd > 0.0 && p.actor_adam > 0.0);
         assert!(out.sync_ms.unwrap() > 0.0);
-        for (algo, engine) in [("masac", "fused"), ("hmca", "candle"), ("mappo", "fused")] {
+        let masac = UpdateOptions {
+            phases: true,
+            ..args("masac")
+        };
+        let out = measure_off_policy(&masac, Algo::Masac).unwrap();
+        assert_eq!(out.engine, "fused");
+        assert!(out.phases_ms.expect("phases asked for").critic_bwd > 0.0);
+        for (algo, engine) in [("masac", "candle"), ("hmca", "candle"), ("mappo", "fused")] {
             let asked = UpdateOptions {
                 phases: true,
                 engine: engine.into(),

@@ -25,6 +25,7 @@ pub(crate) mod random;
 pub(crate) mod replay;
 pub mod run_dir;
 pub mod schedule;
+pub(crate) mod tanh_gaussian;
 pub mod trainer;
 pub mod training;
 

@@ -4,7 +4,7 @@
 
 use super::gemm::{Bf16Ws, Parallelism, n, t};
 use super::simd::{bias_add, bias_relu, col_sums, relu_mask};
-use crate::nets::{LOG_STD_MAX, LOG_STD_MIN};
+use crate::tanh_gaussian;
 
 /// Sizes of the stacked actors; tensor order as [`crate::nets::TanhActorArch::shapes`].
 #[derive(Debug, Clone, Copy)]
@@ -61,8 +61,6 @@ pub struct ActorAct {
     pub h2: Vec<f32>,
     /// Head output `[A, B, 2D]` (mean, raw log σ), or `[A, B, D]` (deterministic).
     pub out: Vec<f32>,
-    /// Clamped log σ `[A, B, D]` (Gaussian head).
-    pub ls: Vec<f32>,
     /// Squashed action tanh(u) `[A, B, D]`.
     pub act: Vec<f32>,
     /// log π `[A, B]` (0 for a deterministic head).
@@ -83,7 +81,6 @@ impl ActorAct {
             h1: vec![0.0; a * batch * h],
             h2: vec![0.0; a * batch * h],
             out: vec![0.0; a * batch * d.head()],
-            ls: vec![0.0; a * batch * k],
             act: vec![0.0; a * batch * k],
             logp: vec![0.0; a * batch],
             dout: vec![0.0; a * batch * d.head()],
@@ -91,36 +88,6 @@ impl ActorAct {
             dh1: vec![0.0; a * batch * h],
             bf: Bf16Ws::default(),
         }
-    }
-}
-
-/// softplus(x) = max(x, 0) + ln(1 + e^{−|x|}), as `nets::softplus`.
-#[inline]
-fn softplus(x: f32) -> f32 {
-    x.max(0.0) + ((-x.abs()).exp() + 1.0).ln()
-}
-
-/// d softplus / dx = σ(x), stable on both sides.
-#[inline]
-fn sigmoid(x: f32) -> f32 {
-    if x >= 0.0 {
-        1.0 / (1.0 + (-x).exp())
-    } else {
-        let e = x.exp();
-        e / (1.0 + e)
-    }
-}
-
-/// Gradient factor of `clamp(x, lo, hi)` in candle (maximum then minimum): 1 inside, ½ on a
-/// bound (tie), 0 outside.
-#[inline]
-fn clamp_grad(x: f32) -> f32 {
-    if x > LOG_STD_MIN && x < LOG_STD_MAX {
-        1.0
-    } else if x == LOG_STD_MIN || x == LOG_STD_MAX {
-        0.5
-    } else {
-        0.0
     }
 }
 
@@ -137,8 +104,6 @@ pub fn forward(
 ) {
     let (s, h, k, b) = (d.state, d.hidden, d.action, w.batch);
     let o2 = d.head();
-    let half_log_2pi = (0.5 * (2.0 * std::f64::consts::PI).ln()) as f32;
-    let ln2x2 = (2.0 * std::f64::consts::LN_2) as f32;
     for m in 0..d.agents {
         let h1 = &mut w.h1[m * b * h..(m + 1) * b * h];
         w.bf.mm(
@@ -192,15 +157,9 @@ pub fn forward(
             let base = (m * b + r) * k;
             let mut lp = 0.0f32;
             for j in 0..k {
-                let mean = row[j];
-                let ls = row[k + j].clamp(LOG_STD_MIN, LOG_STD_MAX);
-                let e = eps[base + j];
-                let u = mean + ls.exp() * e;
-                w.ls[base + j] = ls;
-                w.act[base + j] = u.tanh();
-                let normal = (e * e) * -0.5 + -half_log_2pi - ls;
-                let corr = (softplus(u * -2.0) + u) * -2.0 + ln2x2;
-                lp += normal - corr;
+                let c = tanh_gaussian::sample(row[j], row[k + j], eps[base + j]);
+                w.act[base + j] = c.action;
+                lp += c.logp;
             }
             w.logp[m * b + r] = lp;
         }
@@ -242,13 +201,11 @@ pub fn backward(
             }
             let base = (m * b + r) * k;
             for j in 0..k {
-                let a = w.act[base + j];
-                let u_grad_logp = 2.0 - 4.0 * sigmoid(-2.0 * u_of(out, r, j, k, eps[base + j]));
-                let du = -(dact[base + j] * (a * a - 1.0)) + dl * u_grad_logp;
-                let ls = w.ls[base + j];
-                let dls = du * eps[base + j] * ls.exp() - dl;
-                dout[r * o2 + j] = du;
-                dout[r * o2 + k + j] = dls * clamp_grad(out[r * o2 + k + j]);
+                let (mean, raw_ls) = (out[r * o2 + j], out[r * o2 + k + j]);
+                let (a, e) = (w.act[base + j], eps[base + j]);
+                let (dmean, dls) = tanh_gaussian::backward(mean, raw_ls, e, a, dact[base + j], dl);
+                dout[r * o2 + j] = dmean;
+                dout[r * o2 + k + j] = dls;
             }
         }
         let h2 = &w.h2[m * b * h..(m + 1) * b * h];
@@ -317,13 +274,4 @@ pub fn backward(
         );
         col_sums(&mut g[l.b1 + m * h..l.b1 + (m + 1) * h], dh1);
     }
-}
-
-/// The pre-tanh sample u = μ + e^{log σ} ε of row `r`, action component `j`.
-#[inline]
-fn u_of(out: &[f32], r: usize, j: usize, k: usize, e: f32) -> f32 {
-    let o2 = 2 * k;
-    let mean = out[r * o2 + j];
-    let ls = out[r * o2 + k + j].clamp(LOG_STD_MIN, LOG_STD_MAX);
-    mean + ls.exp() * e
 }

@@ -4,11 +4,6 @@
 use crate::RlError;
 use crate::nets::{self, ParamSet, TanhActorArch};
 
-/// Numerically stable softplus, as [`nets::softplus`]: max(x, 0) + log(1 + exp(−|x|)).
-pub(super) fn softplus(x: f32) -> f32 {
-    x.max(0.0) + ((-x.abs()).exp() + 1.0).ln()
-}
-
 /// The actor's weights on the host, for the batch-1 forward (three small mat-vecs per agent:
 /// at batch 1 candle's per-op tensor overhead is most of the cost).
 pub(super) struct HostActor {

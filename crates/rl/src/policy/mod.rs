@@ -14,13 +14,14 @@ use crate::RlError;
 use crate::api::{ActMode, Policy, PolicyWeights, TransitionLayout};
 use crate::config::{Algo, RunConfig};
 use crate::nets::{self, GaussianActorArch, ParamSet, TanhActorArch};
+use crate::tanh_gaussian;
 use uavirs_env::config::ActionMapping;
 
 mod host;
 #[cfg(test)]
 mod tests;
 
-use host::{HostActor, softplus};
+use host::HostActor;
 
 /// Gravity exploration (Eq. (29)) on the horizontal speed.
 #[derive(Debug, Clone, PartialEq)]
@@ -183,7 +184,7 @@ impl ActorPolicy {
     fn act_one(&mut self, obs: &[f32], mode: ActMode, actions: &mut [f32], logp: &mut [f32]) {
         let a = self.arch;
         let d = a.action_dim;
-        let half_log_2pi = 0.5 * (2.0 * std::f32::consts::PI).ln();
+        let half_log_2pi = tanh_gaussian::HALF_LOG_2PI;
         let explore = matches!(mode, ActMode::Explore { .. });
         // The tensor path draws all agents' noise first ([agents, 1, d], agent-major).
         let draws = if explore && a.stochastic {
@@ -221,14 +222,9 @@ impl ActorPolicy {
                 (ActMode::Explore { .. }, false) if a.stochastic => {
                     let mut lp = 0.0f32;
                     for j in 0..d {
-                        let ls = out[d + j].clamp(nets::LOG_STD_MIN, nets::LOG_STD_MAX);
-                        let e = eps[k * d + j];
-                        let u = out[j] + ls.exp() * e;
-                        let normal = e * e * -0.5 - half_log_2pi - ls;
-                        let sp = softplus(-2.0 * u);
-                        let corr = (sp + u) * -2.0 + 2.0 * std::f32::consts::LN_2;
-                        lp += normal - corr;
-                        act[j] = u.tanh();
+                        let c = tanh_gaussian::sample(out[j], out[d + j], eps[k * d + j]);
+                        lp += c.logp;
+                        act[j] = c.action;
                     }
                     logp[k] = lp;
                 }

@@ -304,9 +304,9 @@ impl ActorCritic {
         if let Some(f) = &self.fused
             && self.rest_stale.swap(false, Ordering::AcqRel)
         {
-            crate::fused::flat_to_params(&f.actor_target, &f.actor_off, &self.actor_target)?;
-            crate::fused::flat_to_params(&f.critic, &f.critic_off, &self.critic)?;
-            crate::fused::flat_to_params(&f.critic_target, &f.critic_off, &self.critic_target)?;
+            crate::fused::flat_to_params(&f.actor_target, &f.actor_layout, &self.actor_target)?;
+            crate::fused::flat_to_params(&f.critic, &f.critic_layout, &self.critic)?;
+            crate::fused::flat_to_params(&f.critic_target, &f.critic_layout, &self.critic_target)?;
         }
         Ok(())
     }
@@ -315,7 +315,7 @@ impl ActorCritic {
         if let Some(f) = &self.fused
             && self.actor_stale.swap(false, Ordering::AcqRel)
         {
-            crate::fused::flat_to_params(&f.actor, &f.actor_off, &self.actor)?;
+            crate::fused::flat_to_params(&f.actor, &f.actor_layout, &self.actor)?;
         }
         Ok(())
     }

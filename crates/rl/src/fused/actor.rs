@@ -3,6 +3,7 @@
 //! noise; deterministic heads (MADDPG) output tanh of the head.
 
 use super::gemm::{Bf16Ws, Parallelism, n, t};
+use super::layout::MlpLayout;
 use super::simd::{bias_add, bias_relu, col_sums, relu_mask};
 use crate::tanh_gaussian;
 
@@ -24,31 +25,6 @@ impl ActorDims {
             2 * self.action
         } else {
             self.action
-        }
-    }
-}
-
-/// Offsets of the six tensors of a three-layer MLP (l1.w, l1.b, l2.w, l2.b, out.w, out.b) in
-/// a flat buffer: the actors', and the MLP critics' ([`super::mlp_critic`]).
-#[derive(Debug, Clone, Copy)]
-pub struct MlpLayout {
-    pub w1: usize,
-    pub b1: usize,
-    pub w2: usize,
-    pub b2: usize,
-    pub w3: usize,
-    pub b3: usize,
-}
-
-impl MlpLayout {
-    pub fn from_offsets(o: &[usize]) -> Self {
-        Self {
-            w1: o[0],
-            b1: o[1],
-            w2: o[2],
-            b2: o[3],
-            w3: o[4],
-            b3: o[5],
         }
     }
 }

@@ -5,7 +5,9 @@
 //! Copy `c = j·A + m` is agent m of twin j, as in [`crate::nets::AttentionCriticArch`].
 
 use super::gemm::{Bf16Ws, Parallelism, n, t};
+use super::layout::Layout;
 use super::simd::{self, Att, AttGrads, bias_relu, col_sums, relu_mask};
+use crate::RlError;
 
 #[derive(Debug, Clone, Copy)]
 pub struct CriticDims {
@@ -26,7 +28,8 @@ impl CriticDims {
     }
 }
 
-/// Offsets of g.w, g.b, wq, wk, wv, f1.w, f1.b, f2.w, f2.b in a flat buffer.
+/// Offsets of `critic.g.w`, `.g.b`, `.wq`, `.wk`, `.wv`, `.f1.w`, `.f1.b`, `.f2.w`, `.f2.b`
+/// in a flat buffer.
 #[derive(Debug, Clone, Copy)]
 pub struct CriticLayout {
     pub gw: usize,
@@ -41,18 +44,19 @@ pub struct CriticLayout {
 }
 
 impl CriticLayout {
-    pub fn from_offsets(o: &[usize]) -> Self {
-        Self {
-            gw: o[0],
-            gb: o[1],
-            wq: o[2],
-            wk: o[3],
-            wv: o[4],
-            f1w: o[5],
-            f1b: o[6],
-            f2w: o[7],
-            f2b: o[8],
-        }
+    pub fn new(l: &Layout) -> Result<Self, RlError> {
+        let o = |t: &str| l.offset(&format!("critic.{t}"));
+        Ok(Self {
+            gw: o("g.w")?,
+            gb: o("g.b")?,
+            wq: o("wq")?,
+            wk: o("wk")?,
+            wv: o("wv")?,
+            f1w: o("f1.w")?,
+            f1b: o("f1.b")?,
+            f2w: o("f2.w")?,
+            f2b: o("f2.b")?,
+        })
     }
 }
 

@@ -2,11 +2,11 @@
 //! the twin MLP critics of MASAC, SAL and MADDPG ([`super::mlp_critic`]). The update loop
 //! calls these four operations and never looks inside.
 
-use super::actor::MlpLayout;
+use super::MAX_AGENTS;
 use super::critic::{self, CriticAct, CriticDims, CriticLayout};
 use super::gemm::Parallelism;
+use super::layout::{Layout, MlpLayout};
 use super::mlp_critic::{self, MlpAct, MlpDims};
-use super::{MAX_AGENTS, offsets};
 use crate::RlError;
 use crate::offpolicy::CriticArch;
 
@@ -18,9 +18,9 @@ pub enum CriticNet {
 }
 
 impl CriticNet {
-    /// The engine's critic for `arch`, whose flat layout has the tensor `offsets` of
-    /// `arch.shapes()`; an error for what the engine does not implement.
-    pub fn new(arch: &CriticArch, offsets: &[usize]) -> Result<Self, RlError> {
+    /// The engine's critic for `arch`, whose flat layout is `layout` (of `arch.shapes()`); an
+    /// error for what the engine does not implement.
+    pub fn new(arch: &CriticArch, layout: &Layout) -> Result<Self, RlError> {
         match *arch {
             // The paper's critic: keys and values from actions (the embeddings ablation
             // runs on candle).
@@ -33,7 +33,7 @@ impl CriticNet {
                     att: a.attention_dim,
                     twins: a.twins,
                 };
-                Ok(Self::Attention(d, CriticLayout::from_offsets(offsets)))
+                Ok(Self::Attention(d, CriticLayout::new(layout)?))
             }
             CriticArch::Mlp(a) => {
                 let d = MlpDims {
@@ -44,7 +44,7 @@ impl CriticNet {
                     twins: a.twins,
                     centralised: a.centralised,
                 };
-                Ok(Self::Mlp(d, MlpLayout::from_offsets(offsets)))
+                Ok(Self::Mlp(d, MlpLayout::new(layout, "critic")?))
             }
             CriticArch::Attention(_) => Err(RlError::Config(format!(
                 "the fused engine has no attention critic with keys and values from \
@@ -55,7 +55,7 @@ impl CriticNet {
 
     /// Whether the fused engine implements `arch`.
     pub fn supports(arch: &CriticArch) -> bool {
-        Self::new(arch, &offsets(&arch.shapes())).is_ok()
+        Self::new(arch, &Layout::new(&arch.shapes())).is_ok()
     }
 
     pub fn agents(&self) -> usize {
@@ -90,11 +90,14 @@ impl CriticNet {
         self.twins() * self.agents()
     }
 
-    /// Whether tensor `i` gets a gradient in the critic step: with one agent the attention
-    /// is not in the graph, so wq, wk, wv get none (candle's GradStore has no entry).
-    pub fn has_grad(&self, i: usize) -> bool {
+    /// Whether tensor `name` gets a gradient in the critic step: with one agent the
+    /// attention is not in the graph, so wq, wk, wv get none (candle's GradStore has no
+    /// entry).
+    pub fn has_grad(&self, name: &str) -> bool {
         match self {
-            Self::Attention(d, _) => d.agents > 1 || !(2..=4).contains(&i),
+            Self::Attention(d, _) => {
+                d.agents > 1 || !matches!(name, "critic.wq" | "critic.wk" | "critic.wv")
+            }
             Self::Mlp(..) => true,
         }
     }

@@ -6,8 +6,8 @@
 //! row is (s, joint action with block m from `own` and the rest from `others`) when
 //! centralised, (s, own_m) when independent.
 
-use super::actor::MlpLayout;
 use super::gemm::{Bf16Ws, Parallelism, n, t};
+use super::layout::MlpLayout;
 use super::simd::{self, bias_relu, col_sums, relu_mask};
 
 #[derive(Debug, Clone, Copy)]

@@ -12,8 +12,8 @@
 //! averaging. One update loop serves every critic.
 //!
 //! Parameter buffers hold the tensors of `TanhActorArch::shapes()` and the critic's
-//! `shapes()` back to back in that order, so syncing with the candle `ParamSet`s is one copy
-//! per tensor.
+//! `shapes()` back to back in that order ([`layout::Layout`]); every kernel finds its weights
+//! by tensor name, and syncing with the candle `ParamSet`s is one copy per tensor.
 
 // Index-heavy numeric kernels: explicit index loops and long argument lists read best here.
 #![allow(clippy::needless_range_loop, clippy::too_many_arguments)]
@@ -24,6 +24,7 @@ pub mod bf16;
 pub mod critic;
 pub mod critics;
 pub mod gemm;
+pub mod layout;
 pub mod mlp_critic;
 pub mod simd;
 mod timing;
@@ -42,57 +43,13 @@ use std::time::Instant;
 use rand::Rng;
 
 use crate::RlError;
-use crate::nets::{ParamSet, Shapes, TanhActorArch};
+use crate::nets::{ParamSet, TanhActorArch};
 use crate::offpolicy::CriticArch;
-use crate::optim::{Adam, update_in_place, with_f32};
-use actor::{ActorAct, ActorDims, MlpLayout};
+use crate::optim::Adam;
+use actor::{ActorAct, ActorDims};
 use critics::{CriticNet, CriticWs};
 use gemm::Parallelism;
-
-/// Start offsets of each tensor of `shapes` in a flat buffer, plus the total at the end.
-pub fn offsets(shapes: &Shapes) -> Vec<usize> {
-    let mut out = Vec::with_capacity(shapes.len() + 1);
-    let mut off = 0;
-    for (_, s) in shapes {
-        out.push(off);
-        off += s.iter().product::<usize>();
-    }
-    out.push(off);
-    out
-}
-
-/// Copy a `ParamSet` into a flat buffer laid out by `offsets`.
-pub fn params_to_flat(p: &ParamSet, offsets: &[usize], flat: &mut [f32]) -> Result<(), RlError> {
-    for (i, v) in p.vars.iter().enumerate() {
-        let dst = &mut flat[offsets[i]..offsets[i + 1]];
-        with_f32(v.as_tensor(), |src| {
-            if src.len() == dst.len() {
-                dst.copy_from_slice(src);
-                Ok(())
-            } else {
-                Err(RlError::Shape(format!(
-                    "{}: {} values, expected {}",
-                    p.names[i],
-                    src.len(),
-                    dst.len()
-                )))
-            }
-        })??;
-    }
-    Ok(())
-}
-
-/// Copy a flat buffer into the `Var`s of a `ParamSet`, in place.
-pub fn flat_to_params(flat: &[f32], offsets: &[usize], p: &ParamSet) -> Result<(), RlError> {
-    for (i, v) in p.vars.iter().enumerate() {
-        let src = &flat[offsets[i]..offsets[i + 1]];
-        if v.elem_count() != src.len() {
-            return Err(RlError::Shape(format!("{}: size mismatch", p.names[i])));
-        }
-        update_in_place(v.as_tensor(), |dst| dst.copy_from_slice(src))?;
-    }
-    Ok(())
-}
+pub use layout::{Layout, MlpLayout, flat_to_params, params_to_flat};
 
 /// What one fused update reports (the caller adds the temperature).
 #[derive(Debug, Clone)]
@@ -121,8 +78,9 @@ pub struct FusedEngine {
     pub ad: ActorDims,
     pub cn: CriticNet,
     pub batch_size: usize,
-    pub actor_off: Vec<usize>,
-    pub critic_off: Vec<usize>,
+    /// Where each named tensor of the actor's (critic's) `shapes()` lies in its buffers.
+    pub actor_layout: Layout,
+    pub critic_layout: Layout,
     al: MlpLayout,
     pub actor: Vec<f32>,
     pub actor_target: Vec<f32>,
@@ -160,8 +118,8 @@ impl FusedEngine {
     }
 
     pub fn new(actor: TanhActorArch, critic: &CriticArch, batch: usize) -> Result<Self, RlError> {
-        let critic_off = offsets(&critic.shapes());
-        let cn = CriticNet::new(critic, &critic_off)?;
+        let critic_layout = Layout::new(&critic.shapes());
+        let cn = CriticNet::new(critic, &critic_layout)?;
         if actor.agents != cn.agents()
             || actor.state_dim != cn.state()
             || actor.action_dim != cn.action()
@@ -178,18 +136,17 @@ impl FusedEngine {
             action: actor.action_dim,
             stochastic: actor.stochastic,
         };
-        let actor_off = offsets(&actor.shapes());
-        let an = *actor_off.last().unwrap_or(&0);
-        let ncp = *critic_off.last().unwrap_or(&0);
+        let actor_layout = Layout::new(&actor.shapes());
+        let (an, ncp) = (actor_layout.len(), critic_layout.len());
         let threads = rayon::current_num_threads();
         // The batch-sized workspace starts empty; `resize` allocates it, here and later.
         let mut fused = Self {
             ad,
             cn,
             batch_size: 0,
-            al: MlpLayout::from_offsets(&actor_off),
-            actor_off,
-            critic_off,
+            al: MlpLayout::new(&actor_layout, "actor")?,
+            actor_layout,
+            critic_layout,
             actor: vec![0.0; an],
             actor_target: vec![0.0; an],
             next_from_current: false,
@@ -316,10 +273,10 @@ impl FusedEngine {
         critic: &ParamSet,
         critic_target: &ParamSet,
     ) -> Result<(), RlError> {
-        params_to_flat(actor, &self.actor_off, &mut self.actor)?;
-        params_to_flat(actor_target, &self.actor_off, &mut self.actor_target)?;
-        params_to_flat(critic, &self.critic_off, &mut self.critic)?;
-        params_to_flat(critic_target, &self.critic_off, &mut self.critic_target)
+        params_to_flat(actor, &self.actor_layout, &mut self.actor)?;
+        params_to_flat(actor_target, &self.actor_layout, &mut self.actor_target)?;
+        params_to_flat(critic, &self.critic_layout, &mut self.critic)?;
+        params_to_flat(critic_target, &self.critic_layout, &mut self.critic_target)
     }
 
     fn ctx(&self) -> Ctx {
@@ -380,14 +337,14 @@ impl FusedEngine {
             dqv,
             dact,
             dlogp,
-            actor_off,
-            critic_off,
+            actor_layout,
+            critic_layout,
             next_from_current,
             ..
         } = self;
         let batch = &*batch;
         let (ad, cn) = (cx.ad, cx.cn);
-        let has_grad = |i: usize| cn.has_grad(i);
+        let has_grad = |name: &str| cn.has_grad(name);
         let next_actor: &[f32] = if *next_from_current {
             actor
         } else {
@@ -441,7 +398,7 @@ impl FusedEngine {
             rayon::join(
                 || {
                     cw.backward(critic, &batch.a, dqv, g_critic, Parallelism::None);
-                    adam::adam_step(critic_opt, critic, g_critic, critic_off, has_grad);
+                    adam::adam_step(critic_opt, critic, g_critic, critic_layout, has_grad);
                 },
                 || actor::forward(ad, &cx.al, actor, &batch.s, eps, aw, Parallelism::None),
             );
@@ -449,7 +406,7 @@ impl FusedEngine {
         } else {
             cw.backward(critic, &batch.a, dqv, g_critic, cx.par);
             lap.lap(&mut times.critic_bwd);
-            adam::adam_step(critic_opt, critic, g_critic, critic_off, has_grad);
+            adam::adam_step(critic_opt, critic, g_critic, critic_layout, has_grad);
             lap.lap(&mut times.critic_adam);
             actor::forward(ad, &cx.al, actor, &batch.s, eps, aw, cx.par);
             lap.lap(&mut times.actor_fwd);
@@ -481,7 +438,7 @@ impl FusedEngine {
         } else {
             policy_grad(cx, &mut pg, alphas, &mut times, &mut lap)
         };
-        adam::adam_step(actor_opt, actor, g_actor, actor_off, |_| true);
+        adam::adam_step(actor_opt, actor, g_actor, actor_layout, |_| true);
         lap.lap(&mut times.actor_adam);
         if !two {
             adam::polyak(critic_target, critic, tau);

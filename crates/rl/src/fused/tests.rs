@@ -236,11 +236,11 @@ fn check_gradients_of(algo: Algo, sz: Size, bf16: bool) -> (Vec<f32>, Vec<f32>) 
         &[loss.to_scalar::<f32>().unwrap()],
         tol.val,
     );
-    for (i, (name, var)) in net.critic.names.iter().zip(&net.critic.vars).enumerate() {
-        let got = &f.g_critic[f.critic_off[i]..f.critic_off[i + 1]];
+    for (name, var) in net.critic.names.iter().zip(&net.critic.vars) {
+        let got = &f.g_critic[f.critic_layout.range(name).unwrap()];
         match grads.get(var.as_tensor()) {
             Some(g) => close_grad(name, got, &tensor_vec(g), tol),
-            None => assert!(!f.cn.has_grad(i), "{name}: no grad"),
+            None => assert!(!f.cn.has_grad(name), "{name}: no grad"),
         }
     }
 
@@ -257,8 +257,8 @@ fn check_gradients_of(algo: Algo, sz: Size, bf16: bool) -> (Vec<f32>, Vec<f32>) 
         tol.val,
     );
     close("mean logp", &flogp, &mean_logp, tol.val);
-    for (i, (name, var)) in net.actor.names.iter().zip(&net.actor.vars).enumerate() {
-        let got = &f.g_actor[f.actor_off[i]..f.actor_off[i + 1]];
+    for (name, var) in net.actor.names.iter().zip(&net.actor.vars) {
+        let got = &f.g_actor[f.actor_layout.range(name).unwrap()];
         let g = grads.get(var.as_tensor()).expect("actor grad");
         close_grad(name, got, &tensor_vec(g), tol);
     }

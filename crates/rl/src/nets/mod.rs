@@ -56,6 +56,15 @@ impl ParamSet {
         Ok(Self { names, vars })
     }
 
+    /// The var of tensor `name` (a name of the architecture's `shapes()`).
+    pub fn get(&self, name: &str) -> Result<&Var, RlError> {
+        self.names
+            .iter()
+            .position(|n| n == name)
+            .map(|i| &self.vars[i])
+            .ok_or_else(|| RlError::Shape(format!("no parameter '{name}'")))
+    }
+
     /// The parameters as tensors that carry gradients.
     pub fn tensors(&self) -> Vec<Tensor> {
         self.vars.iter().map(|v| v.as_tensor().clone()).collect()
@@ -269,14 +278,14 @@ impl GaussianActorArch {
     /// scaled by [`GAUSSIAN_MEAN_INIT_SCALE`], log σ = [`GAUSSIAN_LOG_STD_INIT`].
     pub fn init(&self, seed: u64) -> Result<ParamSet, RlError> {
         let params = ParamSet::init(&self.shapes(), seed)?;
-        for i in [4, 5] {
-            let v = &params.vars[i];
+        for name in ["actor.out.w", "actor.out.b"] {
+            let v = params.get(name)?;
             v.set(
                 &v.as_tensor()
                     .affine(f64::from(GAUSSIAN_MEAN_INIT_SCALE), 0.0)?,
             )?;
         }
-        let log_std = &params.vars[6];
+        let log_std = params.get("actor.log_std")?;
         log_std.set(&Tensor::full(
             GAUSSIAN_LOG_STD_INIT,
             log_std.dims(),

@@ -20,26 +20,28 @@ pub(super) struct HostActor {
 
 impl HostActor {
     pub(super) fn new(params: &ParamSet, arch: TanhActorArch) -> Result<Self, RlError> {
-        let host = |i: usize| -> Result<Vec<f32>, RlError> {
-            Ok(params.vars[i].as_tensor().flatten_all()?.to_vec1::<f32>()?)
+        let host = |name: &str| -> Result<Vec<f32>, RlError> {
+            Ok(params
+                .get(name)?
+                .as_tensor()
+                .flatten_all()?
+                .to_vec1::<f32>()?)
         };
-        let dims = |i: usize| {
-            let d = params.vars[i].dims();
-            (d[1], d[2])
+        let layer = |name: &str| -> Result<(Vec<f32>, Vec<f32>, usize, usize), RlError> {
+            let d = params.get(&format!("{name}.w"))?.dims().to_vec();
+            let (w, b) = (host(&format!("{name}.w"))?, host(&format!("{name}.b"))?);
+            Ok((w, b, d[1], d[2]))
         };
-        let layer = |i: usize| -> Result<(Vec<f32>, Vec<f32>, usize, usize), RlError> {
-            let (fan_in, fan_out) = dims(i);
-            Ok((host(i)?, host(i + 1)?, fan_in, fan_out))
-        };
-        let log_std = if params.vars.len() > 6 {
-            host(6)?
+        // MAPPO's state-independent log σ (GaussianActorArch); tanh actors have none.
+        let log_std = if params.names.iter().any(|n| n == "actor.log_std") {
+            host("actor.log_std")?
                 .into_iter()
                 .map(|x| x.clamp(nets::GAUSSIAN_LOG_STD_MIN, nets::GAUSSIAN_LOG_STD_MAX))
                 .collect()
         } else {
             Vec::new()
         };
-        let layers = [layer(0)?, layer(2)?, layer(4)?];
+        let layers = [layer("actor.l1")?, layer("actor.l2")?, layer("actor.out")?];
         let out = layers[2].3;
         Ok(Self {
             layers,

@@ -25,6 +25,10 @@ pub struct Args {
     /// Seeds per configuration (default: the preset's, 2 for quick, 3 for paper).
     #[arg(long)]
     pub seeds: Option<u64>,
+    /// Training episodes per run instead of the preset's (everything else stays the preset's;
+    /// runs are cached by config, so other budgets get their own runs).
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+    pub episodes: Option<u64>,
     /// Results directory (CSVs, PNGs, and the shared run cache under runs/).
     #[arg(long, default_value = "results")]
     pub out: PathBuf,
@@ -47,7 +51,10 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> Result<()> {
-    let preset = Preset::get(args.preset);
+    let mut preset = Preset::get(args.preset);
+    if let Some(episodes) = args.episodes {
+        preset.episodes = episodes;
+    }
     let seeds = args.seeds.unwrap_or(preset.seeds).max(1);
     let workers = args.local_workers.unwrap_or(preset.local_workers).max(1);
     let backend = if args.synthetic {

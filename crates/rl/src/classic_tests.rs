@@ -167,12 +167,12 @@ fn targets_get_no_gradient_and_follow_tau_exactly() {
         let bt = random_batch(2, 8);
         // Perturb the online nets so target ≠ online before the update.
         net.update_on(&bt).unwrap();
-        let old_ct = values(&net.critic_target);
-        let old_at = values(&net.actor_target);
+        let old_ct = values(net.critic_target().unwrap());
+        let old_at = values(net.actor_target().unwrap());
         let y = net.td_target(&bt).unwrap();
         let q = net
             .critic_arch
-            .q(&net.critic.tensors(), &bt.s, &bt.a, &bt.a, true)
+            .q(&net.critic().unwrap().tensors(), &bt.s, &bt.a, &bt.a, true)
             .unwrap();
         let grads = (q.broadcast_sub(&y.unsqueeze(0).unwrap()).unwrap())
             .sqr()
@@ -181,7 +181,13 @@ fn targets_get_no_gradient_and_follow_tau_exactly() {
             .unwrap()
             .backward()
             .unwrap();
-        for v in net.critic_target.vars.iter().chain(&net.actor_target.vars) {
+        for v in net
+            .critic_target()
+            .unwrap()
+            .vars
+            .iter()
+            .chain(&net.actor_target().unwrap().vars)
+        {
             assert!(
                 grads.get(v.as_tensor()).is_none(),
                 "{algo}: target got a gradient"
@@ -190,8 +196,8 @@ fn targets_get_no_gradient_and_follow_tau_exactly() {
         net.update_on(&bt).unwrap();
         let tau = cfg.train.tau as f32;
         for (target, online, old) in [
-            (&net.critic_target, &net.critic, &old_ct),
-            (&net.actor_target, &net.actor, &old_at),
+            (net.critic_target().unwrap(), net.critic().unwrap(), &old_ct),
+            (net.actor_target().unwrap(), net.actor().unwrap(), &old_at),
         ] {
             for ((t, o), old) in values(target).iter().zip(values(online)).zip(old) {
                 for ((t, o), old) in t.iter().zip(&o).zip(old) {
@@ -211,13 +217,16 @@ fn policy_loss_of_agent_m_moves_only_agent_ms_actor() {
         let (per_agent, _) = net.actor_loss_per_agent(&bt).unwrap();
         let m = 1;
         let grads = per_agent.get(m).unwrap().backward().unwrap();
-        for critic in &net.critic.vars {
+        for critic in &net.critic().unwrap().vars {
             assert!(
                 grads.get(critic.as_tensor()).is_none(),
                 "{algo}: critic got a gradient"
             );
         }
-        for (name, var) in net.actor.names.iter().zip(&net.actor.vars) {
+        for (name, var) in {
+            let p = net.actor().unwrap();
+            p.names.iter().zip(&p.vars)
+        } {
             let g = grads.get(var.as_tensor()).expect("actor gradient");
             for agent in 0..LAYOUT.agents {
                 let norm: f32 = g
@@ -315,10 +324,13 @@ fn checkpoint_round_trip_restores_networks_optimiser_and_counters() {
         assert_eq!(b.stored(), 20);
         assert_eq!(b.replay().inserted(), 20);
         for (x, y) in [
-            (&a.net.actor, &b.net.actor),
-            (&a.net.critic, &b.net.critic),
-            (&a.net.actor_target, &b.net.actor_target),
-            (&a.net.critic_target, &b.net.critic_target),
+            (a.net.actor().unwrap(), b.net.actor().unwrap()),
+            (a.net.critic().unwrap(), b.net.critic().unwrap()),
+            (a.net.actor_target().unwrap(), b.net.actor_target().unwrap()),
+            (
+                a.net.critic_target().unwrap(),
+                b.net.critic_target().unwrap(),
+            ),
         ] {
             assert_eq!(values(x), values(y), "{algo}");
         }

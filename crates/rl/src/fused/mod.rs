@@ -49,7 +49,7 @@ use crate::optim::Adam;
 use actor::{ActorAct, ActorDims};
 use critics::{CriticNet, CriticWs};
 use gemm::Parallelism;
-pub use layout::{Layout, MlpLayout, flat_to_params, params_to_flat};
+use layout::{Layout, MlpLayout, flat_to_params, params_to_flat};
 
 /// What one fused update reports (the caller adds the temperature).
 #[derive(Debug, Clone)]
@@ -82,15 +82,17 @@ pub struct FusedEngine {
     pub actor_layout: Layout,
     pub critic_layout: Layout,
     al: MlpLayout,
-    pub actor: Vec<f32>,
-    pub actor_target: Vec<f32>,
+    /// The live parameters (the learner's `ParamSet`s are copies, see
+    /// [`crate::offpolicy::Engine`]).
+    actor: Vec<f32>,
+    actor_target: Vec<f32>,
     /// The soft target's next actions come from the current actor, not the target one.
     pub next_from_current: bool,
     /// MADDPG's pre-activation penalty: `action_reg` × mean over (sample, action) of head²
     /// per agent (deterministic actors only).
     pub action_reg: f64,
-    pub critic: Vec<f32>,
-    pub critic_target: Vec<f32>,
+    critic: Vec<f32>,
+    critic_target: Vec<f32>,
     g_actor: Vec<f32>,
     g_critic: Vec<f32>,
     pub batch: FusedBatch,
@@ -265,7 +267,8 @@ impl FusedEngine {
         Ok(())
     }
 
-    /// Flat ← `ParamSet`s (after a load, or at start).
+    /// Flat ← all four `ParamSet`s (tests).
+    #[cfg(test)]
     pub fn pull(
         &mut self,
         actor: &ParamSet,
@@ -273,10 +276,42 @@ impl FusedEngine {
         critic: &ParamSet,
         critic_target: &ParamSet,
     ) -> Result<(), RlError> {
-        params_to_flat(actor, &self.actor_layout, &mut self.actor)?;
+        self.pull_actor(actor)?;
+        self.pull_rest(actor_target, critic, critic_target)
+    }
+
+    /// Flat actor ← its `ParamSet`.
+    pub fn pull_actor(&mut self, actor: &ParamSet) -> Result<(), RlError> {
+        params_to_flat(actor, &self.actor_layout, &mut self.actor)
+    }
+
+    /// Flat target actor, critic and target critic ← their `ParamSet`s.
+    pub fn pull_rest(
+        &mut self,
+        actor_target: &ParamSet,
+        critic: &ParamSet,
+        critic_target: &ParamSet,
+    ) -> Result<(), RlError> {
         params_to_flat(actor_target, &self.actor_layout, &mut self.actor_target)?;
         params_to_flat(critic, &self.critic_layout, &mut self.critic)?;
         params_to_flat(critic_target, &self.critic_layout, &mut self.critic_target)
+    }
+
+    /// The actor's `ParamSet` ← the flat actor (in place).
+    pub fn push_actor(&self, actor: &ParamSet) -> Result<(), RlError> {
+        flat_to_params(&self.actor, &self.actor_layout, actor)
+    }
+
+    /// The target actor's, critic's and target critic's `ParamSet`s ← their flat buffers.
+    pub fn push_rest(
+        &self,
+        actor_target: &ParamSet,
+        critic: &ParamSet,
+        critic_target: &ParamSet,
+    ) -> Result<(), RlError> {
+        flat_to_params(&self.actor_target, &self.actor_layout, actor_target)?;
+        flat_to_params(&self.critic, &self.critic_layout, critic)?;
+        flat_to_params(&self.critic_target, &self.critic_layout, critic_target)
     }
 
     fn ctx(&self) -> Ctx {

@@ -168,10 +168,10 @@ fn engine_for(net: &ActorCritic, batch: usize) -> FusedEngine {
     let mut f = FusedEngine::new(net.actor_arch, &net.critic_arch, batch).unwrap();
     f.action_reg = net.cfg.maddpg_action_reg;
     f.pull(
-        &net.actor,
-        &net.actor_target,
-        &net.critic,
-        &net.critic_target,
+        net.actor().unwrap(),
+        net.actor_target().unwrap(),
+        net.critic().unwrap(),
+        net.critic_target().unwrap(),
     )
     .unwrap();
     f
@@ -217,7 +217,7 @@ fn check_gradients_of(algo: Algo, sz: Size, bf16: bool) -> (Vec<f32>, Vec<f32>) 
     // Critic gradient.
     let q = net
         .critic_arch
-        .q(&net.critic.tensors(), &bt.s, &bt.a, &bt.a, true)
+        .q(&net.critic().unwrap().tensors(), &bt.s, &bt.a, &bt.a, true)
         .unwrap();
     let loss = (q
         .broadcast_sub(&y.unsqueeze(0).unwrap())
@@ -236,7 +236,10 @@ fn check_gradients_of(algo: Algo, sz: Size, bf16: bool) -> (Vec<f32>, Vec<f32>) 
         &[loss.to_scalar::<f32>().unwrap()],
         tol.val,
     );
-    for (name, var) in net.critic.names.iter().zip(&net.critic.vars) {
+    for (name, var) in {
+        let p = net.critic().unwrap();
+        p.names.iter().zip(&p.vars)
+    } {
         let got = &f.g_critic[f.critic_layout.range(name).unwrap()];
         match grads.get(var.as_tensor()) {
             Some(g) => close_grad(name, got, &tensor_vec(g), tol),
@@ -257,7 +260,10 @@ fn check_gradients_of(algo: Algo, sz: Size, bf16: bool) -> (Vec<f32>, Vec<f32>) 
         tol.val,
     );
     close("mean logp", &flogp, &mean_logp, tol.val);
-    for (name, var) in net.actor.names.iter().zip(&net.actor.vars) {
+    for (name, var) in {
+        let p = net.actor().unwrap();
+        p.names.iter().zip(&p.vars)
+    } {
         let got = &f.g_actor[f.actor_layout.range(name).unwrap()];
         let g = grads.get(var.as_tensor()).expect("actor grad");
         close_grad(name, got, &tensor_vec(g), tol);
@@ -341,7 +347,11 @@ fn bf16_updates_are_deterministic_and_near_fp32() {
             let s = net.update_on(&bt).unwrap();
             stats.push(vec![s.critic_loss, s.actor_loss, s.alpha, s.mean_q]);
         }
-        (stats, values(&net.actor), values(&net.critic))
+        (
+            stats,
+            values(net.actor().unwrap()),
+            values(net.critic().unwrap()),
+        )
     };
     let a = run(true);
     assert!(a == run(true), "two bf16 runs from the same seed differ");
@@ -371,6 +381,47 @@ fn precision_fp32_by_default_and_bf16_only_with_amx() {
     assert!(k.is_none_or(|k| k.is_amx()));
 }
 
+/// The four parameter sets of a learner, read through its syncing accessors.
+fn all_values(net: &ActorCritic) -> Vec<Vec<Vec<f32>>> {
+    [
+        net.actor().unwrap(),
+        net.actor_target().unwrap(),
+        net.critic().unwrap(),
+        net.critic_target().unwrap(),
+    ]
+    .into_iter()
+    .map(values)
+    .collect()
+}
+
+/// The engine keeps both copies honest: a candle critic step on a fused learner is taken by
+/// its next fused update, and the accessors read what the fused update wrote.
+#[test]
+fn a_candle_step_on_a_fused_learner_reaches_the_next_fused_update() {
+    let sz = SMALL;
+    let mut fused = ActorCritic::new(&cfg(sz, true, false), layout(sz)).unwrap();
+    let mut cand = ActorCritic::new(&cfg(sz, false, false), layout(sz)).unwrap();
+    for step in 0..2u64 {
+        let bt = BatchTensors::from_batch(&random_batch(sz, 60 + step), layout(sz)).unwrap();
+        for net in [&mut fused, &mut cand] {
+            let y = net.td_target(&bt).unwrap();
+            net.critic_step(&bt, &y).unwrap();
+            net.update_on(&bt).unwrap();
+        }
+        let f = fused.fused().unwrap();
+        assert_eq!(values(fused.actor().unwrap()).concat(), f.actor);
+        assert_eq!(
+            values(fused.critic_target().unwrap()).concat(),
+            f.critic_target
+        );
+        for (x, y) in all_values(&fused).iter().zip(all_values(&cand)) {
+            for (vx, vy) in x.iter().zip(&y) {
+                close(&format!("step {step}"), vx, vy, 1e-4);
+            }
+        }
+    }
+}
+
 /// Parameters (all four sets), Adam moments and statistics after 1 and 3 updates.
 fn check_updates(sz: Size, auto_alpha: bool) {
     check_updates_of(Algo::Hmca, sz, auto_alpha);
@@ -393,10 +444,18 @@ fn check_updates_of(algo: Algo, sz: Size, auto_alpha: bool) {
         );
         if step == 0 || step == 2 {
             for (what, x, y) in [
-                ("actor", &fused.actor, &cand.actor),
-                ("actor_target", &fused.actor_target, &cand.actor_target),
-                ("critic", &fused.critic, &cand.critic),
-                ("critic_target", &fused.critic_target, &cand.critic_target),
+                ("actor", fused.actor().unwrap(), cand.actor().unwrap()),
+                (
+                    "actor_target",
+                    fused.actor_target().unwrap(),
+                    cand.actor_target().unwrap(),
+                ),
+                ("critic", fused.critic().unwrap(), cand.critic().unwrap()),
+                (
+                    "critic_target",
+                    fused.critic_target().unwrap(),
+                    cand.critic_target().unwrap(),
+                ),
             ] {
                 for ((name, vx), vy) in x.names.iter().zip(values(x)).zip(values(y)) {
                     close(&format!("step {step} {what} {name}"), &vx, &vy, tol);
@@ -481,10 +540,10 @@ fn check_deterministic(algo: Algo) {
         }
         (
             stats,
-            values(&net.actor),
-            values(&net.critic),
-            values(&net.actor_target),
-            values(&net.critic_target),
+            values(net.actor().unwrap()),
+            values(net.critic().unwrap()),
+            values(net.actor_target().unwrap()),
+            values(net.critic_target().unwrap()),
             net.actor_opt.to_flat(),
             net.critic_opt.to_flat(),
         )
@@ -513,10 +572,10 @@ fn check_threads(algo: Algo) {
         }
         (
             stats,
-            values(&net.actor),
-            values(&net.critic),
-            values(&net.actor_target),
-            values(&net.critic_target),
+            values(net.actor().unwrap()),
+            values(net.critic().unwrap()),
+            values(net.actor_target().unwrap()),
+            values(net.critic_target().unwrap()),
             net.actor_opt.to_flat(),
             net.critic_opt.to_flat(),
         )

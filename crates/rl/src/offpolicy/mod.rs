@@ -14,7 +14,6 @@
 //! through a detached critic (no critic weight gradients are computed); Polyak targets.
 
 use std::path::Path;
-use std::sync::atomic::{AtomicBool, Ordering};
 
 use candle_core::{Device, Tensor};
 use rand::SeedableRng;
@@ -27,6 +26,9 @@ use crate::fused::FusedEngine;
 use crate::nets::{self, AttentionCriticArch, MlpCriticArch, ParamSet, TanhActorArch};
 use crate::optim::{Adam, polyak};
 use crate::replay::{Batch, Replay};
+
+mod engine;
+pub use engine::{Engine, Params};
 
 /// The critic architecture of an algorithm.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -197,22 +199,13 @@ pub struct ActorCritic {
     pub layout: TransitionLayout,
     pub actor_arch: TanhActorArch,
     pub critic_arch: CriticArch,
-    pub actor: ParamSet,
-    pub actor_target: ParamSet,
-    pub critic: ParamSet,
-    pub critic_target: ParamSet,
+    /// The networks and what updates them; the `ParamSet`s behind syncing accessors.
+    engine: Engine,
     pub actor_opt: Adam,
     pub critic_opt: Adam,
     temperature: Temperature,
     rng: ChaCha8Rng,
     pub updates: u64,
-    /// With `fused_update` (and a network the engine implements): the hand-fused engine,
-    /// whose flat buffers are the live parameters; the `ParamSet`s above are the canonical
-    /// (checkpoint/export) copy, brought up to date lazily (see [`ActorCritic::sync`]).
-    fused: Option<Box<FusedEngine>>,
-    /// The fused actor (resp. critic and both targets) is newer than the `ParamSet`.
-    actor_stale: AtomicBool,
-    rest_stale: AtomicBool,
 }
 
 /// A mini-batch as tensors: agent-major actions `[A, B, act]`, rewards `[A, B]`.
@@ -253,11 +246,17 @@ impl ActorCritic {
             let mut f = FusedEngine::new(actor_arch, &critic_arch, t.batch)?;
             f.next_from_current = t.next_actions == NextActions::Current;
             f.action_reg = t.maddpg_action_reg;
-            f.pull(&actor, &actor, &critic, &critic)?;
             f.set_precision(t.precision);
-            Some(Box::new(f))
+            Some(f)
         } else {
             None
+        };
+        let (actor_opt, critic_opt) = (Adam::new(&actor, t.lr), Adam::new(&critic, t.lr));
+        let params = Params {
+            actor_target: actor.deep_clone()?,
+            critic_target: critic.deep_clone()?,
+            actor,
+            critic,
         };
         Ok(Self {
             algo: t.algo,
@@ -265,82 +264,64 @@ impl ActorCritic {
             layout,
             actor_arch,
             critic_arch,
-            actor_target: actor.deep_clone()?,
-            critic_target: critic.deep_clone()?,
-            actor_opt: Adam::new(&actor, t.lr),
-            critic_opt: Adam::new(&critic, t.lr),
-            actor,
-            critic,
+            engine: Engine::new(params, fused)?,
+            actor_opt,
+            critic_opt,
             temperature: Temperature::new(t, layout.agents, layout.action_dim),
             rng: ChaCha8Rng::seed_from_u64(t.seed ^ 0x1ea2_0002),
             updates: 0,
-            fused,
-            actor_stale: AtomicBool::new(false),
-            rest_stale: AtomicBool::new(false),
         })
     }
 
     /// True when updates run on the fused engine.
     pub fn is_fused(&self) -> bool {
-        self.fused.is_some()
+        self.engine.is_fused()
     }
 
-    /// The fused engine, if any (phase timings, flat buffers).
+    /// The fused engine, if any (phase timings, GEMM kernel).
     pub fn fused(&self) -> Option<&FusedEngine> {
-        self.fused.as_deref()
+        self.engine.fused()
     }
 
-    /// The fused engine, mutably (the tests choose its GEMM kernel).
+    /// The fused engine to configure (the tests choose its GEMM kernel and threads).
     #[cfg(test)]
     pub fn fused_mut(&mut self) -> Option<&mut FusedEngine> {
-        self.fused.as_deref_mut()
+        self.engine.fused_config()
     }
 
-    /// Bring the public `ParamSet`s up to date with the fused engine (a no-op on the candle
-    /// path or when nothing changed). `update_on`, `save` and `export_policy` call it; call
-    /// it before reading `actor`, `critic` or the targets after [`Learner::update`].
+    /// The actor, up to date with the engine.
+    pub fn actor(&self) -> Result<&ParamSet, RlError> {
+        self.engine.actor()
+    }
+
+    /// The target actor, up to date with the engine.
+    pub fn actor_target(&self) -> Result<&ParamSet, RlError> {
+        self.engine.actor_target()
+    }
+
+    /// The critic, up to date with the engine.
+    pub fn critic(&self) -> Result<&ParamSet, RlError> {
+        self.engine.critic()
+    }
+
+    /// The target critic, up to date with the engine.
+    pub fn critic_target(&self) -> Result<&ParamSet, RlError> {
+        self.engine.critic_target()
+    }
+
+    /// Bring all four `ParamSet`s up to date now (the accessors do it lazily; `bench`
+    /// times it).
     pub fn sync(&self) -> Result<(), RlError> {
-        self.sync_actor()?;
-        if let Some(f) = &self.fused
-            && self.rest_stale.swap(false, Ordering::AcqRel)
-        {
-            crate::fused::flat_to_params(&f.actor_target, &f.actor_layout, &self.actor_target)?;
-            crate::fused::flat_to_params(&f.critic, &f.critic_layout, &self.critic)?;
-            crate::fused::flat_to_params(&f.critic_target, &f.critic_layout, &self.critic_target)?;
-        }
-        Ok(())
+        self.engine.params().map(|_| ())
     }
 
-    fn sync_actor(&self) -> Result<(), RlError> {
-        if let Some(f) = &self.fused
-            && self.actor_stale.swap(false, Ordering::AcqRel)
-        {
-            crate::fused::flat_to_params(&f.actor, &f.actor_layout, &self.actor)?;
-        }
-        Ok(())
-    }
-
-    /// Flat buffers ← `ParamSet`s (after a load, or after the candle path changed them).
-    fn pull(&mut self) -> Result<(), RlError> {
-        self.sync()?;
-        if let Some(f) = &mut self.fused {
-            f.pull(
-                &self.actor,
-                &self.actor_target,
-                &self.critic,
-                &self.critic_target,
-            )?;
-        }
-        Ok(())
-    }
-
-    /// One fused update on the engine's batch (already loaded). Leaves the `ParamSet`s stale.
+    /// One fused update on the engine's batch (already loaded).
     fn update_fused(&mut self) -> Result<UpdateStats, RlError> {
         let alphas = self.temperature.alphas();
         let (gamma, tau) = (self.cfg.gamma as f32, self.cfg.tau as f32);
         let f = self
-            .fused
-            .as_mut()
+            .engine
+            .fused_mut()?
             .ok_or_else(|| RlError::Config("no fused engine".into()))?;
         let st = f.update(
             &mut self.rng,
@@ -350,8 +331,6 @@ impl ActorCritic {
             &mut self.actor_opt,
             &mut self.critic_opt,
         );
-        self.actor_stale.store(true, Ordering::Release);
-        self.rest_stale.store(true, Ordering::Release);
         self.temperature.update(&st.mean_logp);
         self.updates += 1;
         let alphas = self.temperature.alphas();
@@ -363,21 +342,17 @@ impl ActorCritic {
         })
     }
 
-    /// The fused update on a replay batch (the learner's path; `ParamSet`s left stale).
+    /// One update on a replay batch (the learner's path): fused, or candle's.
     pub fn update_on_batch(&mut self, b: &Batch) -> Result<UpdateStats, RlError> {
-        match &mut self.fused {
-            Some(f) => {
-                if f.batch_size != b.size {
-                    f.resize(b.size);
-                }
-                f.load_batch(b)?;
-                self.update_fused()
-            }
-            None => {
-                let bt = BatchTensors::from_batch(b, self.layout)?;
-                self.update_on(&bt)
-            }
+        let Some(f) = self.engine.fused_mut()? else {
+            let bt = BatchTensors::from_batch(b, self.layout)?;
+            return self.update_on(&bt);
+        };
+        if f.batch_size != b.size {
+            f.resize(b.size);
         }
+        f.load_batch(b)?;
+        self.update_fused()
     }
 
     fn sac(&self) -> bool {
@@ -397,13 +372,12 @@ impl ActorCritic {
 
     /// The soft (or, MADDPG, plain) TD target `[A, B]`; computed on detached targets.
     pub fn td_target(&mut self, bt: &BatchTensors) -> Result<Tensor, RlError> {
-        self.sync()?;
         let b = bt.s.dim(0)?;
         let pa = match self.cfg.next_actions {
-            NextActions::Target => self.actor_target.detached(),
-            NextActions::Current => self.actor.detached(),
+            NextActions::Target => self.actor_target()?.detached(),
+            NextActions::Current => self.actor()?.detached(),
         };
-        let pc = self.critic_target.detached();
+        let pc = self.critic_target()?.detached();
         let gamma = self.cfg.gamma;
         let next_v = if self.sac() {
             let (mean, log_std) = self.actor_arch.mean_log_std(&pa, &bt.s2)?;
@@ -421,14 +395,14 @@ impl ActorCritic {
 
     /// Critic loss Σ_twins Σ_m mean_b (Q − y)², gradient step. Returns (loss, mean Q).
     pub fn critic_step(&mut self, bt: &BatchTensors, y: &Tensor) -> Result<(f32, f32), RlError> {
-        self.sync()?;
         let b = bt.s.dim(0)? as f64;
+        let critic = &self.engine.params_mut()?.critic;
         let q = self
             .critic_arch
-            .q(&self.critic.tensors(), &bt.s, &bt.a, &bt.a, true)?;
+            .q(&critic.tensors(), &bt.s, &bt.a, &bt.a, true)?;
         let loss = (q.broadcast_sub(&y.unsqueeze(0)?)?.sqr()?.sum_all()? / b)?;
         let grads = loss.backward()?;
-        self.critic_opt.step(&self.critic, &grads)?;
+        self.critic_opt.step(critic, &grads)?;
         let mean_q = q.mean_all()?.to_scalar::<f32>()?;
         Ok((loss.to_scalar::<f32>()?, mean_q))
     }
@@ -440,10 +414,9 @@ impl ActorCritic {
         &mut self,
         bt: &BatchTensors,
     ) -> Result<(Tensor, Vec<f32>), RlError> {
-        self.sync()?;
         let b = bt.s.dim(0)? as f64;
-        let pa = self.actor.tensors();
-        let pc = self.critic.detached();
+        let pa = self.actor()?.tensors();
+        let pc = self.critic()?.detached();
         if self.sac() {
             let (mean, log_std) = self.actor_arch.mean_log_std(&pa, &bt.s)?;
             let eps = self.noise(bt.s.dim(0)?)?;
@@ -466,42 +439,33 @@ impl ActorCritic {
 
     /// One full update of all agents on one batch: critics, actors, temperature, targets.
     pub fn update_on(&mut self, bt: &BatchTensors) -> Result<UpdateStats, RlError> {
-        if self.fused.is_some() {
-            // Public entry point: the ParamSets may have been changed by the candle path, so
-            // take them, update, and leave them current.
-            self.pull()?;
+        if let Some(f) = self.engine.fused_mut()? {
             let b = bt.s.dim(0)?;
-            if let Some(f) = &mut self.fused {
-                if f.batch_size != b {
-                    f.resize(b);
-                }
-                f.batch
-                    .s
-                    .copy_from_slice(&bt.s.flatten_all()?.to_vec1::<f32>()?);
-                f.batch
-                    .s2
-                    .copy_from_slice(&bt.s2.flatten_all()?.to_vec1::<f32>()?);
-                f.batch
-                    .a
-                    .copy_from_slice(&bt.a.flatten_all()?.to_vec1::<f32>()?);
-                f.batch
-                    .r
-                    .copy_from_slice(&bt.r.flatten_all()?.to_vec1::<f32>()?);
+            if f.batch_size != b {
+                f.resize(b);
             }
-            let st = self.update_fused()?;
-            self.sync()?;
-            return Ok(st);
+            let fb = &mut f.batch;
+            for (dst, src) in [
+                (&mut fb.s, &bt.s),
+                (&mut fb.s2, &bt.s2),
+                (&mut fb.a, &bt.a),
+                (&mut fb.r, &bt.r),
+            ] {
+                dst.copy_from_slice(&src.flatten_all()?.to_vec1::<f32>()?);
+            }
+            return self.update_fused();
         }
         let y = self.td_target(bt)?;
         let (critic_loss, mean_q) = self.critic_step(bt, &y)?;
         let (per_agent, mean_logp) = self.actor_loss_per_agent(bt)?;
         let loss = per_agent.sum_all()?;
         let grads = loss.backward()?;
-        self.actor_opt.step(&self.actor, &grads)?;
+        let p = self.engine.params_mut()?;
+        self.actor_opt.step(&p.actor, &grads)?;
         self.temperature.update(&mean_logp);
         let tau = self.cfg.tau as f32;
-        polyak(&self.critic_target, &self.critic, tau)?;
-        polyak(&self.actor_target, &self.actor, tau)?;
+        polyak(&p.critic_target, &p.critic, tau)?;
+        polyak(&p.actor_target, &p.actor, tau)?;
         self.updates += 1;
         let alphas = self.temperature.alphas();
         Ok(UpdateStats {
@@ -513,7 +477,6 @@ impl ActorCritic {
     }
 
     pub fn export_policy(&self) -> Result<PolicyWeights, RlError> {
-        self.sync_actor()?;
         let meta = [
             ("algo".to_string(), self.algo.name().to_string()),
             ("version".to_string(), self.updates.to_string()),
@@ -523,18 +486,18 @@ impl ActorCritic {
         Ok(PolicyWeights {
             version: self.updates,
             algo: self.algo.name().to_string(),
-            bytes: self.actor.to_safetensors(Some(meta))?,
+            bytes: self.actor()?.to_safetensors(Some(meta))?,
         })
     }
 
     /// Networks as safetensors files, optimiser and temperature state in `optim.safetensors`.
     pub fn save(&self, dir: &Path) -> Result<(), RlError> {
-        self.sync()?;
+        let p = self.engine.params()?;
         let files = [
-            ("actor", &self.actor),
-            ("actor_target", &self.actor_target),
-            ("critic", &self.critic),
-            ("critic_target", &self.critic_target),
+            ("actor", &p.actor),
+            ("actor_target", &p.actor_target),
+            ("critic", &p.critic),
+            ("critic_target", &p.critic_target),
         ];
         for (name, p) in files {
             std::fs::write(
@@ -555,18 +518,17 @@ impl ActorCritic {
     }
 
     pub fn load(&mut self, dir: &Path) -> Result<(), RlError> {
-        // Everything is overwritten from the files: the fused buffers are pulled afterwards.
-        self.actor_stale.store(false, Ordering::Release);
-        self.rest_stale.store(false, Ordering::Release);
         let ck = |e: RlError| RlError::Checkpoint {
             path: dir.display().to_string(),
             reason: e.to_string(),
         };
+        // Overwritten in place: the fused engine takes them before its next update.
+        let p = self.engine.params_mut()?;
         let files = [
-            ("actor", &self.actor),
-            ("actor_target", &self.actor_target),
-            ("critic", &self.critic),
-            ("critic_target", &self.critic_target),
+            ("actor", &p.actor),
+            ("actor_target", &p.actor_target),
+            ("critic", &p.critic),
+            ("critic_target", &p.critic_target),
         ];
         for (name, p) in files {
             let bytes = std::fs::read(dir.join(format!("{name}.safetensors")))?;
@@ -582,10 +544,7 @@ impl ActorCritic {
         };
         self.actor_opt.load_flat(get("actor_adam")?).map_err(ck)?;
         self.critic_opt.load_flat(get("critic_adam")?).map_err(ck)?;
-        self.temperature
-            .load_flat(get("temperature")?)
-            .map_err(ck)?;
-        self.pull()
+        self.temperature.load_flat(get("temperature")?).map_err(ck)
     }
 }
 
@@ -646,11 +605,7 @@ impl Learner for OffPolicyLearner {
             return Ok(None);
         }
         self.replay.sample(&mut self.rng, &mut self.batch)?;
-        if self.net.is_fused() {
-            return self.net.update_on_batch(&self.batch).map(Some);
-        }
-        let bt = BatchTensors::from_batch(&self.batch, self.net.layout)?;
-        self.net.update_on(&bt).map(Some)
+        self.net.update_on_batch(&self.batch).map(Some)
     }
     fn updates(&self) -> u64 {
         self.net.updates

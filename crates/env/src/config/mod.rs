@@ -332,7 +332,9 @@ pub struct RewardConfig {
     pub collision_penalty: f64,
     /// ζ_1: heading-towards-IRS incentive.
     pub direction_weight: f64,
-    /// ζ_2: distance-from-box-centre cost.
+    /// ζ_2: distance-from-box-centre cost. **[choice]** 0 by default: the box centre lies
+    /// 60 m from the IRS, so the term pays a policy for staying away from where the secrecy
+    /// is (docs/model.md §7); 0.5 was the default until 2026-12-22.
     pub centre_weight: f64,
     /// In which space the heading incentive's cosine is taken (docs/model.md §7) **[choice]**.
     pub direction_term: DirectionTerm,
@@ -360,7 +362,7 @@ impl Default for RewardConfig {
             boundary_penalty: 5.0,
             collision_penalty: 5.0,
             direction_weight: 0.5,
-            centre_weight: 0.5,
+            centre_weight: 0.0,
             direction_term: DirectionTerm::Horizontal,
         }
     }

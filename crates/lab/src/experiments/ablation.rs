@@ -35,6 +35,12 @@ pub const SWITCHES: &[Variant] = &[
     v("random", Algo::Random, |_| {}),
     v("heuristic", Algo::Heuristic, |_| {}),
     v("hmca", Algo::Hmca, |_| {}),
+    v("random-centre", Algo::Random, |c| {
+        c.scenario.reward.centre_weight = 0.5;
+    }),
+    v("heuristic-centre", Algo::Heuristic, |c| {
+        c.scenario.reward.centre_weight = 0.5;
+    }),
     v("hmca-velocity", Algo::Hmca, |c| {
         c.scenario.observation.velocity = true;
     }),
@@ -43,27 +49,23 @@ pub const SWITCHES: &[Variant] = &[
     }),
     v("hmca-secrecy10", Algo::Hmca, |c| {
         c.scenario.reward.secrecy_weight = 10.0;
-        c.scenario.reward.centre_weight = 0.0;
     }),
-    v("hmca-no-centre", Algo::Hmca, |c| {
-        c.scenario.reward.centre_weight = 0.0;
+    v("hmca-centre", Algo::Hmca, |c| {
+        c.scenario.reward.centre_weight = 0.5;
     }),
     v("hmca-secrecy5", Algo::Hmca, |c| {
         c.scenario.reward.secrecy_weight = 5.0;
-        c.scenario.reward.centre_weight = 0.0;
     }),
     v("sal-secrecy5", Algo::Sal, |c| {
         c.scenario.reward.secrecy_weight = 5.0;
-        c.scenario.reward.centre_weight = 0.0;
     }),
     v("hmca-guided", Algo::Hmca, |c| c.train.guide_fraction = 0.3),
-    v("hmca-guided-no-centre", Algo::Hmca, |c| {
-        c.train.guide_fraction = 0.3;
-        c.scenario.reward.centre_weight = 0.0;
+    v("masac-guided", Algo::Masac, |c| {
+        c.train.guide_fraction = 0.3
     }),
-    v("masac-guided-no-centre", Algo::Masac, |c| {
+    v("hmca-guided-centre", Algo::Hmca, |c| {
         c.train.guide_fraction = 0.3;
-        c.scenario.reward.centre_weight = 0.0;
+        c.scenario.reward.centre_weight = 0.5;
     }),
     v("sal", Algo::Sal, |_| {}),
     v("masac", Algo::Masac, |_| {}),
@@ -99,7 +101,8 @@ pub const SWITCHES: &[Variant] = &[
 
 /// What each variant id changes, for `--help` and the notes.
 pub const LEGEND: &str = "*-velocity: the state also holds each UAV's last velocity; \
-hmca-secrecy10: reward ε₁ = 10, ζ₂ = 0; *-secrecy5: ε₁ = 5, ζ₂ = 0; hmca-no-centre: ζ₂ = 0; *-guided: guided exploration (the heuristic flies a slot with \
+hmca-secrecy10 / *-secrecy5: reward ε₁ = 10 / 5; *-centre: ζ₂ = 0.5 (the default until \
+2026-12-22); *-guided: guided exploration (the heuristic flies a slot with \
 probability 1 − ζ/0.3 during the first 30 % of training); *-no-gravity / *-gravity: \
 gravity exploration off / on; hmca-next-current: soft-target next actions from the current \
 actors; hmca-kv-embeddings: attention keys/values from the embeddings e_n (MAAC); \

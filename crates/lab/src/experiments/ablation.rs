@@ -61,7 +61,7 @@ pub const SWITCHES: &[Variant] = &[
     }),
     v("hmca-guided", Algo::Hmca, |c| c.train.guide_fraction = 0.3),
     v("masac-guided", Algo::Masac, |c| {
-        c.train.guide_fraction = 0.3
+        c.train.guide_fraction = 0.3;
     }),
     v("hmca-guided-centre", Algo::Hmca, |c| {
         c.train.guide_fraction = 0.3;

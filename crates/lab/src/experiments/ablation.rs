@@ -63,6 +63,12 @@ pub const SWITCHES: &[Variant] = &[
     v("masac-guided", Algo::Masac, |c| {
         c.train.guide_fraction = 0.3;
     }),
+    v("hmca-guided-long", Algo::Hmca, |c| {
+        c.train.guide_fraction = 1.0;
+    }),
+    v("masac-guided-long", Algo::Masac, |c| {
+        c.train.guide_fraction = 1.0;
+    }),
     v("hmca-guided-centre", Algo::Hmca, |c| {
         c.train.guide_fraction = 0.3;
         c.scenario.reward.centre_weight = 0.5;
@@ -103,7 +109,7 @@ pub const SWITCHES: &[Variant] = &[
 pub const LEGEND: &str = "*-velocity: the state also holds each UAV's last velocity; \
 hmca-secrecy10 / *-secrecy5: reward ε₁ = 10 / 5; *-centre: ζ₂ = 0.5 (the default until \
 2026-12-22); *-guided: guided exploration (the heuristic flies a slot with \
-probability 1 − ζ/0.3 during the first 30 % of training); *-no-gravity / *-gravity: \
+probability 1 − ζ/0.3 during the first 30 % of training; *-guided-long: over all of it, 1 − ζ); *-no-gravity / *-gravity: \
 gravity exploration off / on; hmca-next-current: soft-target next actions from the current \
 actors; hmca-kv-embeddings: attention keys/values from the embeddings e_n (MAAC); \
 hmca-auto-alpha: automatic entropy tuning; hmca-polar: polar action mapping; \

@@ -18,6 +18,18 @@ pub struct Params {
     pub critic_target: ParamSet,
 }
 
+impl Params {
+    /// The four sets with the checkpoint's file stems (`<name>.safetensors`).
+    pub fn named(&self) -> [(&'static str, &ParamSet); 4] {
+        [
+            ("actor", &self.actor),
+            ("actor_target", &self.actor_target),
+            ("critic", &self.critic),
+            ("critic_target", &self.critic_target),
+        ]
+    }
+}
+
 /// Which copy of a group of parameters is newer.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Newer {

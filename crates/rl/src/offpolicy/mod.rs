@@ -493,13 +493,7 @@ impl ActorCritic {
     /// Networks as safetensors files, optimiser and temperature state in `optim.safetensors`.
     pub fn save(&self, dir: &Path) -> Result<(), RlError> {
         let p = self.engine.params()?;
-        let files = [
-            ("actor", &p.actor),
-            ("actor_target", &p.actor_target),
-            ("critic", &p.critic),
-            ("critic_target", &p.critic_target),
-        ];
-        for (name, p) in files {
+        for (name, p) in p.named() {
             std::fs::write(
                 dir.join(format!("{name}.safetensors")),
                 p.to_safetensors(None)?,
@@ -524,13 +518,7 @@ impl ActorCritic {
         };
         // Overwritten in place: the fused engine takes them before its next update.
         let p = self.engine.params_mut()?;
-        let files = [
-            ("actor", &p.actor),
-            ("actor_target", &p.actor_target),
-            ("critic", &p.critic),
-            ("critic_target", &p.critic_target),
-        ];
-        for (name, p) in files {
+        for (name, p) in p.named() {
             let bytes = std::fs::read(dir.join(format!("{name}.safetensors")))?;
             p.load_safetensors(&bytes).map_err(ck)?;
         }

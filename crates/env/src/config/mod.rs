@@ -60,6 +60,25 @@ pub struct UavConfig {
     pub start_attempts: usize,
     /// How the network's horizontal outputs become a velocity (docs/model.md §5) **[choice]**.
     pub action_mapping: ActionMapping,
+    /// What stops a UAV at the box's walls: the paper's penalty or an autopilot geofence
+    /// (docs/model.md §5) **[choice]**.
+    pub boundary: Boundary,
+}
+
+/// What happens to a UAV whose move would leave the flyable box (docs/model.md §5).
+///
+/// Either way the UAV ends the slot inside the box, clipped per axis; the two differ in
+/// whether that counts as breaking constraint (23b).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Boundary {
+    /// The paper's: a clipped UAV is flagged (Z¹_m = 1) and gets only the penalty −η_1.
+    #[default]
+    Penalty,
+    /// The autopilot keeps the UAV inside the box (a geofence, as flight controllers have):
+    /// the move is clipped, the UAV slides along the wall, and nothing is flagged. The
+    /// constraint then holds for every action, so the policy need not learn it.
+    Geofence,
 }
 
 /// How the two horizontal action coordinates map onto a horizontal velocity (docs/model.md §5).
@@ -108,6 +127,7 @@ impl Default for UavConfig {
             l_max: 5.0,
             start_attempts: 10_000,
             action_mapping: ActionMapping::SpeedHeading,
+            boundary: Boundary::Penalty,
         }
     }
 }

@@ -7,7 +7,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::channel::{Channels, IrsGeometry, LinkParams, SecrecyRates};
-use crate::config::{DirectLink, DirectionTerm, IrsPolicyKind, ScenarioConfig};
+use crate::config::{Boundary, DirectLink, DirectionTerm, IrsPolicyKind, ScenarioConfig};
 use crate::irs;
 use crate::math::{V3, dot, norm, sub};
 use crate::mobility::{GroundNode, UavAction, collision_pairs, move_uav, sample_start};
@@ -275,7 +275,8 @@ impl Env {
             self.prev_speed[m] = v_bar;
             self.uavs[m] = p;
             self.weights[m] = a.weight;
-            s.clipped[m] = clipped;
+            // A geofence clips the move without breaking the constraint.
+            s.clipped[m] = clipped && self.cfg.uav.boundary == Boundary::Penalty;
         }
         energy
     }

@@ -45,6 +45,33 @@ fn penalties_replace_the_reward_of_offenders() {
 }
 
 #[test]
+fn a_geofence_stops_a_uav_at_the_wall_without_a_violation() {
+    // UAV 0 flies diagonally north-east into the east wall; UAV 1 hovers far away.
+    let start = [[99.0, 50.0, 85.0], [20.0, 20.0, 80.0]];
+    let mut penalised = env_with(&start);
+    let mut fenced = env_with(&start);
+    fenced.cfg.uav.boundary = Boundary::Geofence;
+    let mut actions = HOVER.repeat(2);
+    actions[1] = std::f32::consts::FRAC_1_SQRT_2; // u = (1, 1)/√2: 20 m/s at φ = 45°
+    actions[2] = std::f32::consts::FRAC_1_SQRT_2;
+    let mut rewards = [vec![0.0; 2], vec![0.0; 2]];
+    let mut obs = vec![0.0; fenced.cfg.state_dim()];
+    let (p, _) = penalised.step(&actions, &mut rewards[0], &mut obs);
+    let (f, _) = fenced.step(&actions, &mut rewards[1], &mut obs);
+    // Both end at the wall, having slid north by the same amount.
+    assert_eq!(penalised.uavs[0], fenced.uavs[0]);
+    assert_eq!(fenced.uavs[0][0], 100.0);
+    let slid = 50.0 + 20.0 * std::f64::consts::FRAC_1_SQRT_2; // f32 actions: ‖u‖ ≈ 1
+    assert!((fenced.uavs[0][1] - slid).abs() < 1e-4);
+    // Only the penalty form flags it; the geofenced UAV gets the shared reward like UAV 1.
+    assert_eq!((p.boundary_violations, f.boundary_violations), (1, 0));
+    assert_eq!(rewards[0][0], -5.0);
+    assert!(rewards[1][0] > -5.0 && rewards[1][0] != 0.0);
+    // The energy is that of the move flown, the same under both.
+    assert_eq!(p.energy_j, f.energy_j);
+}
+
+#[test]
 fn heading_cosine_is_horizontal_by_default() {
     let irs = [110.0, 50.0, 20.0];
     let from = [50.0, 50.0, 80.0];

@@ -15,7 +15,7 @@ use super::table::{Table, num, pm};
 use super::trajectory::centre_distance;
 use anyhow::Result;
 use uavirs_env::EpisodeMetrics;
-use uavirs_env::config::{ActionMapping, DirectionTerm};
+use uavirs_env::config::{ActionMapping, Boundary, DirectionTerm};
 use uavirs_rl::config::{Algo, AttentionInput, NextActions, RunConfig, Switch};
 
 /// One configuration of the ablation: a name, an algorithm, and what it changes.
@@ -73,6 +73,20 @@ pub const SWITCHES: &[Variant] = &[
         c.train.guide_fraction = 0.3;
         c.scenario.reward.centre_weight = 0.5;
     }),
+    v("random-geofence", Algo::Random, |c| {
+        c.scenario.uav.boundary = Boundary::Geofence;
+    }),
+    v("hmca-geofence", Algo::Hmca, |c| {
+        c.scenario.uav.boundary = Boundary::Geofence;
+    }),
+    v("hmca-guided-geofence", Algo::Hmca, |c| {
+        c.train.guide_fraction = 0.3;
+        c.scenario.uav.boundary = Boundary::Geofence;
+    }),
+    v("masac-guided-geofence", Algo::Masac, |c| {
+        c.train.guide_fraction = 0.3;
+        c.scenario.uav.boundary = Boundary::Geofence;
+    }),
     v("sal", Algo::Sal, |_| {}),
     v("masac", Algo::Masac, |_| {}),
     v("maddpg", Algo::Maddpg, |_| {}),
@@ -109,7 +123,8 @@ pub const SWITCHES: &[Variant] = &[
 pub const LEGEND: &str = "*-velocity: the state also holds each UAV's last velocity; \
 hmca-secrecy10 / *-secrecy5: reward ε₁ = 10 / 5; *-centre: ζ₂ = 0.5 (the default until \
 2026-12-22); *-guided: guided exploration (the heuristic flies a slot with \
-probability 1 − ζ/0.3 during the first 30 % of training; *-guided-long: over all of it, 1 − ζ); *-no-gravity / *-gravity: \
+probability 1 − ζ/0.3 during the first 30 % of training; *-guided-long: over all of it, 1 − ζ); *-geofence: the autopilot stops UAVs at the walls \
+instead of the boundary penalty; *-no-gravity / *-gravity: \
 gravity exploration off / on; hmca-next-current: soft-target next actions from the current \
 actors; hmca-kv-embeddings: attention keys/values from the embeddings e_n (MAAC); \
 hmca-auto-alpha: automatic entropy tuning; hmca-polar: polar action mapping; \

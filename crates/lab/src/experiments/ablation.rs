@@ -83,6 +83,20 @@ pub const SWITCHES: &[Variant] = &[
         c.train.guide_fraction = 0.3;
         c.scenario.uav.boundary = Boundary::Geofence;
     }),
+    v("hmca-guided-geofence-velocity", Algo::Hmca, |c| {
+        c.train.guide_fraction = 0.3;
+        c.scenario.uav.boundary = Boundary::Geofence;
+        c.scenario.observation.velocity = true;
+    }),
+    v("hmca-guided-long-geofence", Algo::Hmca, |c| {
+        c.train.guide_fraction = 1.0;
+        c.scenario.uav.boundary = Boundary::Geofence;
+    }),
+    v("hmca-guided-geofence-energy2", Algo::Hmca, |c| {
+        c.train.guide_fraction = 0.3;
+        c.scenario.uav.boundary = Boundary::Geofence;
+        c.scenario.reward.energy_weight = 2.0;
+    }),
     v("masac-guided-geofence", Algo::Masac, |c| {
         c.train.guide_fraction = 0.3;
         c.scenario.uav.boundary = Boundary::Geofence;
@@ -124,7 +138,7 @@ pub const LEGEND: &str = "*-velocity: the state also holds each UAV's last veloc
 hmca-secrecy10 / *-secrecy5: reward ε₁ = 10 / 5; *-centre: ζ₂ = 0.5 (the default until \
 2026-12-22); *-guided: guided exploration (the heuristic flies a slot with \
 probability 1 − ζ/0.3 during the first 30 % of training; *-guided-long: over all of it, 1 − ζ); *-geofence: the autopilot stops UAVs at the walls \
-instead of the boundary penalty; *-no-gravity / *-gravity: \
+instead of the boundary penalty; *-energy2: reward ε₃ = 2; *-no-gravity / *-gravity: \
 gravity exploration off / on; hmca-next-current: soft-target next actions from the current \
 actors; hmca-kv-embeddings: attention keys/values from the embeddings e_n (MAAC); \
 hmca-auto-alpha: automatic entropy tuning; hmca-polar: polar action mapping; \

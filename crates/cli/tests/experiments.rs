@@ -146,7 +146,14 @@ fn synthetic_ablation_and_reward_write_their_tables() {
     assert_png(&out.join("ablation.png"));
     let summary = std::fs::read_to_string(out.join("ablation_summary.csv")).unwrap();
     assert!(summary.starts_with("variant,reward_mean"), "{summary}");
-    assert!(summary.contains("irs_distance_m_mean"), "{summary}");
+    for column in [
+        "irs_distance_m_mean",
+        "altitude_m_mean",
+        "spread_m_mean",
+        "weight_mean",
+    ] {
+        assert!(summary.contains(column), "{column}: {summary}");
+    }
     assert_eq!(
         summary.lines().count(),
         5,

@@ -169,6 +169,9 @@ impl VecEnv {
     pub fn user_position(&self, copy: usize) -> [f64; 3] {
         self.envs[copy].user_position()
     }
+    pub fn uav_weights(&self, copy: usize) -> &[f64] {
+        self.envs[copy].uav_weights()
+    }
     pub fn eavesdropper_positions(&self, copy: usize) -> Vec<[f64; 3]> {
         self.envs[copy].eavesdropper_positions()
     }

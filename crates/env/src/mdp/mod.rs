@@ -179,6 +179,10 @@ impl Env {
     pub fn user_position(&self) -> V3 {
         self.user.position()
     }
+    /// Each UAV's transmit weight I_m of the last slot (1 after a reset).
+    pub fn uav_weights(&self) -> &[f64] {
+        &self.weights
+    }
     pub fn eavesdropper_positions(&self) -> Vec<V3> {
         self.eaves.iter().map(GroundNode::position).collect()
     }

@@ -192,18 +192,20 @@ fn all_configs(ctx: &Context) -> Vec<(String, RunConfig)> {
 /// A variant's evaluation, per seed.
 struct Row {
     name: String,
-    /// Per seed: (reward, secrecy Mbit/s, SLL dB, energy kJ, % violations, swarm centre to
-    /// IRS in m).
-    seeds: Vec<[f64; 6]>,
+    /// Per seed: the figures of `COLUMNS`.
+    seeds: Vec<[f64; 9]>,
 }
 
-const COLUMNS: [&str; 6] = [
+const COLUMNS: [&str; 9] = [
     "reward",
     "secrecy_mbps",
     "max_sll_db",
     "energy_kj",
     "violations_pct",
     "irs_distance_m",
+    "altitude_m",
+    "spread_m",
+    "weight",
 ];
 
 pub fn run(ctx: &Context) -> Result<Outputs> {
@@ -235,6 +237,9 @@ pub fn run(ctx: &Context) -> Result<Outputs> {
         "energy (kJ)",
         "% UAV-slots in violation",
         "centre→IRS (m)",
+        "altitude (m)",
+        "spread (m)",
+        "I_m",
     ]);
     for r in &rows {
         for (seed, f) in r.seeds.iter().enumerate() {
@@ -267,10 +272,11 @@ pub fn run(ctx: &Context) -> Result<Outputs> {
     })
 }
 
-/// The figures of one seed's evaluation episodes; the last is the horizontal distance from
-/// the swarm centre to the IRS, averaged over every slot (model §9 claim 4: the UAVs should
-/// drift towards the IRS).
-fn figures(cfg: &RunConfig, eps: &[EpisodeMetrics], paths: &[Trajectory]) -> [f64; 6] {
+/// The figures of one seed's evaluation episodes. The last four describe the array the swarm
+/// flies, averaged over every slot: the horizontal distance from the swarm centre to the IRS
+/// (model §9 claim 4: the UAVs should drift towards the IRS), the UAVs' altitude, their mean
+/// distance from the swarm centre (the array's size) and their transmit weight I_m.
+fn figures(cfg: &RunConfig, eps: &[EpisodeMetrics], paths: &[Trajectory]) -> [f64; 9] {
     let m = |f: fn(&EpisodeMetrics) -> f64| summarise(eps, f).0;
     let uav_slots = (cfg.scenario.num_uavs() * cfg.scenario.episode.slots) as f64;
     [
@@ -279,22 +285,41 @@ fn figures(cfg: &RunConfig, eps: &[EpisodeMetrics], paths: &[Trajectory]) -> [f6
         m(|e| e.max_sll_db),
         m(|e| e.energy_j) / 1e3,
         100.0 * m(|e| f64::from(e.violations)) / uav_slots,
-        mean_irs_distance(paths, cfg.scenario.irs.position),
+        slot_mean(paths, |uavs| {
+            centre_distance(uavs, cfg.scenario.irs.position)
+        }),
+        slot_mean(paths, |uavs| mean_of(uavs.iter().map(|p| p[2]))),
+        slot_mean(paths, swarm_spread),
+        mean_of(
+            paths
+                .iter()
+                .flat_map(|p| p.weights.iter().flatten().copied()),
+        ),
     ]
 }
 
-fn mean_irs_distance(paths: &[Trajectory], irs: [f64; 3]) -> f64 {
-    let (sum, n) = paths
-        .iter()
-        .flat_map(|p| &p.uavs)
-        .fold((0.0, 0usize), |(s, n), uavs| {
-            (s + centre_distance(uavs, irs), n + 1)
-        });
+/// The mean over every recorded slot of every path of a figure of the UAVs' positions.
+fn slot_mean(paths: &[Trajectory], f: impl Fn(&[[f64; 3]]) -> f64) -> f64 {
+    mean_of(paths.iter().flat_map(|p| &p.uavs).map(|uavs| f(uavs)))
+}
+
+fn mean_of(xs: impl Iterator<Item = f64>) -> f64 {
+    let (sum, n) = xs.fold((0.0, 0usize), |(s, n), x| (s + x, n + 1));
     sum / n.max(1) as f64
 }
 
-fn cells(seeds: &[[f64; 6]]) -> Vec<String> {
-    let digits = [3, 2, 2, 1, 1, 1];
+/// The UAVs' mean 3-D distance from the swarm's centre.
+fn swarm_spread(uavs: &[[f64; 3]]) -> f64 {
+    let n = uavs.len().max(1) as f64;
+    let c: [f64; 3] = std::array::from_fn(|k| uavs.iter().map(|p| p[k]).sum::<f64>() / n);
+    mean_of(uavs.iter().map(|p| {
+        let d: [f64; 3] = std::array::from_fn(|k| p[k] - c[k]);
+        (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt()
+    }))
+}
+
+fn cells(seeds: &[[f64; 9]]) -> Vec<String> {
+    let digits = [3, 2, 2, 1, 1, 1, 1, 1, 2];
     (0..COLUMNS.len())
         .map(|i| {
             let (m, s) = mean_std(seeds.iter().map(|f| f[i]));

@@ -32,6 +32,8 @@ pub struct Trajectory {
     pub user: Vec<[f64; 3]>,
     /// `eavesdroppers[slot][e]`.
     pub eavesdroppers: Vec<Vec<[f64; 3]>>,
+    /// `weights[slot][m]`: the transmit weights I_m the UAVs last flew with.
+    pub weights: Vec<Vec<f64>>,
 }
 
 /// Fly `episodes` deterministic episodes (one per environment copy, stepped together, on the
@@ -59,6 +61,7 @@ pub fn evaluate(
             path.uavs.push(env.uav_positions(copy).to_vec());
             path.user.push(env.user_position(copy));
             path.eavesdroppers.push(env.eavesdropper_positions(copy));
+            path.weights.push(env.uav_weights(copy).to_vec());
         }
     })?;
     if finished.len() != k {

@@ -202,7 +202,7 @@ pub fn write_normalised(a: &UavAction, cfg: &ScenarioConfig, out: &mut [f32]) {
     } else {
         0.0
     };
-    out[0] = (2.0 * a.weight.clamp(0.0, 1.0) - 1.0) as f32;
+    out[0] = u.weight_mapping.output(a.weight) as f32;
     match u.action_mapping {
         ActionMapping::Cartesian => {
             out[1] = (frac * a.heading.cos()) as f32;
@@ -229,6 +229,7 @@ pub fn write_normalised(a: &UavAction, cfg: &ScenarioConfig, out: &mut [f32]) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::config::WeightMapping;
     use crate::mdp::Env;
 
     fn run(cfg: &ScenarioConfig, episodes: usize, seed: u64) -> (f64, u32, f64) {
@@ -292,9 +293,14 @@ mod tests {
 
     #[test]
     fn write_normalised_inverts_the_mapping() {
-        for mapping in ActionMapping::ALL {
+        let weights = [WeightMapping::Affine, WeightMapping::Saturating];
+        for (mapping, weight) in ActionMapping::ALL
+            .into_iter()
+            .zip(weights.into_iter().cycle())
+        {
             let mut cfg = ScenarioConfig::default();
             cfg.uav.action_mapping = mapping;
+            cfg.uav.weight_mapping = weight;
             let a = UavAction {
                 weight: 0.75,
                 speed: 10.21,

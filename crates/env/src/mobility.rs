@@ -49,7 +49,7 @@ impl UavAction {
             }
         };
         Self {
-            weight: 0.5 * (c(a[0]) + 1.0),
+            weight: uav.weight_mapping.weight(f64::from(a[0])),
             speed,
             heading,
             climb: c(a[3]) * uav.l_max,

@@ -60,9 +60,46 @@ pub struct UavConfig {
     pub start_attempts: usize,
     /// How the network's horizontal outputs become a velocity (docs/model.md §5) **[choice]**.
     pub action_mapping: ActionMapping,
+    /// How the network's first output becomes the transmit weight I_m (docs/model.md §5)
+    /// **[choice]**.
+    pub weight_mapping: WeightMapping,
     /// What stops a UAV at the box's walls: the paper's penalty or an autopilot geofence
     /// (docs/model.md §5) **[choice]**.
     pub boundary: Boundary,
+}
+
+/// How the first normalised output x_1 ∈ [−1, 1] maps onto the transmit weight I_m ∈ [0, 1]
+/// (docs/model.md §5).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum WeightMapping {
+    /// I = (x_1 + 1)/2: an untrained policy (x_1 ≈ 0) radiates at 0.5, and full radiation
+    /// lies at the saturated end of the tanh.
+    #[default]
+    Affine,
+    /// I = min(1, x_1 + 1): every x_1 ≥ 0 radiates fully, so an untrained policy does, and
+    /// full radiation is a half of the output range instead of its edge.
+    Saturating,
+}
+
+impl WeightMapping {
+    /// I_m of a normalised output (clamped to [−1, 1]).
+    pub fn weight(self, x: f64) -> f64 {
+        let x = x.clamp(-1.0, 1.0);
+        match self {
+            Self::Affine => 0.5 * (x + 1.0),
+            Self::Saturating => (x + 1.0).min(1.0),
+        }
+    }
+
+    /// A normalised output that gives weight `w` (clamped to [0, 1]).
+    pub fn output(self, w: f64) -> f64 {
+        let w = w.clamp(0.0, 1.0);
+        match self {
+            Self::Affine => 2.0 * w - 1.0,
+            Self::Saturating => w - 1.0,
+        }
+    }
 }
 
 /// What happens to a UAV whose move would leave the flyable box (docs/model.md §5).
@@ -127,6 +164,7 @@ impl Default for UavConfig {
             l_max: 5.0,
             start_attempts: 10_000,
             action_mapping: ActionMapping::SpeedHeading,
+            weight_mapping: WeightMapping::Affine,
             boundary: Boundary::Penalty,
         }
     }
@@ -588,6 +626,23 @@ impl ScenarioConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn weight_mappings_map_untrained_outputs_and_invert() {
+        assert_eq!(WeightMapping::Affine.weight(0.0), 0.5);
+        assert_eq!(WeightMapping::Saturating.weight(0.0), 1.0);
+        assert_eq!(WeightMapping::Saturating.weight(0.7), 1.0);
+        assert_eq!(WeightMapping::Saturating.weight(-0.25), 0.75);
+        for m in [WeightMapping::Affine, WeightMapping::Saturating] {
+            assert_eq!(
+                (m.weight(-1.0), m.weight(1.0), m.weight(-3.0)),
+                (0.0, 1.0, 0.0)
+            );
+            for w in [0.0, 0.3, 1.0] {
+                assert!((m.weight(m.output(w)) - w).abs() < 1e-12, "{m:?} {w}");
+            }
+        }
+    }
 
     #[test]
     fn default_round_trips_through_toml() {

@@ -15,7 +15,7 @@ use super::table::{Table, num, pm};
 use super::trajectory::centre_distance;
 use anyhow::Result;
 use uavirs_env::EpisodeMetrics;
-use uavirs_env::config::{ActionMapping, Boundary, DirectionTerm};
+use uavirs_env::config::{ActionMapping, Boundary, DirectionTerm, WeightMapping};
 use uavirs_rl::config::{Algo, AttentionInput, NextActions, RunConfig, Switch};
 
 /// One configuration of the ablation: a name, an algorithm, and what it changes.
@@ -97,6 +97,14 @@ pub const SWITCHES: &[Variant] = &[
         c.scenario.uav.boundary = Boundary::Geofence;
         c.scenario.reward.energy_weight = 2.0;
     }),
+    v("hmca-guided-geofence-full-weight", Algo::Hmca, |c| {
+        c.train.guide_fraction = 0.3;
+        c.scenario.uav.boundary = Boundary::Geofence;
+        c.scenario.uav.weight_mapping = WeightMapping::Saturating;
+    }),
+    v("hmca-full-weight", Algo::Hmca, |c| {
+        c.scenario.uav.weight_mapping = WeightMapping::Saturating;
+    }),
     v("masac-guided-geofence", Algo::Masac, |c| {
         c.train.guide_fraction = 0.3;
         c.scenario.uav.boundary = Boundary::Geofence;
@@ -138,7 +146,7 @@ pub const LEGEND: &str = "*-velocity: the state also holds each UAV's last veloc
 hmca-secrecy10 / *-secrecy5: reward ε₁ = 10 / 5; *-centre: ζ₂ = 0.5 (the default until \
 2026-12-22); *-guided: guided exploration (the heuristic flies a slot with \
 probability 1 − ζ/0.3 during the first 30 % of training; *-guided-long: over all of it, 1 − ζ); *-geofence: the autopilot stops UAVs at the walls \
-instead of the boundary penalty; *-energy2: reward ε₃ = 2; *-no-gravity / *-gravity: \
+instead of the boundary penalty; *-energy2: reward ε₃ = 2; *-full-weight: I_m = min(1, x + 1) (an untrained policy radiates fully); *-no-gravity / *-gravity: \
 gravity exploration off / on; hmca-next-current: soft-target next actions from the current \
 actors; hmca-kv-embeddings: attention keys/values from the embeddings e_n (MAAC); \
 hmca-auto-alpha: automatic entropy tuning; hmca-polar: polar action mapping; \

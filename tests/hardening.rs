@@ -232,6 +232,40 @@ fn a_live_worker_name_cannot_be_taken_over() {
     assert!(alive, "{}", first.log());
 }
 
+/// A second learner on a run directory in use must refuse to start (it would interleave the
+/// first one's write-ahead log and checkpoints), and leave the first one serving.
+#[test]
+fn a_second_learner_cannot_take_a_run_directory_in_use() {
+    let dir = scratch("samedir");
+    let cfg = small_config(&dir, 1_000_000, 0);
+    let run = dir.join("run");
+    let mut first = start_learner(&run, &cfg, 0, &[]);
+    let out = run.display().to_string();
+    let cfg_s = cfg.display().to_string();
+    let args = [
+        "serve",
+        "--listen",
+        "127.0.0.1:0",
+        "--out",
+        &out,
+        "--config",
+        &cfg_s,
+    ];
+    let mut second = Proc::spawn("learner-2", learner_bin(), &args);
+    assert!(!second.wait_exit().success(), "{}", second.log());
+    assert!(
+        second.log().contains("in use by another learner"),
+        "{}",
+        second.log()
+    );
+    let alive = first.proc.child.try_wait().unwrap().is_none();
+    assert!(alive, "{}", first.proc.log());
+    assert!(
+        scrape(&first.metrics).is_some(),
+        "the first learner still serves"
+    );
+}
+
 /// A worker that reconnects to a learner serving another run (restarted on the same address
 /// without `--resume`) must not feed it rows of the old one.
 #[test]

@@ -13,6 +13,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 use uavirs_rl::config::RunConfig;
+use uavirs_service::learner::run_lock::RunLock;
 
 /// A finished training run.
 #[derive(Debug, Clone)]
@@ -81,6 +82,12 @@ pub fn train(backend: &Backend, runs_root: &Path, cfg: &RunConfig) -> Result<Tra
         tracing::info!(dir = %dir.display(), "reusing finished run");
     } else {
         if dir.exists() {
+            if RunLock::is_held(&dir)? {
+                bail!(
+                    "a learner is still training {} (an earlier experiment's?): stop it first",
+                    dir.display()
+                );
+            }
             // A partial run of this config (interrupted): start it again from scratch rather
             // than mix two trainings' metrics in one file.
             std::fs::remove_dir_all(&dir)
@@ -189,5 +196,29 @@ fn wait_with_timeout(
             let _ = rx.recv_timeout(Duration::from_secs(30));
             bail!("learner serve (pid {pid}) exceeded {timeout:?} and was stopped")
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_partial_run_a_learner_still_holds_is_not_cleared() {
+        let root = std::env::temp_dir().join(format!("uavirs-lab-held-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
+        let cfg = RunConfig::default();
+        let dir = run_dir(&root, &cfg);
+        let lock = RunLock::acquire(&dir).unwrap();
+        let err = train(&Backend::Synthetic, &root, &cfg)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("still training"), "{err}");
+        assert!(
+            dir.join("learner.lock").is_file(),
+            "the held run was left alone"
+        );
+        drop(lock);
+        std::fs::remove_dir_all(&root).unwrap();
     }
 }

@@ -7,6 +7,7 @@
 pub mod checkpoint;
 pub mod grpc;
 pub mod publication;
+pub mod run_lock;
 pub mod trainer;
 pub mod wal;
 
@@ -211,6 +212,8 @@ pub async fn start(
     backend: Arc<dyn Backend>,
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> Result<LearnerHandle, ServiceError> {
+    // Held until serving ends: no second learner may write this directory meanwhile.
+    let lock = run_lock::RunLock::acquire(&opts.out)?;
     let Prepared {
         cfg,
         mut counters,
@@ -326,9 +329,13 @@ pub async fn start(
         .map_err(|e| ServiceError::io("trainer thread", e))?;
 
     let (done_tx, done_rx) = oneshot::channel();
-    tokio::spawn(serve(
-        service, server, listener, opts, exit_rx, control_tx, shutdown, done_tx,
-    ));
+    tokio::spawn(async move {
+        let _lock = lock;
+        serve(
+            service, server, listener, opts, exit_rx, control_tx, shutdown, done_tx,
+        )
+        .await;
+    });
     tracing::info!(%addr, ?metrics_addr, algo = %cfg.train.algo, budget, epoch, hash = format!("{:016x}", cfg.hash()), "learner serving");
     Ok(LearnerHandle {
         addr,

@@ -52,6 +52,17 @@ impl Algo {
     pub fn off_policy(self) -> bool {
         matches!(self, Algo::Hmca | Algo::Masac | Algo::Maddpg | Algo::Sal)
     }
+
+    /// Adam's step size when the config leaves `train.lr` unset: the paper's 3e-4 for the
+    /// off-policy learners (a sweep found 1e-4 and 3e-4 level for each of them), 1e-3 for
+    /// MAPPO, which at 3e-4 never learns to stay off the walls in the ablation's budget
+    /// (docs/notes/learning.md, round 6).
+    pub fn default_lr(self) -> f64 {
+        match self {
+            Algo::Mappo => 1e-3,
+            _ => 3e-4,
+        }
+    }
 }
 
 impl std::fmt::Display for Algo {
@@ -127,7 +138,9 @@ pub struct TrainConfig {
     pub episodes: u64,
     pub hidden: usize,
     pub batch: usize,
-    pub lr: f64,
+    /// Adam's step size; unset, the algorithm's own default (`Algo::default_lr`). Read it
+    /// through `learning_rate()`.
+    pub lr: Option<f64>,
     pub gamma: f64,
     pub tau: f64,
     /// Fixed SAC temperature α (used unless `auto_alpha`).
@@ -220,7 +233,7 @@ impl Default for TrainConfig {
             episodes: 2000,
             hidden: 256,
             batch: 256,
-            lr: 3e-4,
+            lr: None,
             gamma: 0.95,
             tau: 0.005,
             alpha: 0.01,
@@ -253,6 +266,11 @@ impl Default for TrainConfig {
 }
 
 impl TrainConfig {
+    /// The learning rate in force: `lr` if set, else the algorithm's default.
+    pub fn learning_rate(&self) -> f64 {
+        self.lr.unwrap_or(self.algo.default_lr())
+    }
+
     /// Whether rollouts apply gravity exploration: the paper's HMCA does, and the switch can
     /// give it to (or take it from) any off-policy algorithm.
     pub fn uses_gravity(&self) -> bool {
@@ -268,7 +286,7 @@ impl TrainConfig {
             return bad("hidden, batch and attention_dim must be positive");
         }
         for (name, v) in [
-            ("lr", self.lr),
+            ("lr", self.learning_rate()),
             ("gamma", self.gamma),
             ("tau", self.tau),
             ("alpha", self.alpha),
@@ -289,7 +307,7 @@ impl TrainConfig {
         if !(0.0..=1.0).contains(&self.gamma) || !(0.0..=1.0).contains(&self.tau) {
             return bad("gamma and tau must lie in [0, 1]");
         }
-        if self.lr == 0.0 {
+        if self.learning_rate() == 0.0 {
             return bad("lr must be positive");
         }
         if self.replay_capacity < self.batch || self.learning_starts > self.replay_capacity {
@@ -346,5 +364,30 @@ impl RunConfig {
             h = h.wrapping_mul(0x0100_0000_01b3);
         }
         h
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// An unset `lr` follows the algorithm (MAPPO's own 1e-3, the paper's 3e-4 otherwise),
+    /// also when the algorithm is chosen after the file is read (`--algo`); a set one wins.
+    #[test]
+    fn the_learning_rate_defaults_per_algorithm_and_a_set_one_wins() {
+        let mut cfg = RunConfig::from_toml_str("[train]\nalgo = \"mappo\"\n").unwrap();
+        assert_eq!(cfg.train.learning_rate(), 1e-3);
+        cfg.train.algo = Algo::Masac;
+        assert_eq!(cfg.train.learning_rate(), 3e-4);
+        let set = RunConfig::from_toml_str("[train]\nalgo = \"mappo\"\nlr = 2e-4\n").unwrap();
+        assert_eq!(set.train.learning_rate(), 2e-4);
+        let round_trip = RunConfig::from_toml_str(&cfg.to_toml_string()).unwrap();
+        assert_eq!(round_trip, cfg, "an unset lr stays unset through TOML");
+        let zero = RunConfig::from_toml_str("[train]\nlr = 0.0\n");
+        assert!(
+            zero.unwrap_err()
+                .to_string()
+                .contains("lr must be positive")
+        );
     }
 }

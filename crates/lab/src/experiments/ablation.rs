@@ -9,12 +9,8 @@
 
 use super::context::{Context, Outputs};
 use super::draw::{Corner, Figure, Mark, Panel, Series};
-use super::evaluate::{Trajectory, summarise};
-use super::stats::mean_std;
-use super::table::{Table, num, pm};
-use super::trajectory::centre_distance;
+use super::final_eval::{Row, evaluate_runs, tables};
 use anyhow::Result;
-use uavirs_env::EpisodeMetrics;
 use uavirs_env::config::{ActionMapping, Boundary, DirectionTerm, WeightMapping};
 use uavirs_rl::config::{Algo, AttentionInput, NextActions, RunConfig, Switch};
 
@@ -162,7 +158,8 @@ pub const LR_LEARNERS: [Algo; 5] = [
     Algo::Maddpg,
     Algo::Mappo,
 ];
-pub const LR_SWEEP: [f64; 2] = [1e-3, 1e-4];
+/// The rates of the sweep; each learner runs those other than its default (`Algo::default_lr`).
+pub const LR_SWEEP: [f64; 3] = [1e-3, 3e-4, 1e-4];
 
 /// Every (name, config) the ablation trains, seed 0 (the caller varies the seed), keeping
 /// only the variants named in `ctx.variants` when it is not empty.
@@ -188,84 +185,23 @@ fn all_configs(ctx: &Context) -> Vec<(String, RunConfig)> {
         })
         .collect();
     for algo in LR_LEARNERS {
-        for lr in LR_SWEEP {
+        for lr in LR_SWEEP.into_iter().filter(|&lr| lr != algo.default_lr()) {
             let mut c = ctx.config(algo, 0);
-            c.train.lr = lr;
+            c.train.lr = Some(lr);
             out.push((format!("{algo}-lr{lr:e}"), c));
         }
     }
     out
 }
 
-/// A variant's evaluation, per seed.
-struct Row {
-    name: String,
-    /// Per seed: the figures of `COLUMNS`.
-    seeds: Vec<[f64; 9]>,
-}
-
-const COLUMNS: [&str; 9] = [
-    "reward",
-    "secrecy_mbps",
-    "max_sll_db",
-    "energy_kj",
-    "violations_pct",
-    "irs_distance_m",
-    "altitude_m",
-    "spread_m",
-    "weight",
-];
-
 pub fn run(ctx: &Context) -> Result<Outputs> {
     let mut rows = Vec::new();
     for (name, cfg) in configs(ctx) {
-        let mut seeds = Vec::new();
-        for run in ctx.train_seeds(&cfg)? {
-            let mut policy = ctx.policy(&run)?;
-            let (eps, paths) = ctx.evaluate(&run, policy.as_mut(), &run.config.scenario, true)?;
-            seeds.push(figures(&run.config, &eps, &paths));
-        }
-        println!("  {name}: {}", cells(&seeds).join(" | "));
-        rows.push(Row { name, seeds });
+        let row = evaluate_runs(ctx, &name, &ctx.train_seeds(&cfg)?)?;
+        println!("  {name}: {}", row.cells().join(" | "));
+        rows.push(row);
     }
-    let raw_header: Vec<&str> = ["variant", "seed"].into_iter().chain(COLUMNS).collect();
-    let mut raw = Table::new(&raw_header);
-    let mut summary_header = vec!["variant".to_string()];
-    for c in COLUMNS {
-        summary_header.push(format!("{c}_mean"));
-        summary_header.push(format!("{c}_std"));
-    }
-    let header: Vec<&str> = summary_header.iter().map(String::as_str).collect();
-    let mut summary = Table::new(&header);
-    let mut printed = Table::new(&[
-        "variant",
-        "reward",
-        "secrecy (Mbit/s)",
-        "max SLL (dB)",
-        "energy (kJ)",
-        "% UAV-slots in violation",
-        "centre→IRS (m)",
-        "altitude (m)",
-        "spread (m)",
-        "I_m",
-    ]);
-    for r in &rows {
-        for (seed, f) in r.seeds.iter().enumerate() {
-            let mut line = vec![r.name.clone(), seed.to_string()];
-            line.extend(f.iter().map(|&x| num(x)));
-            raw.push(line)?;
-        }
-        let mut line = vec![r.name.clone()];
-        for i in 0..COLUMNS.len() {
-            let (m, s) = mean_std(r.seeds.iter().map(|f| f[i]));
-            line.push(num(m));
-            line.push(num(s));
-        }
-        summary.push(line)?;
-        let mut shown = vec![r.name.clone()];
-        shown.extend(cells(&r.seeds));
-        printed.push(shown)?;
-    }
+    let (raw, summary, printed) = tables("variant", &rows)?;
     let csv = ctx.out.join("ablation.csv");
     let csv_summary = ctx.out.join("ablation_summary.csv");
     let png = ctx.out.join("ablation.png");
@@ -280,70 +216,14 @@ pub fn run(ctx: &Context) -> Result<Outputs> {
     })
 }
 
-/// The figures of one seed's evaluation episodes. The last four describe the array the swarm
-/// flies, averaged over every slot: the horizontal distance from the swarm centre to the IRS
-/// (model §9 claim 4: the UAVs should drift towards the IRS), the UAVs' altitude, their mean
-/// distance from the swarm centre (the array's size) and their transmit weight I_m.
-fn figures(cfg: &RunConfig, eps: &[EpisodeMetrics], paths: &[Trajectory]) -> [f64; 9] {
-    let m = |f: fn(&EpisodeMetrics) -> f64| summarise(eps, f).0;
-    let uav_slots = (cfg.scenario.num_uavs() * cfg.scenario.episode.slots) as f64;
-    [
-        m(|e| e.mean_reward),
-        m(|e| e.secrecy_rate) / 1e6,
-        m(|e| e.max_sll_db),
-        m(|e| e.energy_j) / 1e3,
-        100.0 * m(|e| f64::from(e.violations)) / uav_slots,
-        slot_mean(paths, |uavs| {
-            centre_distance(uavs, cfg.scenario.irs.position)
-        }),
-        slot_mean(paths, |uavs| mean_of(uavs.iter().map(|p| p[2]))),
-        slot_mean(paths, swarm_spread),
-        mean_of(
-            paths
-                .iter()
-                .flat_map(|p| p.weights.iter().flatten().copied()),
-        ),
-    ]
-}
-
-/// The mean over every recorded slot of every path of a figure of the UAVs' positions.
-fn slot_mean(paths: &[Trajectory], f: impl Fn(&[[f64; 3]]) -> f64) -> f64 {
-    mean_of(paths.iter().flat_map(|p| &p.uavs).map(|uavs| f(uavs)))
-}
-
-fn mean_of(xs: impl Iterator<Item = f64>) -> f64 {
-    let (sum, n) = xs.fold((0.0, 0usize), |(s, n), x| (s + x, n + 1));
-    sum / n.max(1) as f64
-}
-
-/// The UAVs' mean 3-D distance from the swarm's centre.
-fn swarm_spread(uavs: &[[f64; 3]]) -> f64 {
-    let n = uavs.len().max(1) as f64;
-    let c: [f64; 3] = std::array::from_fn(|k| uavs.iter().map(|p| p[k]).sum::<f64>() / n);
-    mean_of(uavs.iter().map(|p| {
-        let d: [f64; 3] = std::array::from_fn(|k| p[k] - c[k]);
-        (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt()
-    }))
-}
-
-fn cells(seeds: &[[f64; 9]]) -> Vec<String> {
-    let digits = [3, 2, 2, 1, 1, 1, 1, 1, 2];
-    (0..COLUMNS.len())
-        .map(|i| {
-            let (m, s) = mean_std(seeds.iter().map(|f| f[i]));
-            pm(m, s, digits[i])
-        })
-        .collect()
-}
-
 /// Secrecy rate against energy, one point (with its seed spread in secrecy) per variant.
 fn figure(ctx: &Context, rows: &[Row]) -> Figure {
     let series = rows
         .iter()
         .enumerate()
         .map(|(i, r)| {
-            let (sec, sec_sd) = mean_std(r.seeds.iter().map(|f| f[1]));
-            let (energy, _) = mean_std(r.seeds.iter().map(|f| f[3]));
+            let (sec, sec_sd) = r.mean_std(1);
+            let (energy, _) = r.mean_std(3);
             Series {
                 name: r.name.clone(),
                 points: vec![(energy, sec)],

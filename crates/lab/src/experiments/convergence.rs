@@ -1,8 +1,11 @@
 //! `convergence` (paper Fig. 7, docs/model.md §9 claim 1): the average episode reward of every
-//! method against episodes, mean and spread over seeds, and each method's episodes to stable.
+//! method against episodes, mean and spread over seeds, and each method's episodes to stable;
+//! then every method's final policy flown deterministically on the same evaluation episodes
+//! (`convergence_final.csv`), which is what the comparison of methods rests on.
 
 use super::context::{Context, CurveSummary, Outputs};
 use super::draw::{Corner, Figure, Panel};
+use super::final_eval::{evaluate_runs, tables};
 use super::service::TrainedRun;
 use super::table::{Table, num, pm};
 use anyhow::Result;
@@ -20,6 +23,11 @@ pub fn run(ctx: &Context) -> Result<Outputs> {
         .map(|(a, runs)| (*a, CurveSummary::of(runs)))
         .collect();
     let summary = summary_table(&summaries)?;
+    let finals = curves
+        .iter()
+        .map(|(a, runs)| evaluate_runs(ctx, a.name(), runs))
+        .collect::<Result<Vec<_>>>()?;
+    let (final_raw, final_summary, final_printed) = tables("algo", &finals)?;
     let figure = Figure {
         title: format!(
             "Convergence (N_M = {}, {} seed(s), {:?} preset)",
@@ -44,13 +52,19 @@ pub fn run(ctx: &Context) -> Result<Outputs> {
     };
     let csv = ctx.out.join("convergence.csv");
     let csv_summary = ctx.out.join("convergence_summary.csv");
+    let csv_final = ctx.out.join("convergence_final.csv");
+    let csv_final_summary = ctx.out.join("convergence_final_summary.csv");
     let png = ctx.out.join("convergence.png");
     raw.write_csv(&csv)?;
     summary.write_csv(&csv_summary)?;
+    final_raw.write_csv(&csv_final)?;
+    final_summary.write_csv(&csv_final_summary)?;
     figure.save(&png)?;
     println!("{}", printable(&summaries)?.to_text());
+    println!("Final policies, deterministic evaluation (mean ± std over seeds):");
+    println!("{}", final_printed.to_text());
     Ok(Outputs {
-        csv: vec![csv, csv_summary],
+        csv: vec![csv, csv_summary, csv_final, csv_final_summary],
         png: vec![png],
     })
 }

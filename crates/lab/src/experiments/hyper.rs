@@ -22,7 +22,7 @@ pub fn run(ctx: &Context) -> Result<Outputs> {
     let mut settings = Vec::new();
     for lr in LEARNING_RATES {
         let mut cfg = base.clone();
-        cfg.train.lr = lr;
+        cfg.train.lr = Some(lr);
         let curve = CurveSummary::of(&ctx.train_seeds(&cfg)?);
         settings.push(Setting {
             parameter: "lr",

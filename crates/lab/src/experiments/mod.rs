@@ -11,6 +11,7 @@ pub mod convergence;
 pub mod curves;
 pub mod draw;
 pub mod evaluate;
+pub mod final_eval;
 pub mod hyper;
 pub mod irs;
 pub mod plan;

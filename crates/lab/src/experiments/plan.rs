@@ -86,7 +86,7 @@ pub fn runs(ctx: &Context, experiment: Experiment) -> Vec<RunConfig> {
             let base = ctx.config(Algo::Hmca, 0);
             let lrs = hyper::LEARNING_RATES.iter().map(|&lr| {
                 let mut c = base.clone();
-                c.train.lr = lr;
+                c.train.lr = Some(lr);
                 c
             });
             let gammas = hyper::GAMMAS.iter().map(|&g| {

@@ -67,7 +67,7 @@ fn cfg_of(algo: Algo, sz: Size, fused: bool, auto_alpha: bool) -> RunConfig {
     cfg.train.seed = 11;
     cfg.train.auto_alpha = auto_alpha;
     // A large step so three updates move the weights visibly.
-    cfg.train.lr = 3e-3;
+    cfg.train.lr = Some(3e-3);
     cfg.train.fused_update = fused;
     cfg
 }

@@ -158,7 +158,7 @@ fn mappo_learns_a_multi_agent_bandit() {
     // low that 40 updates only reach an error of 0.6 (0.4 at 1e-3). 3e-3 is safe because log σ
     // is state-independent: it stays at σ ≈ 0.1 here, where a state-dependent log σ (a
     // tanh-Gaussian head) collapses σ at this rate and blows up the ratios (clip fraction 0.6).
-    cfg.train.lr = 3e-3;
+    cfg.train.lr = Some(3e-3);
     let mut learner = MappoLearner::new(&cfg, LAYOUT).unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(3);
     let before = deterministic_error(&learner);

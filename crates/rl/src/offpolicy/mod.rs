@@ -140,7 +140,7 @@ impl Temperature {
             log_alpha: vec![(cfg.alpha.max(1e-12) as f32).ln(); agents],
             auto: cfg.auto_alpha,
             target_entropy: -(action_dim as f32),
-            lr: cfg.lr as f32,
+            lr: cfg.learning_rate() as f32,
             m: vec![0.0; agents],
             v: vec![0.0; agents],
             step: 0,
@@ -251,7 +251,10 @@ impl ActorCritic {
         } else {
             None
         };
-        let (actor_opt, critic_opt) = (Adam::new(&actor, t.lr), Adam::new(&critic, t.lr));
+        let (actor_opt, critic_opt) = (
+            Adam::new(&actor, t.learning_rate()),
+            Adam::new(&critic, t.learning_rate()),
+        );
         let params = Params {
             actor_target: actor.deep_clone()?,
             critic_target: critic.deep_clone()?,

@@ -163,6 +163,35 @@ fn synthetic_ablation_and_reward_write_their_tables() {
         5,
         "a header and 4 variants:\n{summary}"
     );
+    // The same (cached) runs evaluated with the thorough SLL budget: the same flights, whose
+    // side lobes the thorough search finds at least as high as the fast one does.
+    let max_sll = |summary: &str, variant: &str| -> f64 {
+        let line = summary.lines().find(|l| l.starts_with(variant)).unwrap();
+        line.split(',').nth(5).unwrap().parse().unwrap()
+    };
+    let fast = max_sll(&summary, "random,");
+    let o = uavirs(&[
+        "experiment",
+        "ablation",
+        "--preset",
+        "tiny",
+        "--synthetic",
+        "--seeds",
+        "2",
+        "--variants",
+        "random",
+        "--eval-sll-budget",
+        "thorough",
+        "--out",
+        dir,
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let thorough_summary = std::fs::read_to_string(out.join("ablation_summary.csv")).unwrap();
+    let thorough = max_sll(&thorough_summary, "random,");
+    assert!(
+        thorough >= fast - 1e-9,
+        "thorough {thorough} dB < fast {fast} dB"
+    );
     // The reward experiment flies its scripted policies under the default (5-output) mapping.
     let o = uavirs(&["experiment", "reward", "--preset", "tiny", "--out", dir]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));

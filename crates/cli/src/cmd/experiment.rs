@@ -45,6 +45,12 @@ pub struct Args {
     /// `hmca,hmca-no-gravity,sal`; default: all). Runs are cached, so a later full run reuses them.
     #[arg(long, value_delimiter = ',')]
     pub variants: Vec<String>,
+    /// Max-SLL budget of the deterministic evaluation episodes (default: the training
+    /// reward's, `fast`, which under-reports R_SL by 1–3 dB for every policy alike; `thorough`
+    /// is docs/model.md §2's evaluation budget, ~0.1–0.5 s per slot at 8 UAVs, i.e. minutes per
+    /// policy).
+    #[arg(long, value_enum)]
+    pub eval_sll_budget: Option<super::eval::SllBudgetArg>,
     /// Fake the training (plumbing tests only).
     #[arg(long, hide = true)]
     pub synthetic: bool,
@@ -71,6 +77,7 @@ pub fn run(args: Args) -> Result<()> {
         backend,
         preset,
         variants: args.variants.clone(),
+        eval_sll: args.eval_sll_budget.map(Into::into),
     };
     check_variants(&ctx, args.name)?;
     println!("{}", ctx.preset.describe());

@@ -22,6 +22,9 @@ pub struct Context {
     pub backend: Backend,
     /// `ablation` only: the variants to run (empty: all).
     pub variants: Vec<String>,
+    /// The max-SLL budget of the evaluation episodes (`None`: the run's own reward budget,
+    /// `fast` at every preset; `thorough` costs 0.1–0.5 s per slot at 8 UAVs).
+    pub eval_sll: Option<uavirs_env::config::BudgetName>,
 }
 
 /// Files an experiment wrote (the test checks each of them).
@@ -143,9 +146,13 @@ impl Context {
         Vec<uavirs_env::EpisodeMetrics>,
         Vec<super::evaluate::Trajectory>,
     )> {
+        let mut scenario = scenario.clone();
+        if let Some(budget) = self.eval_sll {
+            scenario.sll.reward_budget = budget;
+        }
         super::evaluate::evaluate(
             policy,
-            scenario,
+            &scenario,
             self.preset.eval_episodes,
             run.config.train.seed,
             record,

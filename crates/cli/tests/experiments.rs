@@ -127,11 +127,9 @@ fn synthetic_every_experiment_writes_csv_and_png() {
     std::fs::remove_dir_all(&out).ok();
 }
 
-#[test]
-fn synthetic_ablation_and_reward_write_their_tables() {
-    let out = scratch("ablation");
-    let dir = out.to_str().unwrap();
-    let o = uavirs(&[
+/// `experiment ablation` at the tiny preset, synthetic training, 2 seeds.
+fn tiny_ablation(dir: &str, variants: &str, extra: &[&str]) -> std::process::Output {
+    let mut args = vec![
         "experiment",
         "ablation",
         "--preset",
@@ -140,10 +138,19 @@ fn synthetic_ablation_and_reward_write_their_tables() {
         "--seeds",
         "2",
         "--variants",
-        "random,heuristic,hmca,hmca-secrecy5",
+        variants,
         "--out",
         dir,
-    ]);
+    ];
+    args.extend_from_slice(extra);
+    uavirs(&args)
+}
+
+#[test]
+fn synthetic_ablation_and_reward_write_their_tables() {
+    let out = scratch("ablation");
+    let dir = out.to_str().unwrap();
+    let o = tiny_ablation(dir, "random,heuristic,hmca,hmca-secrecy5", &[]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert_csv(&out.join("ablation.csv"));
     assert_csv(&out.join("ablation_summary.csv"));
@@ -170,21 +177,7 @@ fn synthetic_ablation_and_reward_write_their_tables() {
         line.split(',').nth(5).unwrap().parse().unwrap()
     };
     let fast = max_sll(&summary, "random,");
-    let o = uavirs(&[
-        "experiment",
-        "ablation",
-        "--preset",
-        "tiny",
-        "--synthetic",
-        "--seeds",
-        "2",
-        "--variants",
-        "random",
-        "--eval-sll-budget",
-        "thorough",
-        "--out",
-        dir,
-    ]);
+    let o = tiny_ablation(dir, "random", &["--eval-sll-budget", "thorough"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let thorough_summary = std::fs::read_to_string(out.join("ablation_summary.csv")).unwrap();
     let thorough = max_sll(&thorough_summary, "random,");

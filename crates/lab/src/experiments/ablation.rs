@@ -101,6 +101,18 @@ pub const SWITCHES: &[Variant] = &[
     v("hmca-full-weight", Algo::Hmca, |c| {
         c.scenario.uav.weight_mapping = WeightMapping::Saturating;
     }),
+    v("hmca-guided-geofence-secrecy5", Algo::Hmca, |c| {
+        c.train.guide_fraction = 0.3;
+        c.scenario.uav.boundary = Boundary::Geofence;
+        c.scenario.reward.secrecy_weight = 5.0;
+    }),
+    v("heuristic-secrecy5", Algo::Heuristic, |c| {
+        c.scenario.reward.secrecy_weight = 5.0;
+    }),
+    v("random-geofence-secrecy5", Algo::Random, |c| {
+        c.scenario.uav.boundary = Boundary::Geofence;
+        c.scenario.reward.secrecy_weight = 5.0;
+    }),
     v("masac-guided-geofence", Algo::Masac, |c| {
         c.train.guide_fraction = 0.3;
         c.scenario.uav.boundary = Boundary::Geofence;

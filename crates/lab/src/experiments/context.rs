@@ -65,6 +65,9 @@ impl Context {
     }
 }
 
+/// The share of the episodes over which a curve must have flattened.
+pub const FLAT_TAIL: f64 = 0.2;
+
 /// A configuration's learning curve over seeds and its convergence figures.
 #[derive(Debug, Clone)]
 pub struct CurveSummary {
@@ -75,6 +78,9 @@ pub struct CurveSummary {
     pub final_reward: (f64, f64),
     /// Episodes to stable ([`episodes_to_stable`] of each seed's moving average).
     pub stable: (f64, f64),
+    /// The mean curve's range over the last 20 % of episodes and the seed spread there
+    /// ([`Band::tail_drift`]): flattened when the first is at most the second.
+    pub tail: (f64, f64),
 }
 
 impl CurveSummary {
@@ -98,6 +104,7 @@ impl CurveSummary {
             .map(|e| e as f64);
         CurveSummary {
             episodes,
+            tail: band.tail_drift(FLAT_TAIL),
             band,
             final_reward: mean_std(finals.collect::<Vec<_>>().into_iter()),
             stable: mean_std(stables.collect::<Vec<_>>().into_iter()),

@@ -111,6 +111,8 @@ fn summary_table(summaries: &[(Algo, CurveSummary)]) -> Result<Table> {
         "final_reward_std",
         "episodes_to_stable_mean",
         "episodes_to_stable_std",
+        "last20_range",
+        "last20_seed_std",
     ]);
     for (a, s) in summaries {
         t.push(vec![
@@ -119,18 +121,31 @@ fn summary_table(summaries: &[(Algo, CurveSummary)]) -> Result<Table> {
             num(s.final_reward.1),
             num(s.stable.0),
             num(s.stable.1),
+            num(s.tail.0),
+            num(s.tail.1),
         ])?;
     }
     Ok(t)
 }
 
 fn printable(summaries: &[(Algo, CurveSummary)]) -> Result<Table> {
-    let mut t = Table::new(&["algo", "final reward (last 10 %)", "episodes to stable"]);
+    let mut t = Table::new(&[
+        "algo",
+        "final reward (last 10 %)",
+        "episodes to stable",
+        "last 20 %: range / seed std",
+    ]);
     for (a, s) in summaries {
+        let flat = if s.tail.0 <= s.tail.1 {
+            "flat"
+        } else {
+            "moving"
+        };
         t.push(vec![
             a.name().into(),
             pm(s.final_reward.0, s.final_reward.1, 3),
             pm(s.stable.0, s.stable.1, 0),
+            format!("{:.3} / {:.3} ({flat})", s.tail.0, s.tail.1),
         ])?;
     }
     Ok(t)

@@ -79,6 +79,25 @@ impl Band {
             .map(|(m, s)| m + s)
             .collect()
     }
+
+    /// How much the mean curve still moves over its last `fraction` of episodes (its range
+    /// there) against the seed spread there (the mean std): a curve has flattened within the
+    /// budget when the first is at most the second. (NaN, NaN) for an empty band.
+    pub fn tail_drift(&self, fraction: f64) -> (f64, f64) {
+        let len = self.mean.len();
+        let tail_len = ((len as f64 * fraction).ceil() as usize).max(1).min(len);
+        let start = len - tail_len;
+        let tail = &self.mean[start..];
+        if tail.is_empty() {
+            return (f64::NAN, f64::NAN);
+        }
+        let (lo, hi) = tail
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &x| {
+                (lo.min(x), hi.max(x))
+            });
+        (hi - lo, mean_std(self.std[start..].iter().copied()).0)
+    }
 }
 
 /// Mean and population standard deviation; (NaN, NaN) for no values.
@@ -122,5 +141,17 @@ mod tests {
         assert_eq!(b.std, vec![1.0, 1.0]);
         assert_eq!(b.lower(), vec![1.0, 2.0]);
         assert_eq!(b.upper(), vec![3.0, 4.0]);
+    }
+
+    #[test]
+    fn tail_drift_is_the_mean_curves_range_and_the_mean_spread_of_the_tail() {
+        let b = Band {
+            mean: vec![0.0, 0.0, 0.0, 1.0, 1.5],
+            std: vec![9.0, 9.0, 9.0, 0.5, 1.5],
+        };
+        assert_eq!(b.tail_drift(0.4), (0.5, 1.0));
+        assert_eq!(b.tail_drift(0.0).0, 0.0, "at least the last episode");
+        let empty = Band::across(&[]);
+        assert!(empty.tail_drift(0.2).0.is_nan());
     }
 }

@@ -12,11 +12,10 @@ const EXPERIMENTS: [&str; 5] = ["convergence", "scaling", "irs", "trajectory", "
 /// Files each experiment must write.
 fn expected(name: &str) -> (Vec<String>, String) {
     let csv = match name {
-        "convergence" => ["", "_summary", "_final", "_final_summary"]
+        "convergence" | "hyper" => ["", "_summary", "_final", "_final_summary"]
             .iter()
             .map(|tail| format!("{name}{tail}.csv"))
             .collect(),
-        "hyper" => vec![format!("{name}.csv"), format!("{name}_summary.csv")],
         "irs" => vec![format!("{name}.csv"), format!("{name}_fair.csv")],
         _ => vec![format!("{name}.csv")],
     };

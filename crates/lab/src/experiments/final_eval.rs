@@ -9,6 +9,7 @@ use super::stats::mean_std;
 use super::table::{Table, num, pm};
 use super::trajectory::centre_distance;
 use anyhow::Result;
+use std::borrow::Borrow;
 use uavirs_env::EpisodeMetrics;
 use uavirs_rl::config::RunConfig;
 
@@ -83,7 +84,7 @@ impl Row {
 
 /// The tables of a set of rows: raw (one line per seed), summary (mean and std columns) and
 /// printed (mean ± std); `key` names the first column (`variant`, `algo`).
-pub fn tables(key: &str, rows: &[Row]) -> Result<(Table, Table, Table)> {
+pub fn tables<R: Borrow<Row>>(key: &str, rows: &[R]) -> Result<(Table, Table, Table)> {
     let raw_header: Vec<&str> = [key, "seed"].into_iter().chain(COLUMNS).collect();
     let mut raw = Table::new(&raw_header);
     let mut summary_header = vec![key.to_string()];
@@ -95,7 +96,7 @@ pub fn tables(key: &str, rows: &[Row]) -> Result<(Table, Table, Table)> {
     let mut summary = Table::new(&header);
     let printed_header: Vec<&str> = [key].into_iter().chain(SHOWN).collect();
     let mut printed = Table::new(&printed_header);
-    for r in rows {
+    for r in rows.iter().map(Borrow::borrow) {
         for (seed, f) in r.seeds.iter().enumerate() {
             let mut line = vec![r.name.clone(), seed.to_string()];
             line.extend(f.iter().map(|&x| num(x)));

@@ -1,11 +1,13 @@
 //! `hyper` (paper Fig. 5, docs/model.md §9 claim 5): HMCA's convergence for learning rates
-//! {1e-4, 3e-4, 1e-3} (γ = 0.95) and discount factors {0.9, 0.95, 0.99} (lr = 3e-4).
+//! {1e-4, 3e-4, 1e-3} (γ = 0.95) and discount factors {0.9, 0.95, 0.99} (lr = 3e-4); then each
+//! setting's final policies flown deterministically (`hyper_final.csv`).
 
 use super::context::{Context, CurveSummary, Outputs};
 use super::draw::{Corner, Figure, Panel};
+use super::final_eval::{Row, evaluate_runs, tables};
 use super::table::{Table, num, pm};
 use anyhow::Result;
-use uavirs_rl::config::Algo;
+use uavirs_rl::config::{Algo, RunConfig};
 
 pub const LEARNING_RATES: [f64; 3] = [1e-4, 3e-4, 1e-3];
 pub const GAMMAS: [f64; 3] = [0.9, 0.95, 0.99];
@@ -15,6 +17,20 @@ struct Setting {
     parameter: &'static str,
     value: f64,
     curve: CurveSummary,
+    /// Its final policies' deterministic evaluation.
+    fin: Row,
+}
+
+impl Setting {
+    fn of(ctx: &Context, parameter: &'static str, value: f64, cfg: &RunConfig) -> Result<Self> {
+        let runs = ctx.train_seeds(cfg)?;
+        Ok(Setting {
+            parameter,
+            value,
+            curve: CurveSummary::of(&runs),
+            fin: evaluate_runs(ctx, &format!("{parameter}={value}"), &runs)?,
+        })
+    }
 }
 
 pub fn run(ctx: &Context) -> Result<Outputs> {
@@ -23,22 +39,12 @@ pub fn run(ctx: &Context) -> Result<Outputs> {
     for lr in LEARNING_RATES {
         let mut cfg = base.clone();
         cfg.train.lr = Some(lr);
-        let curve = CurveSummary::of(&ctx.train_seeds(&cfg)?);
-        settings.push(Setting {
-            parameter: "lr",
-            value: lr,
-            curve,
-        });
+        settings.push(Setting::of(ctx, "lr", lr, &cfg)?);
     }
     for gamma in GAMMAS {
         let mut cfg = base.clone();
         cfg.train.gamma = gamma;
-        let curve = CurveSummary::of(&ctx.train_seeds(&cfg)?);
-        settings.push(Setting {
-            parameter: "gamma",
-            value: gamma,
-            curve,
-        });
+        settings.push(Setting::of(ctx, "gamma", gamma, &cfg)?);
     }
     let mut raw = Table::new(&[
         "parameter",
@@ -107,15 +113,23 @@ pub fn run(ctx: &Context) -> Result<Outputs> {
             panel("gamma", "Discount factor γ (lr = 3e-4)"),
         ],
     };
+    let finals: Vec<&Row> = settings.iter().map(|s| &s.fin).collect();
+    let (final_raw, final_summary, final_printed) = tables("setting", &finals)?;
     let csv = ctx.out.join("hyper.csv");
     let csv_summary = ctx.out.join("hyper_summary.csv");
+    let csv_final = ctx.out.join("hyper_final.csv");
+    let csv_final_summary = ctx.out.join("hyper_final_summary.csv");
     let png = ctx.out.join("hyper.png");
     raw.write_csv(&csv)?;
     summary.write_csv(&csv_summary)?;
+    final_raw.write_csv(&csv_final)?;
+    final_summary.write_csv(&csv_final_summary)?;
     figure.save(&png)?;
     println!("{}", printed.to_text());
+    println!("Final policies, deterministic evaluation (mean ± std over seeds):");
+    println!("{}", final_printed.to_text());
     Ok(Outputs {
-        csv: vec![csv, csv_summary],
+        csv: vec![csv, csv_summary, csv_final, csv_final_summary],
         png: vec![png],
     })
 }

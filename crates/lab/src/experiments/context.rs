@@ -79,7 +79,8 @@ pub struct CurveSummary {
     /// Episodes to stable ([`episodes_to_stable`] of each seed's moving average).
     pub stable: (f64, f64),
     /// The mean curve's range over the last 20 % of episodes and the seed spread there
-    /// ([`Band::tail_drift`]): flattened when the first is at most the second.
+    /// ([`Band::tail_drift`]); `convergence` calls a learner's curve flat when its range is at
+    /// most that of a policy that does not learn (the episodes' own noise).
     pub tail: (f64, f64),
 }
 

@@ -129,6 +129,14 @@ fn summary_table(summaries: &[(Algo, CurveSummary)]) -> Result<Table> {
 }
 
 fn printable(summaries: &[(Algo, CurveSummary)]) -> Result<Table> {
+    // Episode rewards vary with the ground nodes' paths, so even a policy that cannot learn
+    // moves over the tail: the noise floor is the largest tail range of such a policy, and a
+    // learner's curve has flattened when it moves no more than that.
+    let floor = summaries
+        .iter()
+        .filter(|(a, _)| !a.learns())
+        .map(|(_, s)| s.tail.0)
+        .fold(f64::NAN, f64::max);
     let mut t = Table::new(&[
         "algo",
         "final reward (last 10 %)",
@@ -136,10 +144,10 @@ fn printable(summaries: &[(Algo, CurveSummary)]) -> Result<Table> {
         "last 20 %: range / seed std",
     ]);
     for (a, s) in summaries {
-        let flat = if s.tail.0 <= s.tail.1 {
-            "flat"
-        } else {
-            "moving"
+        let flat = match (a.learns(), s.tail.0 <= floor) {
+            (false, _) => "no learning: the noise floor",
+            (true, true) => "flat",
+            (true, false) => "moving",
         };
         t.push(vec![
             a.name().into(),

@@ -101,11 +101,21 @@ pub const SWITCHES: &[Variant] = &[
     v("hmca-full-weight", Algo::Hmca, |c| {
         c.scenario.uav.weight_mapping = WeightMapping::Saturating;
     }),
-    v("hmca-guided-geofence-secrecy5", Algo::Hmca, |c| {
-        c.train.guide_fraction = 0.3;
-        c.scenario.uav.boundary = Boundary::Geofence;
-        c.scenario.reward.secrecy_weight = 5.0;
-    }),
+    v(
+        "hmca-guided-geofence-secrecy5",
+        Algo::Hmca,
+        guided_geofence_secrecy5,
+    ),
+    v(
+        "sal-guided-geofence-secrecy5",
+        Algo::Sal,
+        guided_geofence_secrecy5,
+    ),
+    v(
+        "masac-guided-geofence-secrecy5",
+        Algo::Masac,
+        guided_geofence_secrecy5,
+    ),
     v("heuristic-secrecy5", Algo::Heuristic, |c| {
         c.scenario.reward.secrecy_weight = 5.0;
     }),
@@ -148,6 +158,13 @@ pub const SWITCHES: &[Variant] = &[
     }),
     v("hmca-publish-1", Algo::Hmca, |c| c.train.publish_every = 1),
 ];
+
+/// Guided exploration, the geofence and secrecy weighted 5×: round 7's best setting.
+fn guided_geofence_secrecy5(c: &mut RunConfig) {
+    c.train.guide_fraction = 0.3;
+    c.scenario.uav.boundary = Boundary::Geofence;
+    c.scenario.reward.secrecy_weight = 5.0;
+}
 
 /// What each variant id changes, for `--help` and the notes.
 pub const LEGEND: &str = "*-velocity: the state also holds each UAV's last velocity; \

@@ -116,6 +116,14 @@ pub const SWITCHES: &[Variant] = &[
         Algo::Masac,
         guided_geofence_secrecy5,
     ),
+    v("hmca-guided-geofence-secrecy5-velocity", Algo::Hmca, |c| {
+        guided_geofence_secrecy5(c);
+        c.scenario.observation.velocity = true;
+    }),
+    v("hmca-guided-geofence-secrecy5-energy2", Algo::Hmca, |c| {
+        guided_geofence_secrecy5(c);
+        c.scenario.reward.energy_weight = 2.0;
+    }),
     v("heuristic-secrecy5", Algo::Heuristic, |c| {
         c.scenario.reward.secrecy_weight = 5.0;
     }),

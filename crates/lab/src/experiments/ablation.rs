@@ -124,6 +124,10 @@ pub const SWITCHES: &[Variant] = &[
         guided_geofence_secrecy5(c);
         c.scenario.reward.energy_weight = 2.0;
     }),
+    v("sal-guided-geofence-secrecy5-velocity", Algo::Sal, |c| {
+        guided_geofence_secrecy5(c);
+        c.scenario.observation.velocity = true;
+    }),
     v("heuristic-secrecy5", Algo::Heuristic, |c| {
         c.scenario.reward.secrecy_weight = 5.0;
     }),

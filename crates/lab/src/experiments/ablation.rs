@@ -124,6 +124,15 @@ pub const SWITCHES: &[Variant] = &[
         guided_geofence_secrecy5(c);
         c.scenario.reward.energy_weight = 2.0;
     }),
+    v(
+        "hmca-guided-geofence-secrecy5-velocity-no-gravity",
+        Algo::Hmca,
+        |c| {
+            guided_geofence_secrecy5(c);
+            c.scenario.observation.velocity = true;
+            c.train.gravity = Switch::Off;
+        },
+    ),
     v("sal-guided-geofence-secrecy5-velocity", Algo::Sal, |c| {
         guided_geofence_secrecy5(c);
         c.scenario.observation.velocity = true;

@@ -187,10 +187,11 @@ pub struct TrainConfig {
     /// Off-policy learners (HMCA, MASAC, SAL, MADDPG): run the update with the hand-fused
     /// forward/backward over flat buffers (`crate::fused`) instead of candle's autograd. Same
     /// maths, same random numbers; the candle path stays as the reference the fused one is
-    /// tested against (and runs what the engine lacks: the attention-embeddings ablation).
+    /// tested against.
     pub fused_update: bool,
     /// Fused engine GEMMs: `fp32`, or `bf16` (bf16 inputs, f32 accumulation on AMX tiles;
-    /// weights, gradients and Adam stay f32). Without AMX, bf16 falls back to fp32 GEMMs.
+    /// weights, gradients and Adam stay f32). Without AMX, bf16 falls back to fp32 GEMMs;
+    /// `bf16-emulated` gives bf16's numerics on f32 GEMMs anywhere (for checking learning).
     pub precision: Precision,
     pub seed: u64,
 }
@@ -202,6 +203,10 @@ pub enum Precision {
     #[default]
     Fp32,
     Bf16,
+    /// bf16 numerics on f32 GEMMs (operands rounded to bf16): to check what bf16 does to
+    /// learning on a machine without AMX; no faster than fp32.
+    #[serde(rename = "bf16-emulated")]
+    Bf16Emulated,
 }
 
 impl Precision {
@@ -209,6 +214,7 @@ impl Precision {
         match self {
             Precision::Fp32 => "fp32",
             Precision::Bf16 => "bf16",
+            Precision::Bf16Emulated => "bf16-emulated",
         }
     }
 }
@@ -219,8 +225,9 @@ impl std::str::FromStr for Precision {
         match s {
             "fp32" => Ok(Precision::Fp32),
             "bf16" => Ok(Precision::Bf16),
+            "bf16-emulated" => Ok(Precision::Bf16Emulated),
             _ => Err(crate::RlError::Config(format!(
-                "unknown precision {s:?} (fp32 or bf16)"
+                "unknown precision {s:?} (fp32, bf16 or bf16-emulated)"
             ))),
         }
     }

@@ -36,9 +36,9 @@ pub struct Args {
     /// `candle` (autograd; the reference implementation).
     #[arg(long, default_value = "fused", value_parser = ["fused", "candle"])]
     pub engine: String,
-    /// Fused engine GEMMs: `fp32` or `bf16` (AMX tiles; without AMX the engine stays f32,
-    /// reported in `gemm`).
-    #[arg(long, default_value = "fp32", value_parser = ["fp32", "bf16"])]
+    /// Fused engine GEMMs: `fp32`, `bf16` (AMX tiles; without AMX the engine stays f32,
+    /// reported in `gemm`) or `bf16-emulated` (bf16 numerics on f32 GEMMs, any machine).
+    #[arg(long, default_value = "fp32", value_parser = ["fp32", "bf16", "bf16-emulated"])]
     pub precision: String,
     /// Timed updates, after 3 warm-up updates (MAPPO: 1). Default 20 (MAPPO: 5, as one
     /// paper-size MAPPO update takes seconds).

@@ -31,7 +31,7 @@ pub struct UpdateOptions {
     pub threads: usize,
     /// Off-policy update engine: `fused` or `candle` (the report says which one ran).
     pub engine: String,
-    /// Fused engine GEMMs: `fp32` or `bf16`.
+    /// Fused engine GEMMs: `fp32`, `bf16` or `bf16-emulated`.
     pub precision: String,
     /// Timed updates, after the warm-up (default 20; MAPPO 5).
     pub iters: Option<usize>,
@@ -159,14 +159,7 @@ fn measure_off_policy(args: &UpdateOptions, algo: Algo) -> anyhow::Result<Update
         algo: algo.name().into(),
         engine: engine.into(),
         precision: args.precision.clone(),
-        gemm: if engine == "fused"
-            && cfg.train.precision == uavirs_rl::config::Precision::Bf16
-            && uavirs_rl::bf16_backend() == uavirs_rl::Bf16Backend::Amx
-        {
-            "bf16-amx"
-        } else {
-            "fp32"
-        },
+        gemm: gemm_name(engine, cfg.train.precision),
         uavs: args.uavs,
         batch: args.batch,
         hidden: args.hidden,
@@ -267,6 +260,17 @@ fn mappo_update_flops(cfg: &RunConfig, layout: uavirs_rl::api::TransitionLayout)
     let n = t.mappo_rollout as f64;
     let gae = 2.0 * n * value_per_row;
     gae + t.mappo_epochs as f64 * n * 3.0 * (actor_per_row + value_per_row)
+}
+
+/// What ran the large GEMMs: `bf16-amx`, `bf16-emulated` or `fp32`.
+fn gemm_name(engine: &str, precision: uavirs_rl::config::Precision) -> &'static str {
+    use uavirs_rl::config::Precision;
+    match precision {
+        _ if engine != "fused" => "fp32",
+        Precision::Bf16 if uavirs_rl::bf16_backend() == uavirs_rl::Bf16Backend::Amx => "bf16-amx",
+        Precision::Bf16Emulated => "bf16-emulated",
+        _ => "fp32",
+    }
 }
 
 #[cfg(test)]

@@ -12,7 +12,7 @@ use super::draw::{Corner, Figure, Mark, Panel, Series};
 use super::final_eval::{Row, evaluate_runs, tables};
 use anyhow::Result;
 use uavirs_env::config::{ActionMapping, Boundary, DirectionTerm, WeightMapping};
-use uavirs_rl::config::{Algo, AttentionInput, NextActions, RunConfig, Switch};
+use uavirs_rl::config::{Algo, AttentionInput, NextActions, Precision, RunConfig, Switch};
 
 /// One configuration of the ablation: a name, an algorithm, and what it changes.
 pub struct Variant {
@@ -116,10 +116,11 @@ pub const SWITCHES: &[Variant] = &[
         Algo::Masac,
         guided_geofence_secrecy5,
     ),
-    v("hmca-guided-geofence-secrecy5-velocity", Algo::Hmca, |c| {
-        guided_geofence_secrecy5(c);
-        c.scenario.observation.velocity = true;
-    }),
+    v(
+        "hmca-guided-geofence-secrecy5-velocity",
+        Algo::Hmca,
+        guided_geofence_secrecy5_velocity,
+    ),
     v("hmca-guided-geofence-secrecy5-energy2", Algo::Hmca, |c| {
         guided_geofence_secrecy5(c);
         c.scenario.reward.energy_weight = 2.0;
@@ -128,15 +129,39 @@ pub const SWITCHES: &[Variant] = &[
         "hmca-guided-geofence-secrecy5-velocity-no-gravity",
         Algo::Hmca,
         |c| {
-            guided_geofence_secrecy5(c);
-            c.scenario.observation.velocity = true;
+            guided_geofence_secrecy5_velocity(c);
             c.train.gravity = Switch::Off;
         },
     ),
-    v("sal-guided-geofence-secrecy5-velocity", Algo::Sal, |c| {
-        guided_geofence_secrecy5(c);
-        c.scenario.observation.velocity = true;
-    }),
+    v(
+        "hmca-guided-geofence-secrecy5-velocity-kv-embeddings",
+        Algo::Hmca,
+        |c| {
+            guided_geofence_secrecy5_velocity(c);
+            c.train.attention_input = AttentionInput::Embeddings;
+        },
+    ),
+    v(
+        "sal-guided-geofence-secrecy5-velocity",
+        Algo::Sal,
+        guided_geofence_secrecy5_velocity,
+    ),
+    v(
+        "sal-guided-geofence-secrecy5-velocity-gravity",
+        Algo::Sal,
+        |c| {
+            guided_geofence_secrecy5_velocity(c);
+            c.train.gravity = Switch::On;
+        },
+    ),
+    v(
+        "sal-guided-long-geofence-secrecy5-velocity",
+        Algo::Sal,
+        |c| {
+            guided_geofence_secrecy5_velocity(c);
+            c.train.guide_fraction = 1.0;
+        },
+    ),
     v("heuristic-secrecy5", Algo::Heuristic, |c| {
         c.scenario.reward.secrecy_weight = 5.0;
     }),
@@ -178,6 +203,12 @@ pub const SWITCHES: &[Variant] = &[
         c.scenario.reward.direction_term = DirectionTerm::ThreeD;
     }),
     v("hmca-publish-1", Algo::Hmca, |c| c.train.publish_every = 1),
+    v("hmca-bf16-emulated", Algo::Hmca, |c| {
+        c.train.precision = Precision::Bf16Emulated;
+    }),
+    v("sal-bf16-emulated", Algo::Sal, |c| {
+        c.train.precision = Precision::Bf16Emulated;
+    }),
 ];
 
 /// Guided exploration, the geofence and secrecy weighted 5×: round 7's best setting.
@@ -187,6 +218,12 @@ fn guided_geofence_secrecy5(c: &mut RunConfig) {
     c.scenario.reward.secrecy_weight = 5.0;
 }
 
+/// Round 7's best setting with the velocity observation: the best learner's configuration.
+fn guided_geofence_secrecy5_velocity(c: &mut RunConfig) {
+    guided_geofence_secrecy5(c);
+    c.scenario.observation.velocity = true;
+}
+
 /// What each variant id changes, for `--help` and the notes.
 pub const LEGEND: &str = "*-velocity: the state also holds each UAV's last velocity; \
 hmca-secrecy10 / *-secrecy5: reward ε₁ = 10 / 5; *-centre: ζ₂ = 0.5 (the default until \
@@ -194,11 +231,12 @@ hmca-secrecy10 / *-secrecy5: reward ε₁ = 10 / 5; *-centre: ζ₂ = 0.5 (the d
 probability 1 − ζ/0.3 during the first 30 % of training; *-guided-long: over all of it, 1 − ζ); *-geofence: the autopilot stops UAVs at the walls \
 instead of the boundary penalty; *-energy2: reward ε₃ = 2; *-full-weight: I_m = min(1, x + 1) (an untrained policy radiates fully); *-no-gravity / *-gravity: \
 gravity exploration off / on; hmca-next-current: soft-target next actions from the current \
-actors; hmca-kv-embeddings: attention keys/values from the embeddings e_n (MAAC); \
+actors; *-kv-embeddings: attention keys/values from the embeddings e_n (MAAC); \
 hmca-auto-alpha: automatic entropy tuning; hmca-polar: polar action mapping; \
 *-cartesian: the Cartesian action mapping (4 outputs; the default until 2026-12-21); \
 hmca-3d-direction: 3-D heading incentive; hmca-publish-1: workers get weights after every \
-update; ALGO-lrX: learning rate X";
+update; *-bf16-emulated: the fused engine's large GEMMs in bf16 numerics (the learning-parity \
+check of bf16 on a machine without AMX); ALGO-lrX: learning rate X";
 
 /// The learners of the learning-rate sweep, and the rates beside the default 3e-4.
 pub const LR_LEARNERS: [Algo; 5] = [

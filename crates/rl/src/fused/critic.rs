@@ -3,10 +3,15 @@
 //! only (policy step, critic weights constant).
 //!
 //! Copy `c = j·A + m` is agent m of twin j, as in [`crate::nets::AttentionCriticArch`].
+//!
+//! Keys and values come from the `others` actions (the paper's Eq. (28)) or, with
+//! `kv_embeddings` (MAAC's choice), from the embeddings e_n = ReLU(g_n([s, a_n])) of those
+//! actions: a second pass of the g layers over `others`, whose gradient in the critic step
+//! joins that of the own pass (one shared g per copy).
 
 use super::gemm::{Bf16Ws, Parallelism, n, t};
 use super::layout::Layout;
-use super::simd::{self, Att, AttGrads, bias_relu, col_sums, relu_mask};
+use super::simd::{self, Att, AttGrads, bias_relu, col_sums, col_sums_add, relu_mask};
 use crate::RlError;
 
 #[derive(Debug, Clone, Copy)]
@@ -17,6 +22,8 @@ pub struct CriticDims {
     pub hidden: usize,
     pub att: usize,
     pub twins: usize,
+    /// Keys and values from the embeddings of `others` (MAAC) instead of the actions.
+    pub kv_embeddings: bool,
 }
 
 impl CriticDims {
@@ -25,6 +32,14 @@ impl CriticDims {
     }
     pub fn input(&self) -> usize {
         self.state + self.action
+    }
+    /// Width of what the keys and values are computed from.
+    pub fn kv_input(&self) -> usize {
+        if self.kv_embeddings {
+            self.hidden
+        } else {
+            self.action
+        }
     }
 }
 
@@ -67,6 +82,11 @@ pub struct CriticAct {
     pub x_in: Vec<f32>,
     /// `[N, B, H]` after ReLU.
     pub e: Vec<f32>,
+    /// With `kv_embeddings` (else empty): `[A, B, S + D]` (s, others_m), and the embeddings
+    /// of those rows `[N, B, H]` after ReLU, with their gradient scratch.
+    pub x_o: Vec<f32>,
+    pub e_o: Vec<f32>,
+    pub de_o: Vec<f32>,
     /// `[N, B, K]`.
     pub q: Vec<f32>,
     /// `[T, A, B, K]` keys and values of the `others` actions.
@@ -95,10 +115,14 @@ impl CriticAct {
     pub fn new(d: CriticDims, batch: usize) -> Self {
         let (nc, h, k) = (d.copies(), d.hidden, d.att);
         let ta = d.twins * d.agents;
+        let kv = usize::from(d.kv_embeddings);
         Self {
             batch,
             x_in: vec![0.0; d.agents * batch * d.input()],
             e: vec![0.0; nc * batch * h],
+            x_o: vec![0.0; kv * d.agents * batch * d.input()],
+            e_o: vec![0.0; kv * nc * batch * h],
+            de_o: vec![0.0; kv * nc * batch * h],
             q: vec![0.0; nc * batch * k],
             k: vec![0.0; ta * batch * k],
             v: vec![0.0; ta * batch * k],
@@ -130,33 +154,13 @@ pub fn forward(
     w: &mut CriticAct,
     par: Parallelism,
 ) {
-    let (na, sd, ad, h, kd, b) = (d.agents, d.state, d.action, d.hidden, d.att, w.batch);
-    let inp = d.input();
-    for m in 0..na {
-        for r in 0..b {
-            let row = &mut w.x_in[(m * b + r) * inp..(m * b + r + 1) * inp];
-            row[..sd].copy_from_slice(&s[r * sd..(r + 1) * sd]);
-            row[sd..].copy_from_slice(&own[(m * b + r) * ad..(m * b + r + 1) * ad]);
-        }
-    }
-    for j in 0..d.twins {
-        for m in 0..na {
-            let c = j * na + m;
-            let e = &mut w.e[c * b * h..(c + 1) * b * h];
-            let xm = &w.x_in[m * b * inp..(m + 1) * b * inp];
-            w.bf.mm(
-                b,
-                h,
-                inp,
-                e,
-                h,
-                false,
-                n(xm, inp),
-                n(&p[l.gw + c * inp * h..], h),
-                par,
-            );
-            bias_relu(e, &p[l.gb + c * h..l.gb + (c + 1) * h]);
-        }
+    let (na, h, kd, b) = (d.agents, d.hidden, d.att, w.batch);
+    let kvi = d.kv_input();
+    fill_inputs(d, s, own, b, &mut w.x_in);
+    embed(d, l, p, &w.x_in, &mut w.e, &mut w.bf, b, par);
+    if d.kv_embeddings {
+        fill_inputs(d, s, others, b, &mut w.x_o);
+        embed(d, l, p, &w.x_o, &mut w.e_o, &mut w.bf, b, par);
     }
     let scale = (1.0 / (kd as f64).sqrt()) as f32;
     if na > 1 {
@@ -175,28 +179,33 @@ pub fn forward(
                 n(&p[l.wq + j * h * kd..], kd),
                 par,
             );
+            let kv_in = if d.kv_embeddings {
+                &w.e_o[j * ab * h..(j + 1) * ab * h]
+            } else {
+                others
+            };
             let kj = &mut w.k[j * ab * kd..(j + 1) * ab * kd];
             w.bf.mm(
                 ab,
                 kd,
-                ad,
+                kvi,
                 kj,
                 kd,
                 false,
-                n(others, ad),
-                n(&p[l.wk + j * ad * kd..], kd),
+                n(kv_in, kvi),
+                n(&p[l.wk + j * kvi * kd..], kd),
                 par,
             );
             let vj = &mut w.v[j * ab * kd..(j + 1) * ab * kd];
             w.bf.mm(
                 ab,
                 kd,
-                ad,
+                kvi,
                 vj,
                 kd,
                 false,
-                n(others, ad),
-                n(&p[l.wv + j * ad * kd..], kd),
+                n(kv_in, kvi),
+                n(&p[l.wv + j * kvi * kd..], kd),
                 par,
             );
         }
@@ -249,7 +258,8 @@ fn backward_to_e(
     mut g: Option<&mut [f32]>,
     par: Parallelism,
 ) {
-    let (na, ad, h, kd, b) = (d.agents, d.action, d.hidden, d.att, w.batch);
+    let (na, h, kd, b) = (d.agents, d.hidden, d.att, w.batch);
+    let kvi = d.kv_input();
     for c in 0..d.copies() {
         let hc = &w.h[c * b * h..(c + 1) * b * h];
         let f2 = &p[l.f2w + c * h..l.f2w + (c + 1) * h];
@@ -336,27 +346,32 @@ fn backward_to_e(
                 n(dqj, kd),
                 par,
             );
+            let kv_in = if d.kv_embeddings {
+                &w.e_o[j * ab * h..(j + 1) * ab * h]
+            } else {
+                others
+            };
             let dkj = &w.dk[j * ab * kd..(j + 1) * ab * kd];
             w.bf.mm(
-                ad,
+                kvi,
                 kd,
                 ab,
-                &mut g[l.wk + j * ad * kd..],
+                &mut g[l.wk + j * kvi * kd..],
                 kd,
                 false,
-                t(others, ad),
+                t(kv_in, kvi),
                 n(dkj, kd),
                 par,
             );
             let dvj = &w.dv[j * ab * kd..(j + 1) * ab * kd];
             w.bf.mm(
-                ad,
+                kvi,
                 kd,
                 ab,
-                &mut g[l.wv + j * ad * kd..],
+                &mut g[l.wv + j * kvi * kd..],
                 kd,
                 false,
-                t(others, ad),
+                t(kv_in, kvi),
                 n(dvj, kd),
                 par,
             );
@@ -389,27 +404,93 @@ pub fn backward(
     g: &mut [f32],
     par: Parallelism,
 ) {
-    let (na, h, b) = (d.agents, d.hidden, w.batch);
-    let inp = d.input();
+    let (na, h, kd, b) = (d.agents, d.hidden, d.att, w.batch);
     backward_to_e(d, l, p, others, dqv, w, Some(g), par);
     relu_mask(&mut w.de, &w.e);
+    embed_backward(d, l, &w.x_in, &w.de, &mut w.bf, g, b, false, par);
+    if d.kv_embeddings && na > 1 {
+        // The keys' and values' share of the g layers: dk·W_kᵀ + dv·W_vᵀ into e_o.
+        let ab = na * b;
+        for j in 0..d.twins {
+            let deo = &mut w.de_o[j * ab * h..(j + 1) * ab * h];
+            let (dkj, dvj) = (
+                &w.dk[j * ab * kd..(j + 1) * ab * kd],
+                &w.dv[j * ab * kd..(j + 1) * ab * kd],
+            );
+            let (wk, wv) = (&p[l.wk + j * h * kd..], &p[l.wv + j * h * kd..]);
+            w.bf.mm(ab, h, kd, deo, h, false, n(dkj, kd), t(wk, kd), par);
+            w.bf.mm(ab, h, kd, deo, h, true, n(dvj, kd), t(wv, kd), par);
+        }
+        relu_mask(&mut w.de_o, &w.e_o);
+        embed_backward(d, l, &w.x_o, &w.de_o, &mut w.bf, g, b, true, par);
+    }
+}
+
+/// `x` `[A, B, S + D]` = (s, `acts`_m) for every agent m; `acts` `[A, B, D]`.
+fn fill_inputs(d: CriticDims, s: &[f32], acts: &[f32], b: usize, x: &mut [f32]) {
+    let (sd, ad, inp) = (d.state, d.action, d.input());
+    for m in 0..d.agents {
+        for r in 0..b {
+            let row = &mut x[(m * b + r) * inp..(m * b + r + 1) * inp];
+            row[..sd].copy_from_slice(&s[r * sd..(r + 1) * sd]);
+            row[sd..].copy_from_slice(&acts[(m * b + r) * ad..(m * b + r + 1) * ad]);
+        }
+    }
+}
+
+/// `e` `[N, B, H]` = ReLU(g_c(x_m)) for every copy c = (twin j, agent m).
+#[allow(clippy::too_many_arguments)]
+fn embed(
+    d: CriticDims,
+    l: &CriticLayout,
+    p: &[f32],
+    x: &[f32],
+    e: &mut [f32],
+    bf: &mut Bf16Ws,
+    b: usize,
+    par: Parallelism,
+) {
+    let (na, h, inp) = (d.agents, d.hidden, d.input());
     for j in 0..d.twins {
         for m in 0..na {
             let c = j * na + m;
-            let dze = &w.de[c * b * h..(c + 1) * b * h];
-            let xm = &w.x_in[m * b * inp..(m + 1) * b * inp];
-            w.bf.mm(
-                inp,
-                h,
-                b,
-                &mut g[l.gw + c * inp * h..],
-                h,
-                false,
-                t(xm, inp),
-                n(dze, h),
-                par,
-            );
-            col_sums(&mut g[l.gb + c * h..l.gb + (c + 1) * h], dze);
+            let ec = &mut e[c * b * h..(c + 1) * b * h];
+            let xm = &x[m * b * inp..(m + 1) * b * inp];
+            let gw = &p[l.gw + c * inp * h..];
+            bf.mm(b, h, inp, ec, h, false, n(xm, inp), n(gw, h), par);
+            bias_relu(ec, &p[l.gb + c * h..l.gb + (c + 1) * h]);
+        }
+    }
+}
+
+/// The g layers' weight gradients from `dze` (∂L/∂ pre-ReLU embeddings `[N, B, H]`) of
+/// inputs `x` `[A, B, S + D]`, written into `g` (`acc`: added).
+#[allow(clippy::too_many_arguments)]
+fn embed_backward(
+    d: CriticDims,
+    l: &CriticLayout,
+    x: &[f32],
+    dze: &[f32],
+    bf: &mut Bf16Ws,
+    g: &mut [f32],
+    b: usize,
+    acc: bool,
+    par: Parallelism,
+) {
+    let (na, h, inp) = (d.agents, d.hidden, d.input());
+    for j in 0..d.twins {
+        for m in 0..na {
+            let c = j * na + m;
+            let dzc = &dze[c * b * h..(c + 1) * b * h];
+            let xm = &x[m * b * inp..(m + 1) * b * inp];
+            let gw = &mut g[l.gw + c * inp * h..];
+            bf.mm(inp, h, b, gw, h, acc, t(xm, inp), n(dzc, h), par);
+            let gb = &mut g[l.gb + c * h..l.gb + (c + 1) * h];
+            if acc {
+                col_sums_add(gb, dzc);
+            } else {
+                col_sums(gb, dzc);
+            }
         }
     }
 }

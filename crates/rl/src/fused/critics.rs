@@ -22,9 +22,8 @@ impl CriticNet {
     /// error for what the engine does not implement.
     pub fn new(arch: &CriticArch, layout: &Layout) -> Result<Self, RlError> {
         match *arch {
-            // The paper's critic: keys and values from actions (the embeddings ablation
-            // runs on candle).
-            CriticArch::Attention(a) if !a.kv_from_embeddings && a.agents <= MAX_AGENTS => {
+            // The paper's critic (keys and values from actions) or MAAC's (from embeddings).
+            CriticArch::Attention(a) if a.agents <= MAX_AGENTS => {
                 let d = CriticDims {
                     agents: a.agents,
                     state: a.state_dim,
@@ -32,6 +31,7 @@ impl CriticNet {
                     hidden: a.hidden,
                     att: a.attention_dim,
                     twins: a.twins,
+                    kv_embeddings: a.kv_from_embeddings,
                 };
                 Ok(Self::Attention(d, CriticLayout::new(layout)?))
             }
@@ -47,8 +47,7 @@ impl CriticNet {
                 Ok(Self::Mlp(d, MlpLayout::new(layout, "critic")?))
             }
             CriticArch::Attention(_) => Err(RlError::Config(format!(
-                "the fused engine has no attention critic with keys and values from \
-                 embeddings or more than {MAX_AGENTS} agents"
+                "the fused engine has no attention critic for more than {MAX_AGENTS} agents"
             ))),
         }
     }

@@ -127,6 +127,8 @@ pub fn mm(
 pub struct Bf16Ws {
     pub kern: Option<super::bf16::Kernel>,
     pub g: super::bf16::Bf16Gemm,
+    /// The emulated kernel's rounded operands.
+    pub r: super::bf16::RoundedGemm,
 }
 
 /// Where bf16 tiles are used: K padded to 32 and N, M to 16 waste most of a tile below
@@ -138,7 +140,7 @@ pub fn bf16_worth(m: usize, n: usize, k: usize) -> bool {
 }
 
 impl Bf16Ws {
-    /// As [`mm`]; `par` only applies to the f32 path.
+    /// As [`mm`]; `par` only applies to the f32 GEMMs (the emulated kernel's included).
     #[allow(clippy::too_many_arguments)]
     pub fn mm(
         &mut self,
@@ -153,6 +155,9 @@ impl Bf16Ws {
         par: Parallelism,
     ) {
         match self.kern {
+            Some(kern) if kern.is_emulated() && bf16_worth(m, n, k) => {
+                self.r.mm(m, n, k, dst, ldd, acc, lhs, rhs, par);
+            }
             Some(kern) if bf16_worth(m, n, k) => {
                 self.g.mm(kern, m, n, k, dst, ldd, acc, lhs, rhs);
             }

@@ -200,6 +200,7 @@ impl FusedEngine {
                 }
                 k
             }
+            crate::config::Precision::Bf16Emulated => Some(bf16::Kernel::emulated()),
         };
         self.set_bf16_kernel(kern);
     }

@@ -92,6 +92,13 @@ multiversion! {
     /// Column sums of the rows of `src` into `dst` (overwritten).
     pub fn col_sums(dst: &mut [f32], src: &[f32]) {
         dst.fill(0.0);
+        col_sums_add(dst, src);
+    }
+}
+
+multiversion! {
+    /// Column sums of the rows of `src` added to `dst`.
+    pub fn col_sums_add(dst: &mut [f32], src: &[f32]) {
         for row in src.chunks_exact(dst.len()) {
             for (d, s) in dst.iter_mut().zip(row) {
                 *d += s;

@@ -185,8 +185,12 @@ fn check_gradients(sz: Size, bf16: bool) -> (Vec<f32>, Vec<f32>) {
 }
 
 fn check_gradients_of(algo: Algo, sz: Size, bf16: bool) -> (Vec<f32>, Vec<f32>) {
+    check_gradients_with(cfg_of(algo, sz, false, false), sz, bf16)
+}
+
+/// As [`check_gradients_of`] for the (candle) learner of config `c`.
+fn check_gradients_with(c: RunConfig, sz: Size, bf16: bool) -> (Vec<f32>, Vec<f32>) {
     let tol = if bf16 { BF16 } else { FP32 };
-    let c = cfg_of(algo, sz, false, false);
     let mut net = ActorCritic::new(&c, layout(sz)).unwrap();
     // Move away from the init (targets ≠ online) with a couple of candle updates.
     for s in 0..2 {
@@ -368,6 +372,36 @@ fn bf16_updates_are_deterministic_and_near_fp32() {
     }
 }
 
+/// `precision = "bf16-emulated"` gives the tile kernels' numerics on any machine: its
+/// updates follow the portable tile kernel's closely (only the order of f32 sums differs).
+#[test]
+fn emulated_bf16_updates_follow_the_tile_kernel() {
+    let sz = MEDIUM;
+    let run = |kern: bf16::Kernel| {
+        let mut c = cfg(sz, true, true);
+        if kern.is_emulated() {
+            c.train.precision = crate::config::Precision::Bf16Emulated;
+        }
+        let mut net = ActorCritic::new(&c, layout(sz)).unwrap();
+        let f = net.fused_mut().unwrap();
+        if !kern.is_emulated() {
+            f.set_bf16_kernel(Some(kern));
+        }
+        assert_eq!(f.bf16_kernel(), Some(kern));
+        for step in 0..3 {
+            let bt = BatchTensors::from_batch(&random_batch(sz, step), layout(sz)).unwrap();
+            net.update_on(&bt).unwrap();
+        }
+        (values(net.actor().unwrap()), values(net.critic().unwrap()))
+    };
+    let (e, p) = (run(bf16::Kernel::emulated()), run(bf16::Kernel::portable()));
+    for (x, y) in e.0.iter().chain(&e.1).zip(p.0.iter().chain(&p.1)) {
+        for (a, b) in x.iter().zip(y) {
+            assert!((a - b).abs() <= 1e-3, "emulated vs tile weight {a} vs {b}");
+        }
+    }
+}
+
 #[test]
 fn precision_fp32_by_default_and_bf16_only_with_amx() {
     let sz = SMALL;
@@ -428,8 +462,19 @@ fn check_updates(sz: Size, auto_alpha: bool) {
 }
 
 fn check_updates_of(algo: Algo, sz: Size, auto_alpha: bool) {
-    let mut fused = ActorCritic::new(&cfg_of(algo, sz, true, auto_alpha), layout(sz)).unwrap();
-    let mut cand = ActorCritic::new(&cfg_of(algo, sz, false, auto_alpha), layout(sz)).unwrap();
+    check_updates_with(algo, sz, auto_alpha, |_| {});
+}
+
+/// As [`check_updates_of`], both learners' configs changed by `tweak`.
+fn check_updates_with(algo: Algo, sz: Size, auto_alpha: bool, tweak: fn(&mut RunConfig)) {
+    let (mut cf, mut cc) = (
+        cfg_of(algo, sz, true, auto_alpha),
+        cfg_of(algo, sz, false, auto_alpha),
+    );
+    tweak(&mut cf);
+    tweak(&mut cc);
+    let mut fused = ActorCritic::new(&cf, layout(sz)).unwrap();
+    let mut cand = ActorCritic::new(&cc, layout(sz)).unwrap();
     assert!(fused.is_fused() && !cand.is_fused());
     for step in 0..3u64 {
         let bt = BatchTensors::from_batch(&random_batch(sz, 40 + step), layout(sz)).unwrap();
@@ -506,10 +551,10 @@ fn updates_match_candle_mlp_critics() {
     }
 }
 
-/// Every off-policy learner runs on the fused engine by default; the attention-embeddings
-/// ablation, which it does not implement, falls back to candle.
+/// Every off-policy learner runs on the fused engine by default, the attention-embeddings
+/// ablation included.
 #[test]
-fn fused_engine_covers_every_off_policy_learner_but_the_embeddings_ablation() {
+fn fused_engine_covers_every_off_policy_learner_and_the_embeddings_ablation() {
     let sz = SMALL;
     for algo in [Algo::Hmca, Algo::Masac, Algo::Sal, Algo::Maddpg] {
         let net = ActorCritic::new(&cfg_of(algo, sz, true, false), layout(sz)).unwrap();
@@ -518,8 +563,30 @@ fn fused_engine_covers_every_off_policy_learner_but_the_embeddings_ablation() {
         assert!(!net.is_fused(), "{algo} fused without fused_update");
     }
     let mut c = cfg(sz, true, false);
+    kv_embeddings(&mut c);
+    assert!(ActorCritic::new(&c, layout(sz)).unwrap().is_fused());
+}
+
+fn kv_embeddings(c: &mut RunConfig) {
     c.train.attention_input = crate::config::AttentionInput::Embeddings;
-    assert!(!ActorCritic::new(&c, layout(sz)).unwrap().is_fused());
+}
+
+/// Keys and values from the embeddings (MAAC): gradients and three updates against candle,
+/// in f32 and (gradients) bf16.
+#[test]
+fn kv_embeddings_critic_matches_candle() {
+    for sz in [SMALL, SINGLE, MEDIUM] {
+        let mut c = cfg_of(Algo::Hmca, sz, false, false);
+        kv_embeddings(&mut c);
+        let (c32, _) = check_gradients_with(c.clone(), sz, false);
+        if sz.agents > 1 {
+            assert!(c32.iter().any(|&g| g != 0.0));
+        }
+        check_updates_with(Algo::Hmca, sz, true, kv_embeddings);
+    }
+    let mut c = cfg_of(Algo::Hmca, MEDIUM, false, false);
+    kv_embeddings(&mut c);
+    check_gradients_with(c, MEDIUM, true);
 }
 
 #[test]

@@ -240,8 +240,8 @@ impl ActorCritic {
         // Same seed as the policy's init, so version 0 of both agree.
         let actor = ParamSet::init(&actor_arch.shapes(), t.seed)?;
         let critic = ParamSet::init(&critic_arch.shapes(), t.seed.wrapping_add(1))?;
-        // What the fused engine does not implement (the attention critic's embeddings
-        // ablation) runs on candle.
+        // What the fused engine does not implement (more agents than it holds) runs on
+        // candle.
         let fused = if t.fused_update && FusedEngine::supports(actor_arch, &critic_arch) {
             let mut f = FusedEngine::new(actor_arch, &critic_arch, t.batch)?;
             f.next_from_current = t.next_actions == NextActions::Current;

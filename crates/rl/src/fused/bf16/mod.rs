@@ -409,6 +409,7 @@ pub struct Kernel(Kind);
 enum Kind {
     Amx,
     Portable,
+    Emulated,
 }
 
 impl Kernel {
@@ -420,12 +421,23 @@ impl Kernel {
     pub fn portable() -> Kernel {
         Kernel(Kind::Portable)
     }
+    /// bf16 numerics at f32 speed: both operands rounded to bf16 (held in f32), then the
+    /// f32 GEMM. The products of bf16 values are exact in f32 and accumulate in f32, as on
+    /// the tiles (only the order of the sums differs), so learning with it shows what bf16
+    /// does to learning on machines without AMX. [`Bf16Gemm`] runs it through the portable
+    /// tile code; the engine's [`super::gemm::Bf16Ws`] through [`RoundedGemm`].
+    pub fn emulated() -> Kernel {
+        Kernel(Kind::Emulated)
+    }
     /// The fastest kernel of this machine.
     pub fn best() -> Kernel {
         Self::amx().unwrap_or_else(Self::portable)
     }
     pub fn is_amx(self) -> bool {
         self.0 == Kind::Amx
+    }
+    pub fn is_emulated(self) -> bool {
+        self.0 == Kind::Emulated
     }
 }
 
@@ -518,7 +530,7 @@ pub fn mm_packed(kern: Kernel, dst: &mut [f32], ldd: usize, acc: bool, a: &Packe
                 },
                 #[cfg(not(target_arch = "x86_64"))]
                 Kind::Amx => unreachable!("AMX kernel on a non-x86 build"),
-                Kind::Portable => portable_2x2(&ct, a, b, i, j, acc),
+                Kind::Portable | Kind::Emulated => portable_2x2(&ct, a, b, i, j, acc),
             }
             for t in 0..4 {
                 let (r0, c0) = ((i + t / 2) * TM, (j + t % 2) * TM);
@@ -634,5 +646,53 @@ impl Bf16Gemm {
     ) {
         self.a.pack(m, b.k, lhs);
         mm_packed(kern, dst, ldd, acc, &self.a, b);
+    }
+}
+
+/// The emulated kernel's workspace: each operand rounded to bf16 into a row-major f32 copy
+/// (buffers only grow), then the f32 GEMM, multi-threaded as `par` says.
+#[derive(Default)]
+pub struct RoundedGemm {
+    a: Vec<f32>,
+    b: Vec<f32>,
+}
+
+impl RoundedGemm {
+    /// `dst (m×n, ld ldd) = [dst +] round(lhs) (m×k) · round(rhs) (k×n)` in f32.
+    #[allow(clippy::too_many_arguments)]
+    pub fn mm(
+        &mut self,
+        m: usize,
+        n: usize,
+        k: usize,
+        dst: &mut [f32],
+        ldd: usize,
+        acc: bool,
+        lhs: Op<'_>,
+        rhs: Op<'_>,
+        par: super::gemm::Parallelism,
+    ) {
+        round_into(&mut self.a, m, k, lhs);
+        round_into(&mut self.b, k, n, rhs);
+        let (a, b) = (super::gemm::n(&self.a, k), super::gemm::n(&self.b, n));
+        super::gemm::mm(m, n, k, dst, ldd, acc, a, b, par);
+    }
+}
+
+/// `out[..rows·cols]` = the operand (`rows × cols`, possibly transposed) rounded to bf16.
+fn round_into(out: &mut Vec<f32>, rows: usize, cols: usize, op: Op<'_>) {
+    if out.len() < rows * cols {
+        out.resize(rows * cols, 0.0);
+    }
+    for r in 0..rows {
+        let row = &mut out[r * cols..(r + 1) * cols];
+        for (c, x) in row.iter_mut().enumerate() {
+            let v = if op.trans {
+                op.data[c * op.ld + r]
+            } else {
+                op.data[r * op.ld + c]
+            };
+            *x = from_bf16(to_bf16(v));
+        }
     }
 }

@@ -130,8 +130,15 @@ const SHAPES: [(usize, usize, usize); 14] = [
 ];
 
 fn check_kernel(kern: Kernel) {
-    let mut rng = ChaCha8Rng::seed_from_u64(7);
     let mut g = Bf16Gemm::new();
+    check_gemm(|m, n, k, c, ldd, acc, a, b| g.mm(kern, m, n, k, c, ldd, acc, a, b));
+}
+
+/// Every shape, transpose and accumulate mode of [`SHAPES`] through `gemm`, a bf16 GEMM
+/// taking `(m, n, k, dst, ldd, acc, lhs, rhs)` as [`Bf16Gemm::mm`] does, checked by
+/// [`assert_close`].
+fn check_gemm(mut gemm: impl FnMut(usize, usize, usize, &mut [f32], usize, bool, Op<'_>, Op<'_>)) {
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
     for &(m, n, k) in &SHAPES {
         for (ta, tb) in [(false, false), (true, false), (false, true), (true, true)] {
             let a = Operand::random(&mut rng, m, k, ta);
@@ -142,7 +149,7 @@ fn check_kernel(kern: Kernel) {
                 .collect();
             for acc in [false, true] {
                 let mut c = c0.clone();
-                g.mm(kern, m, n, k, &mut c, ldd, acc, a.op(), b.op());
+                gemm(m, n, k, &mut c, ldd, acc, a.op(), b.op());
                 let base = if acc {
                     c0.clone()
                 } else {
@@ -161,6 +168,27 @@ fn check_kernel(kern: Kernel) {
 #[test]
 fn portable_kernel_matches_f64_reference_on_ragged_shapes_and_transposes() {
     check_kernel(Kernel::portable());
+}
+
+/// The emulated kernel's two routes (the engine's rounded f32 GEMM and the tile code)
+/// give the bf16-rounded product, as the tiles do.
+#[test]
+fn emulated_kernel_matches_f64_reference_on_ragged_shapes_and_transposes() {
+    let mut r = RoundedGemm::default();
+    check_gemm(|m, n, k, c, ldd, acc, a, b| {
+        r.mm(
+            m,
+            n,
+            k,
+            c,
+            ldd,
+            acc,
+            a,
+            b,
+            crate::fused::gemm::Parallelism::None,
+        );
+    });
+    check_kernel(Kernel::emulated());
 }
 
 /// Runs the AMX kernel where the machine has it (says so and passes elsewhere).

@@ -14,9 +14,9 @@ use uavirs_env::EpisodeMetrics;
 use uavirs_rl::config::RunConfig;
 
 /// One seed's figures, in the order of `COLUMNS`.
-pub type Figures = [f64; 9];
+pub type Figures = [f64; 11];
 
-pub const COLUMNS: [&str; 9] = [
+pub const COLUMNS: [&str; 11] = [
     "reward",
     "secrecy_mbps",
     "max_sll_db",
@@ -26,10 +26,12 @@ pub const COLUMNS: [&str; 9] = [
     "altitude_m",
     "spread_m",
     "weight",
+    "speed_mps",
+    "near_hover_pct",
 ];
 
 /// `COLUMNS` as a reader sees them.
-const SHOWN: [&str; 9] = [
+const SHOWN: [&str; 11] = [
     "reward",
     "secrecy (Mbit/s)",
     "max SLL (dB)",
@@ -39,10 +41,12 @@ const SHOWN: [&str; 9] = [
     "altitude (m)",
     "spread (m)",
     "I_m",
+    "speed (m/s)",
+    "% UAV-slots near hover",
 ];
 
 /// Decimal places of each column in the printed table.
-const DIGITS: [usize; 9] = [3, 2, 2, 1, 1, 1, 1, 1, 2];
+const DIGITS: [usize; 11] = [3, 2, 2, 1, 1, 1, 1, 1, 2, 1, 1];
 
 /// A method's evaluation, per seed.
 pub struct Row {
@@ -116,10 +120,12 @@ pub fn tables<R: Borrow<Row>>(key: &str, rows: &[R]) -> Result<(Table, Table, Ta
     Ok((raw, summary, printed))
 }
 
-/// The figures of one seed's evaluation episodes. The last four describe the array the swarm
+/// The figures of one seed's evaluation episodes. The next four describe the array the swarm
 /// flies, averaged over every slot: the horizontal distance from the swarm centre to the IRS
 /// (model §9 claim 4: the UAVs should drift towards the IRS), the UAVs' altitude, their mean
-/// distance from the swarm centre (the array's size) and their transmit weight I_m.
+/// distance from the swarm centre (the array's size) and their transmit weight I_m. The last
+/// two say where the energy goes: the UAVs' mean speed over each slot's move, and the share
+/// of UAV-slots flown below [`NEAR_HOVER_MPS`] (within 3 % of hover power, the most costly).
 fn figures(cfg: &RunConfig, eps: &[EpisodeMetrics], paths: &[Trajectory]) -> Figures {
     let m = |f: fn(&EpisodeMetrics) -> f64| summarise(eps, f).0;
     let uav_slots = (cfg.scenario.num_uavs() * cfg.scenario.episode.slots) as f64;
@@ -139,7 +145,29 @@ fn figures(cfg: &RunConfig, eps: &[EpisodeMetrics], paths: &[Trajectory]) -> Fig
                 .iter()
                 .flat_map(|p| p.weights.iter().flatten().copied()),
         ),
+        mean_of(speeds(paths, cfg.scenario.episode.dt)),
+        100.0
+            * mean_of(
+                speeds(paths, cfg.scenario.episode.dt)
+                    .map(|v| f64::from(u8::from(v < NEAR_HOVER_MPS))),
+            ),
     ]
+}
+
+/// Below this speed a rotary-wing UAV of model §5 draws within 3 % of its hover power
+/// (163 W at 2 m/s against P(0) = 168.5 W; 126 W at v_me = 10.2 m/s).
+pub const NEAR_HOVER_MPS: f64 = 2.0;
+
+/// Every UAV's speed over every recorded slot-to-slot move of every path.
+fn speeds(paths: &[Trajectory], dt: f64) -> impl Iterator<Item = f64> + '_ {
+    paths.iter().flat_map(move |p| {
+        p.uavs.windows(2).flat_map(move |w| {
+            w[0].iter().zip(&w[1]).map(move |(a, b)| {
+                let d: [f64; 3] = std::array::from_fn(|k| b[k] - a[k]);
+                (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt() / dt
+            })
+        })
+    })
 }
 
 /// The mean over every recorded slot of every path of a figure of the UAVs' positions.
@@ -165,6 +193,22 @@ fn swarm_spread(uavs: &[[f64; 3]]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn speeds_are_each_uav_s_moves_over_the_slot_length() {
+        let path = Trajectory {
+            uavs: vec![
+                vec![[0.0, 0.0, 80.0], [10.0, 0.0, 80.0]],
+                vec![[3.0, 4.0, 80.0], [10.0, 0.0, 80.0]],
+                vec![[3.0, 4.0, 82.0], [10.0, 1.0, 80.0]],
+            ],
+            user: vec![],
+            eavesdroppers: vec![],
+            weights: vec![],
+        };
+        let got: Vec<f64> = speeds(std::slice::from_ref(&path), 0.5).collect();
+        assert_eq!(got, vec![10.0, 0.0, 4.0, 2.0]);
+    }
 
     #[test]
     fn the_spread_of_a_swarm_is_its_mean_distance_from_the_centre() {

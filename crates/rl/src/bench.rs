@@ -40,6 +40,11 @@ pub fn update_flops(cfg: &RunConfig, layout: TransitionLayout) -> f64 {
     if let CriticArch::Attention(att) = critic_arch {
         // q·k and w·v: 2 products of [a, d] × [d, a] per twin and sample.
         fc += 2.0 * 2.0 * (att.twins * b * a * a * att.attention_dim) as f64;
+        if att.kv_from_embeddings {
+            // The second pass of the g layers, over the replayed actions.
+            let g_in = att.state_dim + att.action_dim;
+            fc += 2.0 * (att.twins * a * b * g_in * att.hidden) as f64;
+        }
     }
     4.0 * forward_flops(&actor, b, a) + 6.0 * fc
 }

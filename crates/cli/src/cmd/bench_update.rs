@@ -40,6 +40,10 @@ pub struct Args {
     /// reported in `gemm`) or `bf16-emulated` (bf16 numerics on f32 GEMMs, any machine).
     #[arg(long, default_value = "fp32", value_parser = ["fp32", "bf16", "bf16-emulated"])]
     pub precision: String,
+    /// HMCA's attention keys and values: from the other agents' `actions` (the paper) or
+    /// their `embeddings` (the MAAC ablation).
+    #[arg(long, default_value = "actions", value_parser = ["actions", "embeddings"])]
+    pub attention_input: String,
     /// Timed updates, after 3 warm-up updates (MAPPO: 1). Default 20 (MAPPO: 5, as one
     /// paper-size MAPPO update takes seconds).
     #[arg(long)]
@@ -64,6 +68,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         threads: args.threads,
         engine: args.engine.clone(),
         precision: args.precision.clone(),
+        embeddings: args.attention_input == "embeddings",
         iters: args.iters,
         phases: args.phases,
     })?;

@@ -33,6 +33,8 @@ pub struct UpdateOptions {
     pub engine: String,
     /// Fused engine GEMMs: `fp32`, `bf16` or `bf16-emulated`.
     pub precision: String,
+    /// HMCA: attention keys and values from the embeddings instead of the actions.
+    pub embeddings: bool,
     /// Timed updates, after the warm-up (default 20; MAPPO 5).
     pub iters: Option<usize>,
     /// Also time each phase of the fused update, and the sync of its flat buffers
@@ -47,7 +49,7 @@ pub struct UpdateReport {
     pub engine: String,
     /// The precision asked for.
     pub precision: String,
-    /// What the large GEMMs ran as: `bf16-amx` or `fp32`.
+    /// What the large GEMMs ran as: `bf16-amx`, `bf16-emulated` or `fp32`.
     pub gemm: &'static str,
     pub uavs: usize,
     pub batch: usize,
@@ -129,6 +131,9 @@ fn measure_off_policy(args: &UpdateOptions, algo: Algo) -> anyhow::Result<Update
     cfg.train.replay_capacity = 4 * args.batch;
     cfg.train.fused_update = args.engine == "fused";
     cfg.train.precision = args.precision.parse()?;
+    if args.embeddings {
+        cfg.train.attention_input = uavirs_rl::config::AttentionInput::Embeddings;
+    }
     cfg.validate()?;
     let layout = uavirs_rl::layout_of(&cfg.scenario);
     let engine = uavirs_rl::bench::engine_name(&cfg, layout)?;
@@ -289,6 +294,7 @@ mod tests {
             threads: 1,
             engine: "fused".into(),
             precision: "fp32".into(),
+            embeddings: false,
             iters: Some(2),
             phases: false,
         }
@@ -324,6 +330,18 @@ mod tests {
         let plain = measure_off_policy(&args("hmca"), Algo::Hmca).unwrap();
         let plain = serde_json::to_value(plain).unwrap();
         assert!(plain.get("phases_ms").is_none() && plain.get("sync_ms").is_none());
+    }
+
+    #[test]
+    fn the_embeddings_critic_is_benched_on_the_fused_engine_with_its_extra_pass() {
+        let plain = measure_off_policy(&args("hmca"), Algo::Hmca).unwrap();
+        let emb = UpdateOptions {
+            embeddings: true,
+            ..args("hmca")
+        };
+        let emb = measure_off_policy(&emb, Algo::Hmca).unwrap();
+        assert_eq!(emb.engine, "fused");
+        assert!(emb.gflop_per_update > plain.gflop_per_update);
     }
 
     #[test]

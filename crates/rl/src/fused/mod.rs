@@ -329,8 +329,9 @@ impl FusedEngine {
     /// One update on `self.batch`; `alphas` the temperatures per agent (before this update).
     ///
     /// With a rayon pool of ≥ 2 threads, independent phases overlap (target pass ∥ critic
-    /// forward; critic backward + Adam ∥ actor forward; critic Polyak ∥ policy step) and the
-    /// remaining GEMMs split over the pool. The arithmetic is the same either way.
+    /// forward; critic backward + Adam ∥ actor forward; critic Polyak ∥ policy step) and every
+    /// phase's GEMMs may split over the pool, so a thread that finishes its half early steals
+    /// work from the other's. The arithmetic is the same either way.
     pub fn update(
         &mut self,
         rng: &mut impl Rng,
@@ -342,10 +343,6 @@ impl FusedEngine {
     ) -> FusedStats {
         let cx = self.ctx();
         let two = matches!(cx.par, Parallelism::Rayon(n) if n > 1);
-        let serial = Ctx {
-            par: Parallelism::None,
-            ..cx
-        };
         let mut times = self.times;
         times.updates += 1;
         let mut lap = Lap(Instant::now());
@@ -391,11 +388,13 @@ impl FusedEngine {
         let crit_fwd = |cw: &mut CriticWs, par| {
             cw.forward(critic, &batch.s, &batch.a, &batch.a, par);
         };
+        // Both halves may split their GEMMs over the pool, so neither thread idles while the
+        // longer half (the target pass) finishes.
         if two {
             rayon::join(
                 || {
                     td_target(
-                        serial,
+                        cx,
                         next_actor,
                         critic_target,
                         batch,
@@ -407,7 +406,7 @@ impl FusedEngine {
                         y,
                     );
                 },
-                || crit_fwd(cw, Parallelism::None),
+                || crit_fwd(cw, cx.par),
             );
             lap.lap(&mut times.target);
         } else {
@@ -429,11 +428,13 @@ impl FusedEngine {
         let (critic_loss, mean_q) = critic_dq(cx, cw, y, dqv);
         lap.lap(&mut times.critic_fwd);
 
-        // 2. Critic backward + Adam; the actor's forward pass needs neither.
+        // 2. Critic backward + Adam; the actor's forward pass needs neither. The backward is
+        // 6× the actor's forward, so its GEMMs also split over the pool: the thread that
+        // finishes the actor first steals from them instead of idling.
         if two {
             rayon::join(
                 || {
-                    cw.backward(critic, &batch.a, dqv, g_critic, Parallelism::None);
+                    cw.backward(critic, &batch.a, dqv, g_critic, cx.par);
                     adam::adam_step(critic_opt, critic, g_critic, critic_layout, has_grad);
                 },
                 || actor::forward(ad, &cx.al, actor, &batch.s, eps, aw, Parallelism::None),

@@ -238,3 +238,40 @@ fn service_every_experiment_writes_csv_and_png() {
     }
     std::fs::remove_dir_all(&out).ok();
 }
+
+#[test]
+fn single_process_training_gives_the_same_numbers_every_run() {
+    let (a, b) = (scratch("single-a"), scratch("single-b"));
+    for dir in [&a, &b] {
+        let o = uavirs(&[
+            "experiment",
+            "ablation",
+            "--preset",
+            "tiny",
+            "--trainer",
+            "single",
+            "--seeds",
+            "1",
+            "--variants",
+            "sal",
+            "--out",
+            dir.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    }
+    let csv = |d: &Path| std::fs::read_to_string(d.join("ablation.csv")).unwrap();
+    assert_eq!(csv(&a), csv(&b), "two single-process trainings differ");
+    let names: Vec<String> = std::fs::read_dir(a.join("runs"))
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.path().is_dir())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .collect();
+    assert!(
+        !names.is_empty() && names.iter().all(|n| n.ends_with("-single")),
+        "{names:?}"
+    );
+    for dir in [a, b] {
+        std::fs::remove_dir_all(dir).ok();
+    }
+}

@@ -35,6 +35,12 @@ pub struct Args {
     /// Print the runs to train and the expected wall time, then stop.
     #[arg(long)]
     pub dry_run: bool,
+    /// How runs are trained: `service` (`learner serve` with local workers, the real thing)
+    /// or `single` (`uavirs train` in one process: the same config and seed give the same
+    /// numbers every run, which the service's timing-dependent runs do not; slower). Each
+    /// trainer caches its own runs.
+    #[arg(long, value_enum, default_value_t = Trainer::Service)]
+    pub trainer: Trainer,
     /// Rollout workers inside each `learner serve` (default: the preset's).
     #[arg(long)]
     pub local_workers: Option<usize>,
@@ -56,6 +62,13 @@ pub struct Args {
     pub synthetic: bool,
 }
 
+/// Which trainer `experiment` runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Trainer {
+    Service,
+    Single,
+}
+
 pub fn run(args: Args) -> Result<()> {
     let mut preset = Preset::get(args.preset);
     if let Some(episodes) = args.episodes {
@@ -63,10 +76,11 @@ pub fn run(args: Args) -> Result<()> {
     }
     let seeds = args.seeds.unwrap_or(preset.seeds).max(1);
     let workers = args.local_workers.unwrap_or(preset.local_workers).max(1);
-    let backend = if args.synthetic {
-        Backend::Synthetic
-    } else {
-        Backend::service(workers, Duration::from_secs(args.run_timeout_min * 60))?
+    let timeout = Duration::from_secs(args.run_timeout_min * 60);
+    let backend = match args.trainer {
+        _ if args.synthetic => Backend::Synthetic,
+        Trainer::Service => Backend::service(workers, timeout)?,
+        Trainer::Single => Backend::single(timeout)?,
     };
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;

@@ -1,6 +1,9 @@
 //! Training through the training service: write the run config, spawn
 //! `learner serve --local-workers N --config FILE --out DIR`, wait for it to exit, read the
-//! run directory. The experiments have no training code path of their own.
+//! run directory. Or, for comparisons that must be reproducible run to run, through
+//! `uavirs train` in one process (the service's runs are not bit-reproducible: which
+//! weights a worker acts with depends on timing). The experiments have no training code
+//! path of their own.
 //!
 //! Runs are cached: a run directory is named after the algorithm, seed and config hash, and
 //! one that already holds a `summary.json` for the same config is reused. So the HMCA run at
@@ -39,6 +42,9 @@ pub enum Backend {
         /// A run that takes longer than this is killed and reported as an error.
         timeout: Duration,
     },
+    /// `uavirs train` as a subprocess: one process acting and learning in turn, so the same
+    /// config and seed give the same numbers every run; slower than the service.
+    Single { uavirs: PathBuf, timeout: Duration },
     /// Write plausible metrics without training (tests of the plumbing only; hidden flag).
     Synthetic,
 }
@@ -61,6 +67,21 @@ impl Backend {
             timeout,
         })
     }
+
+    /// The running `uavirs` executable's own `train` command.
+    pub fn single(timeout: Duration) -> Result<Backend> {
+        let uavirs = std::env::current_exe().context("locating the running executable")?;
+        Ok(Backend::Single { uavirs, timeout })
+    }
+
+    /// Suffix of this backend's run directories: the two trainers' runs of one config
+    /// differ, so they are cached apart.
+    fn dir_suffix(&self) -> &'static str {
+        match self {
+            Backend::Single { .. } => "-single",
+            Backend::Service { .. } | Backend::Synthetic => "",
+        }
+    }
 }
 
 /// Name of the cached run directory of `cfg` under `runs_root`.
@@ -78,6 +99,11 @@ pub fn run_dir(runs_root: &Path, cfg: &RunConfig) -> PathBuf {
 pub fn train(backend: &Backend, runs_root: &Path, cfg: &RunConfig) -> Result<TrainedRun> {
     cfg.validate()?;
     let dir = run_dir(runs_root, cfg);
+    let dir = dir.with_file_name(format!(
+        "{}{}",
+        dir.file_name().unwrap_or_default().to_string_lossy(),
+        backend.dir_suffix()
+    ));
     if is_complete(&dir, cfg) {
         tracing::info!(dir = %dir.display(), "reusing finished run");
     } else {
@@ -101,6 +127,7 @@ pub fn train(backend: &Backend, runs_root: &Path, cfg: &RunConfig) -> Result<Tra
                 local_workers,
                 timeout,
             } => run_learner(learner, *local_workers, *timeout, &dir, cfg)?,
+            Backend::Single { uavirs, timeout } => run_single(uavirs, *timeout, &dir, cfg)?,
             Backend::Synthetic => super::synthetic::write_run(&dir, cfg)?,
         }
         eprintln!(
@@ -136,41 +163,71 @@ fn run_learner(
     dir: &Path,
     cfg: &RunConfig,
 ) -> Result<()> {
-    // The generated config lives beside (not inside) the run directory: the learner writes
+    let mut cmd = Command::new(learner);
+    cmd.arg("serve")
+        .arg("--local-workers")
+        .arg(local_workers.to_string())
+        // Loopback on an OS-chosen port: several experiments may run side by side.
+        .arg("--listen")
+        .arg("127.0.0.1:0");
+    run_trainer("learner serve", cmd, "learner.log", timeout, dir, cfg)
+}
+
+fn run_single(uavirs: &Path, timeout: Duration, dir: &Path, cfg: &RunConfig) -> Result<()> {
+    let mut cmd = Command::new(uavirs);
+    cmd.arg("train").arg("--quiet");
+    run_trainer("uavirs train", cmd, "train.log", timeout, dir, cfg)
+}
+
+/// Run trainer `cmd` (`what`) on `cfg` into `dir`, its output logged to `dir/log_name`.
+fn run_trainer(
+    what: &str,
+    mut cmd: Command,
+    log_name: &str,
+    timeout: Duration,
+    dir: &Path,
+    cfg: &RunConfig,
+) -> Result<()> {
+    // The generated config lives beside (not inside) the run directory: the trainer writes
     // its own `config.toml` into the run directory.
     let config_path = dir.with_extension("toml");
     std::fs::write(&config_path, cfg.to_toml_string())?;
-    let log_path = dir.join("learner.log");
+    let log_path = dir.join(log_name);
     let log = std::fs::File::create(&log_path)?;
-    let child = Command::new(learner)
-        .arg("serve")
-        .arg("--local-workers")
-        .arg(local_workers.to_string())
+    let child = cmd
         .arg("--config")
         .arg(&config_path)
         .arg("--out")
         .arg(dir)
-        // Loopback on an OS-chosen port: several experiments may run side by side.
-        .arg("--listen")
-        .arg("127.0.0.1:0")
         .arg("--episodes")
         .arg(cfg.train.episodes.to_string())
         .stdin(Stdio::null())
         .stdout(log.try_clone()?)
         .stderr(log)
         .spawn()
-        .with_context(|| format!("starting {}", learner.display()))?;
-    let status = wait_with_timeout(child, timeout)?;
+        .with_context(|| format!("starting {what}"))?;
+    finish(what, child, timeout, dir, &log_path)
+}
+
+/// Wait for a trainer (`what`) and check that it finished its run in `dir`.
+fn finish(
+    what: &str,
+    child: std::process::Child,
+    timeout: Duration,
+    dir: &Path,
+    log_path: &Path,
+) -> Result<()> {
+    let status = wait_with_timeout(what, child, timeout)?;
     if !status.success() {
         bail!(
-            "learner serve failed ({status}) for {}; its log: {}",
+            "{what} failed ({status}) for {}; its log: {}",
             dir.display(),
             log_path.display()
         );
     }
     if !dir.join(records::SUMMARY_FILE).is_file() {
         bail!(
-            "learner serve exited without writing {}",
+            "{what} exited without writing {}",
             dir.join(records::SUMMARY_FILE).display()
         );
     }
@@ -180,6 +237,7 @@ fn run_learner(
 /// Wait for `child`, stopping it after `timeout`. The exit is awaited on a thread and
 /// signalled through a channel, so there is no polling loop.
 fn wait_with_timeout(
+    what: &str,
     mut child: std::process::Child,
     timeout: Duration,
 ) -> Result<std::process::ExitStatus> {
@@ -194,7 +252,7 @@ fn wait_with_timeout(
             // Only the process we started, by its id (SIGTERM: it may checkpoint and exit).
             let _ = Command::new("kill").arg(pid.to_string()).status();
             let _ = rx.recv_timeout(Duration::from_secs(30));
-            bail!("learner serve (pid {pid}) exceeded {timeout:?} and was stopped")
+            bail!("{what} (pid {pid}) exceeded {timeout:?} and was stopped")
         }
     }
 }

@@ -129,6 +129,7 @@ pub fn tables<R: Borrow<Row>>(key: &str, rows: &[R]) -> Result<(Table, Table, Ta
 fn figures(cfg: &RunConfig, eps: &[EpisodeMetrics], paths: &[Trajectory]) -> Figures {
     let m = |f: fn(&EpisodeMetrics) -> f64| summarise(eps, f).0;
     let uav_slots = (cfg.scenario.num_uavs() * cfg.scenario.episode.slots) as f64;
+    let (speed, near_hover) = speed_figures(paths, cfg.scenario.episode.dt);
     [
         m(|e| e.mean_reward),
         m(|e| e.secrecy_rate) / 1e6,
@@ -145,13 +146,18 @@ fn figures(cfg: &RunConfig, eps: &[EpisodeMetrics], paths: &[Trajectory]) -> Fig
                 .iter()
                 .flat_map(|p| p.weights.iter().flatten().copied()),
         ),
-        mean_of(speeds(paths, cfg.scenario.episode.dt)),
-        100.0
-            * mean_of(
-                speeds(paths, cfg.scenario.episode.dt)
-                    .map(|v| f64::from(u8::from(v < NEAR_HOVER_MPS))),
-            ),
+        speed,
+        near_hover,
     ]
+}
+
+/// Mean speed and % of moves below [`NEAR_HOVER_MPS`], in one pass over the moves.
+fn speed_figures(paths: &[Trajectory], dt: f64) -> (f64, f64) {
+    let (sum, slow, n) = speeds(paths, dt).fold((0.0, 0usize, 0usize), |(s, k, n), v| {
+        (s + v, k + usize::from(v < NEAR_HOVER_MPS), n + 1)
+    });
+    let n = n.max(1) as f64;
+    (sum / n, 100.0 * slow as f64 / n)
 }
 
 /// Below this speed a rotary-wing UAV of model §5 draws within 3 % of its hover power

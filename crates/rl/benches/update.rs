@@ -34,9 +34,9 @@ fn update(c: &mut Criterion) {
             b.iter(|| learner.update().unwrap().unwrap());
         });
     }
-    // The fused HMCA update with bf16 GEMMs, only where AMX is usable (elsewhere it would
-    // measure the fp32 fallback again).
-    if uavirs_rl::bf16_backend() == uavirs_rl::Bf16Backend::Amx {
+    // The fused HMCA update with bf16 GEMMs, only where a bf16 kernel (AMX or AVX-512-BF16)
+    // runs (elsewhere it would measure the fp32 fallback again).
+    if uavirs_rl::bf16_backend() != uavirs_rl::Bf16Backend::None {
         let mut cfg = paper_cfg(Algo::Hmca);
         cfg.train.precision = uavirs_rl::config::Precision::Bf16;
         let layout = uavirs_rl::layout_of(&cfg.scenario);

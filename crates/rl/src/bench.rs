@@ -178,7 +178,8 @@ pub struct GemmRate {
     pub bf16_prepacked_b_gflops: f64,
     /// bf16 tile kernel alone, both operands packed beforehand.
     pub bf16_kernel_gflops: f64,
-    /// `amx` or `portable` (the tile semantics in plain Rust: no speed-up expected).
+    /// `amx`, `avx512-bf16` or `portable` (the tile semantics in plain Rust: no speed-up
+    /// expected).
     pub bf16_kernel: &'static str,
     /// Microseconds to pack one A (m × k) and one B (k × n) operand into tiles, best run.
     pub pack_a_us: f64,
@@ -311,7 +312,7 @@ pub fn gemm_rates(shapes: &[GemmShape], runs: usize, run_ms: f64) -> Vec<GemmRat
                 bf16_gflops,
                 bf16_prepacked_b_gflops,
                 bf16_kernel_gflops,
-                bf16_kernel: if kern.is_amx() { "amx" } else { "portable" },
+                bf16_kernel: kern.name(),
             }
         })
         .collect()

@@ -1,6 +1,6 @@
 //! GFLOP/s of the learner update's GEMM shapes on one thread, f32 (`gemm` crate) against
-//! bf16 × bf16 → f32 on AMX tiles (or, without AMX, the portable tile kernel, which only
-//! checks the path and is not meant to be fast). Best of `runs` runs, as the machine may be
+//! bf16 × bf16 → f32 on AMX tiles, else the AVX-512-BF16 kernel (or, with neither, the
+//! portable tile kernel, which only checks the path and is not meant to be fast). Best of `runs` runs, as the machine may be
 //! shared.
 
 use serde::Serialize;

@@ -267,13 +267,15 @@ fn mappo_update_flops(cfg: &RunConfig, layout: uavirs_rl::api::TransitionLayout)
     gae + t.mappo_epochs as f64 * n * 3.0 * (actor_per_row + value_per_row)
 }
 
-/// What ran the large GEMMs: `bf16-amx`, `bf16-emulated` or `fp32`.
+/// What ran the large GEMMs: `bf16-amx`, `bf16-avx512`, `bf16-emulated` or `fp32`.
 fn gemm_name(engine: &str, precision: uavirs_rl::config::Precision) -> &'static str {
+    use uavirs_rl::Bf16Backend;
     use uavirs_rl::config::Precision;
-    match precision {
+    match (precision, uavirs_rl::bf16_backend()) {
         _ if engine != "fused" => "fp32",
-        Precision::Bf16 if uavirs_rl::bf16_backend() == uavirs_rl::Bf16Backend::Amx => "bf16-amx",
-        Precision::Bf16Emulated => "bf16-emulated",
+        (Precision::Bf16, Bf16Backend::Amx) => "bf16-amx",
+        (Precision::Bf16, Bf16Backend::Avx512Bf16) => "bf16-avx512",
+        (Precision::Bf16Emulated, _) => "bf16-emulated",
         _ => "fp32",
     }
 }

@@ -170,6 +170,32 @@ pub const SWITCHES: &[Variant] = &[
             c.scenario.reward.energy_weight = 4.0;
         },
     ),
+    v(
+        "sal-guided-geofence-secrecy5-velocity-energy8",
+        Algo::Sal,
+        |c| {
+            guided_geofence_secrecy5_velocity(c);
+            c.scenario.reward.energy_weight = 8.0;
+        },
+    ),
+    v(
+        "sal-guided-long-geofence-secrecy5-velocity-energy4",
+        Algo::Sal,
+        |c| {
+            guided_geofence_secrecy5_velocity(c);
+            c.train.guide_fraction = 1.0;
+            c.scenario.reward.energy_weight = 4.0;
+        },
+    ),
+    v("heuristic-secrecy5-energy8", Algo::Heuristic, |c| {
+        c.scenario.reward.secrecy_weight = 5.0;
+        c.scenario.reward.energy_weight = 8.0;
+    }),
+    v("random-geofence-secrecy5-energy8", Algo::Random, |c| {
+        c.scenario.uav.boundary = Boundary::Geofence;
+        c.scenario.reward.secrecy_weight = 5.0;
+        c.scenario.reward.energy_weight = 8.0;
+    }),
     v("heuristic-secrecy5-energy2", Algo::Heuristic, |c| {
         c.scenario.reward.secrecy_weight = 5.0;
         c.scenario.reward.energy_weight = 2.0;
@@ -263,7 +289,7 @@ pub const LEGEND: &str = "*-velocity: the state also holds each UAV's last veloc
 hmca-secrecy10 / *-secrecy5: reward ε₁ = 10 / 5; *-centre: ζ₂ = 0.5 (the default until \
 2026-12-22); *-guided: guided exploration (the heuristic flies a slot with \
 probability 1 − ζ/0.3 during the first 30 % of training; *-guided-long: over all of it, 1 − ζ); *-geofence: the autopilot stops UAVs at the walls \
-instead of the boundary penalty; *-energy2 / *-energy4: reward ε₃ = 2 / 4; *-full-weight: I_m = min(1, x + 1) (an untrained policy radiates fully); *-no-gravity / *-gravity: \
+instead of the boundary penalty; *-energy2 / *-energy4 / *-energy8: reward ε₃ = 2 / 4 / 8; *-full-weight: I_m = min(1, x + 1) (an untrained policy radiates fully); *-no-gravity / *-gravity: \
 gravity exploration off / on; hmca-next-current: soft-target next actions from the current \
 actors; *-kv-embeddings: attention keys/values from the embeddings e_n (MAAC); \
 hmca-auto-alpha: automatic entropy tuning; hmca-polar: polar action mapping; \

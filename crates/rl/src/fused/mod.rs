@@ -185,17 +185,18 @@ impl FusedEngine {
         Ok(fused)
     }
 
-    /// Choose the GEMM precision. `Bf16` takes the AMX kernel where the machine has it and
-    /// otherwise stays on f32 GEMMs (logged); see [`Self::bf16_kernel`] for what runs.
+    /// Choose the GEMM precision. `Bf16` takes the machine's bf16 kernel (AMX, else
+    /// AVX-512-BF16) and without either stays on f32 GEMMs (logged); see
+    /// [`Self::bf16_kernel`] for what runs.
     pub fn set_precision(&mut self, p: crate::config::Precision) {
         let kern = match p {
             crate::config::Precision::Fp32 => None,
             crate::config::Precision::Bf16 => {
-                let k = bf16::Kernel::amx();
+                let k = bf16::Kernel::native();
                 if k.is_none() {
                     tracing::warn!(
                         backend = bf16::backend().name(),
-                        "precision bf16 asked for but no usable AMX: the fused engine keeps f32 GEMMs"
+                        "precision bf16 asked for but neither AMX nor AVX-512-BF16 here: the fused engine keeps f32 GEMMs"
                     );
                 }
                 k

@@ -403,7 +403,7 @@ fn emulated_bf16_updates_follow_the_tile_kernel() {
 }
 
 #[test]
-fn precision_fp32_by_default_and_bf16_only_with_amx() {
+fn precision_fp32_by_default_and_bf16_only_with_a_hardware_kernel() {
     let sz = SMALL;
     let mut c = cfg(sz, true, false);
     let net = ActorCritic::new(&c, layout(sz)).unwrap();
@@ -411,8 +411,8 @@ fn precision_fp32_by_default_and_bf16_only_with_amx() {
     c.train.precision = crate::config::Precision::Bf16;
     let net = ActorCritic::new(&c, layout(sz)).unwrap();
     let k = net.fused().unwrap().bf16_kernel();
-    assert_eq!(k.is_some(), bf16::backend() == bf16::Backend::Amx);
-    assert!(k.is_none_or(|k| k.is_amx()));
+    assert_eq!(k.is_some(), bf16::backend() != bf16::Backend::None);
+    assert_eq!(k, bf16::Kernel::native());
 }
 
 /// The four parameter sets of a learner, read through its syncing accessors.

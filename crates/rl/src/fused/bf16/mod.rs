@@ -16,11 +16,12 @@
 //! accumulators, 2 A and 2 B tiles: all 8 tile registers); C tiles that stick out of the
 //! matrix go through a scratch tile and only their valid part is copied.
 //!
-//! Two kernels run the same driver over the same packed buffers: the AMX one (`asm!`, taken
-//! only after CPUID and the Linux permission request succeeded: see [`backend`]) and a
-//! portable one that computes exactly the tile semantics in Rust. The portable kernel is no
-//! faster than f32 GEMM; it exists so the packing, the edge handling and the engine's bf16
-//! routing are tested on every machine.
+//! Three kernels run the same driver over the same packed buffers: the AMX one (`asm!`, taken
+//! only after CPUID and the Linux permission request succeeded: see [`backend`]), the
+//! AVX-512-BF16 one (`vdpbf16ps` on zmm registers, one C tile row per accumulator, for CPUs
+//! without AMX) and a portable one that computes exactly the tile semantics in Rust. The
+//! portable kernel is no faster than f32 GEMM; it exists so the packing, the edge handling
+//! and the engine's bf16 routing are tested on every machine.
 
 #![allow(clippy::needless_range_loop)]
 
@@ -42,8 +43,7 @@ pub const TM: usize = 16;
 pub enum Backend {
     /// AMX-TILE + AMX-BF16, and Linux granted the tile data permission.
     Amx,
-    /// AVX-512-BF16 (`vdpbf16ps`) but no usable AMX. No kernel for it yet: the engine keeps
-    /// f32 GEMMs there.
+    /// AVX-512-BF16 (`vdpbf16ps`) but no usable AMX: the zmm kernel.
     Avx512Bf16,
     /// Neither.
     None,
@@ -81,7 +81,7 @@ fn detect() -> Backend {
     if amx_bf16 && amx_tile && request_tile_permission() {
         return Backend::Amx;
     }
-    if std::is_x86_feature_detected!("avx512bf16") {
+    if has_avx512_bf16() {
         return Backend::Avx512Bf16;
     }
     Backend::None
@@ -254,6 +254,13 @@ impl PackedA {
         self.buf.ensure(self.mt * self.kt);
         pack_a_dispatch(self, &a);
     }
+
+    /// As [`Self::pack`] through the scalar loops (tests compare the SIMD packers to them).
+    #[cfg(test)]
+    fn pack_scalar(&mut self, m: usize, k: usize, a: Op<'_>) {
+        self.pack(m, k, a);
+        pack_a_imp(self, &a);
+    }
 }
 
 impl PackedB {
@@ -271,15 +278,28 @@ impl PackedB {
         self.buf.ensure(self.nt * self.kt);
         pack_b_dispatch(self, &b);
     }
+
+    /// As [`Self::pack`] through the scalar loops.
+    #[cfg(test)]
+    fn pack_scalar(&mut self, k: usize, n: usize, b: Op<'_>) {
+        self.pack(k, n, b);
+        pack_b_imp(self, &b);
+    }
 }
 
-/// The packing loops, inlined into a baseline and an AVX2 copy (the latter is what AMX
-/// machines run; the loops are written so the row-contiguous cases vectorise).
+/// The packing loops: AVX-512-BF16 instructions where the CPU has them ([`pack512`]; AMX
+/// machines have them too), else the scalar loops inlined into a baseline and an AVX2 copy
+/// (written so the row-contiguous cases vectorise).
 macro_rules! with_avx2 {
-    ($name:ident, $imp:ident, $t:ty) => {
+    ($name:ident, $imp:ident, $wide512:path, $t:ty) => {
         fn $name(p: &mut $t, op: &Op<'_>) {
             #[cfg(target_arch = "x86_64")]
             {
+                if has_avx512_bf16() {
+                    // SAFETY: the CPU has the features the packer is compiled for; the caller
+                    // checked that the operand fits its slice.
+                    return unsafe { $wide512(p, op) };
+                }
                 #[target_feature(enable = "avx2,fma")]
                 unsafe fn wide(p: &mut $t, op: &Op<'_>) {
                     $imp(p, op)
@@ -294,8 +314,8 @@ macro_rules! with_avx2 {
     };
 }
 
-with_avx2!(pack_a_dispatch, pack_a_imp, PackedA);
-with_avx2!(pack_b_dispatch, pack_b_imp, PackedB);
+with_avx2!(pack_a_dispatch, pack_a_imp, pack512::pack_a, PackedA);
+with_avx2!(pack_b_dispatch, pack_b_imp, pack512::pack_b, PackedB);
 
 /// 16 pairs from 32 consecutive values (a tile row of A, or a column of B stored transposed).
 #[inline(always)]
@@ -408,6 +428,7 @@ pub struct Kernel(Kind);
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Kind {
     Amx,
+    Avx512,
     Portable,
     Emulated,
 }
@@ -416,6 +437,14 @@ impl Kernel {
     /// AMX if usable here, else none.
     pub fn amx() -> Option<Kernel> {
         (backend() == Backend::Amx).then_some(Kernel(Kind::Amx))
+    }
+    /// The AVX-512-BF16 kernel if this CPU has the instructions (whether or not it has AMX).
+    pub fn avx512() -> Option<Kernel> {
+        has_avx512_bf16().then_some(Kernel(Kind::Avx512))
+    }
+    /// The fastest hardware bf16 kernel here (AMX, else AVX-512-BF16), if any.
+    pub fn native() -> Option<Kernel> {
+        Self::amx().or_else(Self::avx512)
     }
     /// The tile semantics in plain Rust (every machine; slow).
     pub fn portable() -> Kernel {
@@ -431,7 +460,16 @@ impl Kernel {
     }
     /// The fastest kernel of this machine.
     pub fn best() -> Kernel {
-        Self::amx().unwrap_or_else(Self::portable)
+        Self::native().unwrap_or_else(Self::portable)
+    }
+    /// `amx`, `avx512-bf16`, `portable` or `emulated`.
+    pub fn name(self) -> &'static str {
+        match self.0 {
+            Kind::Amx => "amx",
+            Kind::Avx512 => "avx512-bf16",
+            Kind::Portable => "portable",
+            Kind::Emulated => "emulated",
+        }
     }
     pub fn is_amx(self) -> bool {
         self.0 == Kind::Amx
@@ -528,8 +566,20 @@ pub fn mm_packed(kern: Kernel, dst: &mut [f32], ldd: usize, acc: bool, a: &Packe
                         acc,
                     );
                 },
+                #[cfg(target_arch = "x86_64")]
+                // SAFETY: `Kernel::avx512` exists only where the CPU has AVX-512-BF16 (which
+                // implies AVX-512F); pointers as for AMX; tile buffers are 64-byte aligned.
+                Kind::Avx512 => unsafe {
+                    avx512::kernel_2x2(
+                        &ct,
+                        [a.buf.ptr(i * kt), a.buf.ptr((i + 1) * kt)],
+                        [b.buf.ptr(j * kt), b.buf.ptr((j + 1) * kt)],
+                        kt,
+                        acc,
+                    );
+                },
                 #[cfg(not(target_arch = "x86_64"))]
-                Kind::Amx => unreachable!("AMX kernel on a non-x86 build"),
+                Kind::Amx | Kind::Avx512 => unreachable!("x86 kernel on a non-x86 build"),
                 Kind::Portable | Kind::Emulated => portable_2x2(&ct, a, b, i, j, acc),
             }
             for t in 0..4 {
@@ -599,6 +649,25 @@ fn portable_2x2(ct: &CTiles, a: &PackedA, b: &PackedB, i: usize, j: usize, acc: 
 
 #[cfg(target_arch = "x86_64")]
 mod amx;
+#[cfg(target_arch = "x86_64")]
+mod avx512;
+#[cfg(target_arch = "x86_64")]
+mod pack512;
+
+/// AVX-512F, -BW and -BF16 (the zmm kernel's and packers' instructions), detected by the
+/// standard library once per process.
+fn has_avx512_bf16() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::is_x86_feature_detected!("avx512f")
+            && std::is_x86_feature_detected!("avx512bw")
+            && std::is_x86_feature_detected!("avx512bf16")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
 
 /// Packed operands reused across calls, for GEMMs whose operands are both f32 slices.
 #[derive(Default)]

@@ -203,35 +203,56 @@ fn amx_kernel_matches_f64_reference_on_ragged_shapes_and_transposes() {
     }
 }
 
+/// Runs the AVX-512-BF16 kernel where the CPU has it (says so and passes elsewhere).
 #[test]
-fn amx_and_portable_kernels_agree_at_paper_shapes() {
-    let Some(amx) = Kernel::amx() else {
+fn avx512_kernel_matches_f64_reference_on_ragged_shapes_and_transposes() {
+    match Kernel::avx512() {
+        Some(k) => check_kernel(k),
+        None => eprintln!("no AVX-512-BF16 here: its kernel not run"),
+    }
+}
+
+/// The hardware kernels against the portable one at the engine's shapes: the same tile
+/// arithmetic, so only the f32 summation order may differ.
+#[test]
+fn hardware_and_portable_kernels_agree_at_paper_shapes() {
+    let kernels: Vec<Kernel> = [Kernel::amx(), Kernel::avx512()]
+        .into_iter()
+        .flatten()
+        .collect();
+    if kernels.is_empty() {
         eprintln!(
-            "no usable AMX here ({}): comparison not run",
+            "no hardware bf16 kernel here ({}): comparison not run",
             backend().name()
         );
-        return;
-    };
+    }
     let mut rng = ChaCha8Rng::seed_from_u64(9);
     for (m, n, k) in [(256, 256, 256), (256, 8, 256), (256, 256, 32)] {
         let a = Operand::random(&mut rng, m, k, false);
         let b = Operand::random(&mut rng, k, n, true);
-        let (mut c1, mut c2) = (vec![0.0; m * n], vec![0.0; m * n]);
+        let mut want = vec![0.0; m * n];
         let mut g = Bf16Gemm::new();
-        g.mm(amx, m, n, k, &mut c1, n, false, a.op(), b.op());
         g.mm(
             Kernel::portable(),
             m,
             n,
             k,
-            &mut c2,
+            &mut want,
             n,
             false,
             a.op(),
             b.op(),
         );
-        for (x, y) in c1.iter().zip(&c2) {
-            assert!((x - y).abs() <= 1e-4 * (1.0 + y.abs()), "{x} vs {y}");
+        for &kern in &kernels {
+            let mut got = vec![0.0; m * n];
+            g.mm(kern, m, n, k, &mut got, n, false, a.op(), b.op());
+            for (x, y) in got.iter().zip(&want) {
+                assert!(
+                    (x - y).abs() <= 1e-4 * (1.0 + y.abs()),
+                    "{}: {x} vs {y}",
+                    kern.name()
+                );
+            }
         }
     }
 }
@@ -287,4 +308,51 @@ fn backend_is_detected_once_and_consistently() {
     assert_eq!(b, backend());
     assert_eq!(Kernel::amx().is_some(), b == Backend::Amx);
     assert_eq!(Kernel::best().is_amx(), b == Backend::Amx);
+    assert_eq!(Kernel::native().is_some(), b != Backend::None);
+    if b == Backend::Avx512Bf16 {
+        assert_eq!(Kernel::best().name(), "avx512-bf16");
+    }
+}
+
+/// The packers this CPU runs (AVX-512 where it has AVX-512-BF16) write the same tiles, bit
+/// for bit, as the scalar loops, for ragged shapes in every storage order (no subnormal
+/// inputs, which the AVX-512 conversion flushes).
+#[test]
+fn simd_packing_matches_scalar_packing_bit_for_bit() {
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    for &(rows, cols) in &[
+        (1, 1),
+        (5, 7),
+        (16, 32),
+        (17, 33),
+        (40, 70),
+        (64, 256),
+        (3, 100),
+    ] {
+        for trans in [false, true] {
+            let x = Operand::random(&mut rng, rows, cols, trans);
+            let (mut fast, mut slow) = (PackedA::new(), PackedA::new());
+            fast.pack(rows, cols, x.op());
+            slow.pack_scalar(rows, cols, x.op());
+            let tiles = fast.mt * fast.kt * TM;
+            assert!(
+                fast.buf.0[..tiles]
+                    .iter()
+                    .zip(&slow.buf.0[..tiles])
+                    .all(|(a, b)| a.0 == b.0),
+                "A {rows}×{cols} trans {trans}"
+            );
+            let (mut fast, mut slow) = (PackedB::new(), PackedB::new());
+            fast.pack(rows, cols, x.op());
+            slow.pack_scalar(rows, cols, x.op());
+            let tiles = fast.nt * fast.kt * TM;
+            assert!(
+                fast.buf.0[..tiles]
+                    .iter()
+                    .zip(&slow.buf.0[..tiles])
+                    .all(|(a, b)| a.0 == b.0),
+                "B {rows}×{cols} trans {trans}"
+            );
+        }
+    }
 }

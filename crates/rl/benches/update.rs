@@ -1,6 +1,6 @@
 //! Criterion benchmarks at the paper's sizes (8 agents, hidden 256, batch 256): one full update
 //! of all agents (critics, actors, targets) for `hmca` and `masac` (and `hmca_bf16`, bf16
-//! GEMMs on AMX tiles, where the CPU has them), and batch-1 actor
+//! GEMMs on AMX tiles or AVX-512-BF16, where the CPU has either), and batch-1 actor
 //! inference (what a rollout worker pays per step), for the tanh-Gaussian actor (HMCA; MASAC
 //! and SAL are the same network) and MAPPO's Gaussian actor. Run single-threaded:
 //! `RAYON_NUM_THREADS=1 cargo bench -p uavirs-rl --bench update`, or only the inference part:

@@ -189,8 +189,9 @@ pub struct TrainConfig {
     /// maths, same random numbers; the candle path stays as the reference the fused one is
     /// tested against.
     pub fused_update: bool,
-    /// Fused engine GEMMs: `fp32`, or `bf16` (bf16 inputs, f32 accumulation on AMX tiles;
-    /// weights, gradients and Adam stay f32). Without AMX, bf16 falls back to fp32 GEMMs;
+    /// Fused engine GEMMs: `fp32`, or `bf16` (bf16 inputs, f32 accumulation on AMX tiles or
+    /// with AVX-512-BF16; weights, gradients and Adam stay f32). With neither, bf16 falls
+    /// back to fp32 GEMMs;
     /// `bf16-emulated` gives bf16's numerics on f32 GEMMs anywhere (for checking learning).
     pub precision: Precision,
     pub seed: u64,

@@ -44,7 +44,7 @@ enum BenchCommand {
     Env(cmd::bench_env::Args),
     /// Milliseconds per learner update of all agents.
     Update(cmd::bench_update::Args),
-    /// GFLOP/s of the update's GEMM shapes: f32 against bf16 (AMX tiles).
+    /// GFLOP/s of the update's GEMM shapes: f32 against bf16 (AMX tiles or AVX-512-BF16).
     Gemm(cmd::bench_gemm::Args),
     /// Transitions per second ingested by a learner over loopback gRPC.
     Ingest(cmd::bench_net::IngestArgs),

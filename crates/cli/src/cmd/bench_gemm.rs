@@ -1,6 +1,7 @@
 //! `uavirs bench gemm`: GFLOP/s of the learner update's GEMM shapes on one thread, f32
-//! (`gemm` crate) against bf16 × bf16 → f32 on AMX tiles (or, without AMX, the portable tile
-//! kernel, which only checks the path and is not meant to be fast). Best of `--runs` runs,
+//! (`gemm` crate) against bf16 × bf16 → f32 on AMX tiles, else AVX-512-BF16 (or, with
+//! neither, the portable tile kernel, which only checks the path and is not meant to be
+//! fast). Best of `--runs` runs,
 //! as the machine may be shared. `--json` prints one object.
 
 #[derive(Debug, clap::Args)]

@@ -269,6 +269,12 @@ pub const SWITCHES: &[Variant] = &[
     v("sal-bf16-emulated", Algo::Sal, |c| {
         c.train.precision = Precision::Bf16Emulated;
     }),
+    v("hmca-bf16", Algo::Hmca, |c| {
+        c.train.precision = Precision::Bf16
+    }),
+    v("sal-bf16", Algo::Sal, |c| {
+        c.train.precision = Precision::Bf16
+    }),
 ];
 
 /// Guided exploration, the geofence and secrecy weighted 5×: round 7's best setting.
@@ -296,7 +302,8 @@ hmca-auto-alpha: automatic entropy tuning; hmca-polar: polar action mapping; \
 *-cartesian: the Cartesian action mapping (4 outputs; the default until 2026-12-21); \
 hmca-3d-direction: 3-D heading incentive; hmca-publish-1: workers get weights after every \
 update; *-bf16-emulated: the fused engine's large GEMMs in bf16 numerics (the learning-parity \
-check of bf16 on a machine without AMX); ALGO-lrX: learning rate X";
+check of bf16 on a machine without AMX); *-bf16: on the machine's bf16 kernel (AMX or \
+AVX-512-BF16; f32 without either); ALGO-lrX: learning rate X";
 
 /// The learners of the learning-rate sweep, and the rates beside the default 3e-4.
 pub const LR_LEARNERS: [Algo; 5] = [

@@ -270,10 +270,10 @@ pub const SWITCHES: &[Variant] = &[
         c.train.precision = Precision::Bf16Emulated;
     }),
     v("hmca-bf16", Algo::Hmca, |c| {
-        c.train.precision = Precision::Bf16
+        c.train.precision = Precision::Bf16;
     }),
     v("sal-bf16", Algo::Sal, |c| {
-        c.train.precision = Precision::Bf16
+        c.train.precision = Precision::Bf16;
     }),
 ];
 

@@ -121,8 +121,9 @@ pub fn mm(
 }
 
 /// A workspace's GEMM switch: with a bf16 kernel, shapes where bf16 tiles pay off run as
-/// bf16 × bf16 → f32 (operands packed into `g`, single-threaded); all others, and everything
-/// without a kernel, run [`mm`] in f32.
+/// bf16 × bf16 → f32 (operands packed into `g` on the calling thread; the kernel split over
+/// rows when `par` has threads); all others, and everything without a kernel, run [`mm`] in
+/// f32.
 #[derive(Default)]
 pub struct Bf16Ws {
     pub kern: Option<super::bf16::Kernel>,
@@ -140,7 +141,7 @@ pub fn bf16_worth(m: usize, n: usize, k: usize) -> bool {
 }
 
 impl Bf16Ws {
-    /// As [`mm`]; `par` only applies to the f32 GEMMs (the emulated kernel's included).
+    /// As [`mm`].
     #[allow(clippy::too_many_arguments)]
     pub fn mm(
         &mut self,
@@ -159,7 +160,14 @@ impl Bf16Ws {
                 self.r.mm(m, n, k, dst, ldd, acc, lhs, rhs, par);
             }
             Some(kern) if bf16_worth(m, n, k) => {
-                self.g.mm(kern, m, n, k, dst, ldd, acc, lhs, rhs);
+                self.g.a.pack(m, k, lhs);
+                self.g.b.pack(k, n, rhs);
+                let (a, b) = (&self.g.a, &self.g.b);
+                if matches!(par, Parallelism::Rayon(t) if t > 1) {
+                    super::bf16::mm_packed_par(kern, dst, ldd, acc, a, b);
+                } else {
+                    super::bf16::mm_packed(kern, dst, ldd, acc, a, b);
+                }
             }
             _ => mm(m, n, k, dst, ldd, acc, lhs, rhs, par),
         }

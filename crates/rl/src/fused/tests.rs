@@ -623,15 +623,18 @@ fn check_deterministic(algo: Algo) {
 #[test]
 fn one_and_two_threads_give_bit_identical_updates() {
     for algo in [Algo::Hmca, Algo::Masac, Algo::Maddpg] {
-        check_threads(algo);
+        check_threads(algo, None);
     }
+    // The bf16 path too (its row-split GEMMs): the machine's kernel, or the portable one.
+    check_threads(Algo::Hmca, Some(bf16::Kernel::best()));
 }
 
-fn check_threads(algo: Algo) {
+fn check_threads(algo: Algo, kern: Option<bf16::Kernel>) {
     let sz = MEDIUM;
     let run = |par: Parallelism| {
         let mut net = ActorCritic::new(&cfg_of(algo, sz, true, true), layout(sz)).unwrap();
         net.fused_mut().unwrap().par = par;
+        net.fused_mut().unwrap().set_bf16_kernel(kern);
         let mut stats = Vec::new();
         for step in 0..3 {
             let bt = BatchTensors::from_batch(&random_batch(sz, step), layout(sz)).unwrap();

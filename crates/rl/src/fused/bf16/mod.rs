@@ -495,11 +495,51 @@ struct Scratch([f32; TM * TM]);
 /// `dst (m × n, leading dim ldd) [+]= A · B` from packed operands (`acc` adds).
 /// Panics if the shapes disagree or `dst` is too small.
 pub fn mm_packed(kern: Kernel, dst: &mut [f32], ldd: usize, acc: bool, a: &PackedA, b: &PackedB) {
-    let (m, n) = (a.m, b.n);
+    mm_packed_rows(kern, dst, ldd, acc, a, b, 0, a.mt);
+}
+
+/// [`mm_packed`] with the rows split in two halves (at an A tile pair) run on the rayon
+/// pool, when there are at least two tile pairs; same arithmetic, so the same result.
+pub fn mm_packed_par(
+    kern: Kernel,
+    dst: &mut [f32],
+    ldd: usize,
+    acc: bool,
+    a: &PackedA,
+    b: &PackedB,
+) {
+    let mid = a.mt / 4 * 2; // A tiles in the first half: a whole number of pairs
+    let split = mid * TM * ldd;
+    if mid == 0 || mid * TM >= a.m || split >= dst.len() {
+        return mm_packed(kern, dst, ldd, acc, a, b);
+    }
+    let (top, bottom) = dst.split_at_mut(split);
+    rayon::join(
+        || mm_packed_rows(kern, top, ldd, acc, a, b, 0, mid),
+        || mm_packed_rows(kern, bottom, ldd, acc, a, b, mid, a.mt),
+    );
+}
+
+/// The rows of A tiles `i_lo..i_hi` (both even) of `A · B` into `dst`, whose row 0 is A's
+/// row `i_lo · 16`.
+#[allow(clippy::too_many_arguments)]
+fn mm_packed_rows(
+    kern: Kernel,
+    dst: &mut [f32],
+    ldd: usize,
+    acc: bool,
+    a: &PackedA,
+    b: &PackedB,
+    i_lo: usize,
+    i_hi: usize,
+) {
+    let n = b.n;
     assert_eq!(a.k, b.k, "bf16 gemm: inner dimensions differ");
-    if m == 0 || n == 0 {
+    let (row0, m_end) = (i_lo * TM, a.m.min(i_hi * TM));
+    if m_end <= row0 || n == 0 {
         return;
     }
+    let m = m_end - row0;
     assert!(
         n <= ldd && (m - 1) * ldd + n <= dst.len(),
         "bf16 gemm: dst too small"
@@ -523,7 +563,7 @@ pub fn mm_packed(kern: Kernel, dst: &mut [f32], ldd: usize, acc: bool, a: &Packe
         // tile permission.
         unsafe { amx::load_config() };
     }
-    for i in (0..a.mt).step_by(2) {
+    for i in (i_lo..i_hi).step_by(2) {
         for j in (0..b.nt).step_by(2) {
             let mut ct = CTiles {
                 ptr: [std::ptr::null_mut(); 4],
@@ -531,7 +571,8 @@ pub fn mm_packed(kern: Kernel, dst: &mut [f32], ldd: usize, acc: bool, a: &Packe
             };
             // C tile t = 2·di + dj: rows (i + di)·16.., columns (j + dj)·16...
             for t in 0..4 {
-                let (r0, c0) = ((i + t / 2) * TM, (j + t % 2) * TM);
+                // Rows relative to dst's first row.
+                let (r0, c0) = ((i + t / 2) * TM - row0, (j + t % 2) * TM);
                 if r0 + TM <= m && c0 + TM <= n {
                     // SAFETY: the whole 16 × 16 tile lies inside dst.
                     ct.ptr[t] = unsafe { base.add(r0 * ldd + c0) } as *mut u8;
@@ -583,7 +624,7 @@ pub fn mm_packed(kern: Kernel, dst: &mut [f32], ldd: usize, acc: bool, a: &Packe
                 Kind::Portable | Kind::Emulated => portable_2x2(&ct, a, b, i, j, acc),
             }
             for t in 0..4 {
-                let (r0, c0) = ((i + t / 2) * TM, (j + t % 2) * TM);
+                let (r0, c0) = ((i + t / 2) * TM - row0, (j + t % 2) * TM);
                 if !(r0 + TM <= m && c0 + TM <= n) {
                     let s = &scratch[t].0;
                     for r in r0..m.min(r0 + TM) {

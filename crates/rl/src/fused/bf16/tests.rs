@@ -356,3 +356,28 @@ fn simd_packing_matches_scalar_packing_bit_for_bit() {
         }
     }
 }
+
+/// The row-split GEMM on a 2-thread pool gives the serial one's result bit for bit, whole
+/// tiles or ragged, overwriting or accumulating.
+#[test]
+fn row_split_gemm_matches_serial_bit_for_bit() {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(2)
+        .build()
+        .unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(13);
+    for (m, n, k) in [(256, 256, 256), (100, 70, 50), (33, 17, 40), (64, 8, 32)] {
+        let a = Operand::random(&mut rng, m, k, false);
+        let b = Operand::random(&mut rng, k, n, true);
+        let (mut pa, mut pb) = (PackedA::new(), PackedB::new());
+        pa.pack(m, k, a.op());
+        pb.pack(k, n, b.op());
+        let c0: Vec<f32> = (0..m * n).map(|_| rng.random_range(-1.0f32..1.0)).collect();
+        for acc in [false, true] {
+            let (mut serial, mut split) = (c0.clone(), c0.clone());
+            mm_packed(Kernel::best(), &mut serial, n, acc, &pa, &pb);
+            pool.install(|| mm_packed_par(Kernel::best(), &mut split, n, acc, &pa, &pb));
+            assert_eq!(serial, split, "{m}×{n}×{k} acc {acc}");
+        }
+    }
+}

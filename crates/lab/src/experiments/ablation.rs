@@ -187,6 +187,15 @@ pub const SWITCHES: &[Variant] = &[
             c.scenario.reward.energy_weight = 4.0;
         },
     ),
+    v(
+        "sal-guided-long-geofence-secrecy5-velocity-energy8",
+        Algo::Sal,
+        |c| {
+            guided_geofence_secrecy5_velocity(c);
+            c.train.guide_fraction = 1.0;
+            c.scenario.reward.energy_weight = 8.0;
+        },
+    ),
     v("heuristic-secrecy5-energy8", Algo::Heuristic, |c| {
         c.scenario.reward.secrecy_weight = 5.0;
         c.scenario.reward.energy_weight = 8.0;

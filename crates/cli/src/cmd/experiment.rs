@@ -75,6 +75,7 @@ pub fn run(args: Args) -> Result<()> {
         preset.episodes = episodes;
     }
     let seeds = args.seeds.unwrap_or(preset.seeds).max(1);
+    preset.seeds = seeds; // so the preset's one-line description states what runs
     let workers = args.local_workers.unwrap_or(preset.local_workers).max(1);
     let timeout = Duration::from_secs(args.run_timeout_min * 60);
     let backend = match args.trainer {

@@ -121,9 +121,9 @@ pub fn mm(
 }
 
 /// A workspace's GEMM switch: with a bf16 kernel, shapes where bf16 tiles pay off run as
-/// bf16 × bf16 → f32 (operands packed into `g` on the calling thread; the kernel split over
-/// rows when `par` has threads); all others, and everything without a kernel, run [`mm`] in
-/// f32.
+/// bf16 × bf16 → f32 (operands packed into `g`; with threads in `par` the two packs run side
+/// by side and the kernel splits its rows); all others, and everything without a kernel, run
+/// [`mm`] in f32.
 #[derive(Default)]
 pub struct Bf16Ws {
     pub kern: Option<super::bf16::Kernel>,
@@ -160,12 +160,14 @@ impl Bf16Ws {
                 self.r.mm(m, n, k, dst, ldd, acc, lhs, rhs, par);
             }
             Some(kern) if bf16_worth(m, n, k) => {
-                self.g.a.pack(m, k, lhs);
-                self.g.b.pack(k, n, rhs);
-                let (a, b) = (&self.g.a, &self.g.b);
+                let (a, b) = (&mut self.g.a, &mut self.g.b);
                 if matches!(par, Parallelism::Rayon(t) if t > 1) {
+                    // The two packs are independent, and so are the two row halves.
+                    rayon::join(|| a.pack(m, k, lhs), || b.pack(k, n, rhs));
                     super::bf16::mm_packed_par(kern, dst, ldd, acc, a, b);
                 } else {
+                    a.pack(m, k, lhs);
+                    b.pack(k, n, rhs);
                     super::bf16::mm_packed(kern, dst, ldd, acc, a, b);
                 }
             }

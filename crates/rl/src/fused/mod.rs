@@ -194,9 +194,10 @@ impl FusedEngine {
             crate::config::Precision::Bf16 => {
                 let k = bf16::Kernel::native();
                 if k.is_none() {
-                    tracing::warn!(
+                    // bf16 is the default, so this is how every run on such a CPU starts.
+                    tracing::info!(
                         backend = bf16::backend().name(),
-                        "precision bf16 asked for but neither AMX nor AVX-512-BF16 here: the fused engine keeps f32 GEMMs"
+                        "precision bf16: neither AMX nor AVX-512-BF16 here, the fused engine runs f32 GEMMs"
                     );
                 }
                 k

@@ -69,6 +69,9 @@ fn cfg_of(algo: Algo, sz: Size, fused: bool, auto_alpha: bool) -> RunConfig {
     // A large step so three updates move the weights visibly.
     cfg.train.lr = Some(3e-3);
     cfg.train.fused_update = fused;
+    // f32 GEMMs, so the fused engine can be held to candle's f32 autograd tightly; the bf16
+    // tests ask for bf16 themselves.
+    cfg.train.precision = crate::config::Precision::Fp32;
     cfg
 }
 
@@ -403,7 +406,11 @@ fn emulated_bf16_updates_follow_the_tile_kernel() {
 }
 
 #[test]
-fn precision_fp32_by_default_and_bf16_only_with_a_hardware_kernel() {
+fn precision_bf16_by_default_on_the_hardware_kernel_and_fp32_when_asked() {
+    assert_eq!(
+        crate::config::Precision::default(),
+        crate::config::Precision::Bf16
+    );
     let sz = SMALL;
     let mut c = cfg(sz, true, false);
     let net = ActorCritic::new(&c, layout(sz)).unwrap();

@@ -136,7 +136,7 @@ fn announce(ctx: &Context, configs: &[uavirs_rl::config::RunConfig], estimate: b
     );
     if estimate {
         let probe = ctx.config(Algo::Hmca, 0);
-        let t = plan::measure_update_seconds(&probe, 5)?;
+        let t = plan::measure_update_seconds(&probe, 20)?;
         let hours = plan::estimate_hours(ctx, configs, t);
         println!(
             "measured HMCA update (N_M = 8, hidden {}, batch {}): {:.3} s; \

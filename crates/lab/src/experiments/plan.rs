@@ -118,7 +118,7 @@ pub fn distinct(configs: Vec<RunConfig>) -> Vec<RunConfig> {
 }
 
 /// Seconds per learner update of `cfg` on this machine: fill the replay past its start with
-/// random transitions, run one update to warm up, then time `timed` more.
+/// random transitions, run three updates to warm up, then time `timed` more (median).
 pub fn measure_update_seconds(cfg: &RunConfig, timed: usize) -> Result<f64> {
     let layout = uavirs_rl::layout_of(&cfg.scenario);
     let mut learner = uavirs_rl::make_learner(cfg, layout)?;
@@ -147,16 +147,21 @@ pub fn measure_update_seconds(cfg: &RunConfig, timed: usize) -> Result<f64> {
         data[r * width + layout.progress()] = 0.5;
     }
     learner.insert(&data, 0)?;
-    learner.update()?;
-    let start = Instant::now();
-    let mut done = 0;
+    // Warm-up: the first updates grow the workspaces and touch their pages.
+    for _ in 0..3 {
+        learner.update()?;
+    }
+    // The median: a shared machine's stalls would drag a mean.
+    let mut times = Vec::with_capacity(timed);
     for _ in 0..timed {
         if learner.ready() {
+            let start = Instant::now();
             learner.update()?;
-            done += 1;
+            times.push(start.elapsed().as_secs_f64());
         }
     }
-    Ok(start.elapsed().as_secs_f64() / f64::from(done.max(1)))
+    times.sort_by(f64::total_cmp);
+    Ok(times.get(times.len() / 2).copied().unwrap_or(0.0))
 }
 
 /// Expected training wall time of `configs` in hours, from updates per run × measured update

@@ -269,7 +269,7 @@ impl Default for TrainConfig {
             publish_every: 100,
             checkpoint_every: 50,
             fused_update: true,
-            precision: Precision::Fp32,
+            precision: Precision::default(),
             seed: 0,
         }
     }

@@ -408,7 +408,12 @@ fn emulated_bf16_updates_follow_the_tile_kernel() {
 #[test]
 fn precision_bf16_by_default_on_the_hardware_kernel_and_fp32_when_asked() {
     assert_eq!(
-        crate::config::Precision::default(),
+        RunConfig::default().train.precision,
+        crate::config::Precision::Bf16
+    );
+    let from_empty_file = RunConfig::from_toml_str("").unwrap();
+    assert_eq!(
+        from_empty_file.train.precision,
         crate::config::Precision::Bf16
     );
     let sz = SMALL;

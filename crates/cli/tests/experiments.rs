@@ -191,6 +191,27 @@ fn synthetic_ablation_and_reward_write_their_tables() {
     std::fs::remove_dir_all(&out).ok();
 }
 
+/// `--precision` reaches every run's config (and so its cache key); a wrong value is refused.
+#[test]
+fn precision_flag_sets_every_runs_precision() {
+    let out = scratch("precision");
+    let dir = out.to_str().unwrap();
+    let o = tiny_ablation(dir, "hmca", &["--precision", "fp32"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let configs: Vec<String> = std::fs::read_dir(out.join("runs"))
+        .unwrap()
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.is_dir())
+        .map(|p| std::fs::read_to_string(p.join("config.toml")).unwrap())
+        .collect();
+    assert_eq!(configs.len(), 2, "one run per seed");
+    assert!(configs.iter().all(|c| c.contains("precision = \"fp32\"")));
+    let o = tiny_ablation(dir, "hmca", &["--precision", "fp16"]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("fp16"));
+    std::fs::remove_dir_all(&out).ok();
+}
+
 #[test]
 fn plot_refuses_a_directory_without_metrics() {
     let out = scratch("empty");

@@ -57,6 +57,12 @@ pub struct Args {
     /// policy).
     #[arg(long, value_enum)]
     pub eval_sll_budget: Option<super::eval::SllBudgetArg>,
+    /// The fused engine's GEMM precision for every run: `bf16` (the default: AMX or
+    /// AVX-512-BF16 where the CPU has either, else f32), `fp32` (the default until
+    /// 2026-12-23, to reproduce results taken then) or `bf16-emulated`. Runs are cached per
+    /// precision.
+    #[arg(long, value_parser = ["fp32", "bf16", "bf16-emulated"])]
+    pub precision: Option<String>,
     /// Fake the training (plumbing tests only).
     #[arg(long, hide = true)]
     pub synthetic: bool,
@@ -93,6 +99,7 @@ pub fn run(args: Args) -> Result<()> {
         preset,
         variants: args.variants.clone(),
         eval_sll: args.eval_sll_budget.map(Into::into),
+        precision: args.precision.as_deref().map(str::parse).transpose()?,
     };
     check_variants(&ctx, args.name)?;
     println!("{}", ctx.preset.describe());

@@ -189,8 +189,8 @@ pub struct TrainConfig {
     /// maths, same random numbers; the candle path stays as the reference the fused one is
     /// tested against.
     pub fused_update: bool,
-    /// Fused engine GEMMs: `bf16` (the default: bf16 inputs, f32 accumulation on AMX tiles or
-    /// with AVX-512-BF16; weights, gradients and Adam stay f32) or `fp32`. With neither
+    /// Fused engine GEMMs: `fp32` (the default) or `bf16` (bf16 inputs, f32 accumulation on
+    /// AMX tiles or with AVX-512-BF16; weights, gradients and Adam stay f32). With neither
     /// kernel, bf16 falls back to fp32 GEMMs;
     /// `bf16-emulated` gives bf16's numerics on f32 GEMMs anywhere (for checking learning).
     pub precision: Precision,
@@ -201,10 +201,12 @@ pub struct TrainConfig {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Precision {
-    Fp32,
-    /// The default since 2026-12-23: it passed the learning-parity check (emulated, and on
-    /// AVX-512-BF16) and is ≈ 1.2× faster where a kernel exists; elsewhere it runs fp32.
+    /// The default: fp32 runs give the same numbers on every x86 CPU measured (AVX2 and
+    /// AVX-512 machines), bf16 ones only on CPUs with the same bf16 kernel.
     #[default]
+    Fp32,
+    /// Passed the learning-parity check (emulated, and on AVX-512-BF16) and is ≈ 1.2× faster
+    /// where a kernel exists; without one it runs fp32 GEMMs.
     Bf16,
     /// bf16 numerics on f32 GEMMs (operands rounded to bf16): to check what bf16 does to
     /// learning on a machine without AMX; no faster than fp32.

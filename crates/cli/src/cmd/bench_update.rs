@@ -36,10 +36,10 @@ pub struct Args {
     /// `candle` (autograd; the reference implementation).
     #[arg(long, default_value = "fused", value_parser = ["fused", "candle"])]
     pub engine: String,
-    /// Fused engine GEMMs: `fp32`, `bf16` (the training default: AMX tiles, else
+    /// Fused engine GEMMs: `fp32` (the training default), `bf16` (AMX tiles, else
     /// AVX-512-BF16; with neither the engine stays f32, reported in `gemm`) or
     /// `bf16-emulated` (bf16 numerics on f32 GEMMs, any machine).
-    #[arg(long, default_value = "bf16", value_parser = ["fp32", "bf16", "bf16-emulated"])]
+    #[arg(long, default_value = "fp32", value_parser = ["fp32", "bf16", "bf16-emulated"])]
     pub precision: String,
     /// HMCA's attention keys and values: from the other agents' `actions` (the paper) or
     /// their `embeddings` (the MAAC ablation).

@@ -57,10 +57,9 @@ pub struct Args {
     /// policy).
     #[arg(long, value_enum)]
     pub eval_sll_budget: Option<super::eval::SllBudgetArg>,
-    /// The fused engine's GEMM precision for every run: `bf16` (the default: AMX or
-    /// AVX-512-BF16 where the CPU has either, else f32), `fp32` (the default until
-    /// 2026-12-23, to reproduce results taken then) or `bf16-emulated`. Runs are cached per
-    /// precision.
+    /// The fused engine's GEMM precision for every run (default: the config's, `fp32`):
+    /// `fp32`, `bf16` (AMX or AVX-512-BF16 where the CPU has either, else f32; ≈ 1.2× faster
+    /// there) or `bf16-emulated`. Runs are cached per precision.
     #[arg(long, value_parser = ["fp32", "bf16", "bf16-emulated"])]
     pub precision: Option<String>,
     /// Fake the training (plumbing tests only).

@@ -25,7 +25,7 @@ pub struct Context {
     /// The max-SLL budget of the evaluation episodes (`None`: the run's own reward budget,
     /// `fast` at every preset; `thorough` costs 0.1–0.5 s per slot at 8 UAVs).
     pub eval_sll: Option<uavirs_env::config::BudgetName>,
-    /// The fused engine's GEMM precision of every run (`None`: the config default, bf16);
+    /// The fused engine's GEMM precision of every run (`None`: the config default, fp32);
     /// variants that set their own keep it.
     pub precision: Option<uavirs_rl::config::Precision>,
 }

@@ -194,8 +194,7 @@ impl FusedEngine {
             crate::config::Precision::Bf16 => {
                 let k = bf16::Kernel::native();
                 if k.is_none() {
-                    // bf16 is the default, so this is how every run on such a CPU starts.
-                    tracing::info!(
+                    tracing::warn!(
                         backend = bf16::backend().name(),
                         "precision bf16: neither AMX nor AVX-512-BF16 here, the fused engine runs f32 GEMMs"
                     );

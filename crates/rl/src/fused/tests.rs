@@ -69,8 +69,8 @@ fn cfg_of(algo: Algo, sz: Size, fused: bool, auto_alpha: bool) -> RunConfig {
     // A large step so three updates move the weights visibly.
     cfg.train.lr = Some(3e-3);
     cfg.train.fused_update = fused;
-    // f32 GEMMs, so the fused engine can be held to candle's f32 autograd tightly; the bf16
-    // tests ask for bf16 themselves.
+    // f32 GEMMs (the default, stated), so the fused engine can be held to candle's f32
+    // autograd tightly; the bf16 tests ask for bf16 themselves.
     cfg.train.precision = crate::config::Precision::Fp32;
     cfg
 }
@@ -406,16 +406,11 @@ fn emulated_bf16_updates_follow_the_tile_kernel() {
 }
 
 #[test]
-fn precision_bf16_by_default_on_the_hardware_kernel_and_fp32_when_asked() {
-    assert_eq!(
-        RunConfig::default().train.precision,
-        crate::config::Precision::Bf16
-    );
+fn precision_fp32_by_default_and_bf16_on_the_hardware_kernel_when_asked() {
+    use crate::config::Precision;
+    assert_eq!(RunConfig::default().train.precision, Precision::Fp32);
     let from_empty_file = RunConfig::from_toml_str("").unwrap();
-    assert_eq!(
-        from_empty_file.train.precision,
-        crate::config::Precision::Bf16
-    );
+    assert_eq!(from_empty_file.train.precision, Precision::Fp32);
     let sz = SMALL;
     let mut c = cfg(sz, true, false);
     let net = ActorCritic::new(&c, layout(sz)).unwrap();

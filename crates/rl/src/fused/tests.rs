@@ -415,7 +415,7 @@ fn precision_fp32_by_default_and_bf16_on_the_hardware_kernel_when_asked() {
     let mut c = cfg(sz, true, false);
     let net = ActorCritic::new(&c, layout(sz)).unwrap();
     assert!(net.fused().unwrap().bf16_kernel().is_none());
-    c.train.precision = crate::config::Precision::Bf16;
+    c.train.precision = Precision::Bf16;
     let net = ActorCritic::new(&c, layout(sz)).unwrap();
     let k = net.fused().unwrap().bf16_kernel();
     assert_eq!(k.is_some(), bf16::backend() != bf16::Backend::None);

@@ -141,94 +141,6 @@ impl CriticAct {
     }
 }
 
-/// Whether `par` has threads and the twins can run side by side.
-fn twins_in_parallel(att: &Att, par: Parallelism) -> bool {
-    att.twins == 2 && matches!(par, Parallelism::Rayon(t) if t > 1)
-}
-
-/// [`simd::attention_fwd`]; with threads in `par` the two twins side by side. Each twin's
-/// blocks of every buffer are contiguous and computed independently, so the numbers are the
-/// same either way.
-fn attention_fwd(
-    att: Att,
-    q: &[f32],
-    k: &[f32],
-    v: &[f32],
-    w: &mut [f32],
-    x: &mut [f32],
-    par: Parallelism,
-) {
-    if !twins_in_parallel(&att, par) {
-        return simd::attention_fwd(att, q, k, v, w, x);
-    }
-    let one = Att { twins: 1, ..att };
-    let (rows, weights) = (
-        att.agents * att.batch * att.dim,
-        att.batch * att.agents * att.agents,
-    );
-    let (q0, q1) = q.split_at(rows);
-    let (k0, k1) = k.split_at(rows);
-    let (v0, v1) = v.split_at(rows);
-    let (w0, w1) = w.split_at_mut(weights);
-    let (x0, x1) = x.split_at_mut(rows);
-    rayon::join(
-        || simd::attention_fwd(one, q0, k0, v0, w0, x0),
-        || simd::attention_fwd(one, q1, k1, v1, w1, x1),
-    );
-}
-
-/// [`simd::attention_bwd`]; with threads in `par` the two twins side by side (as above).
-#[allow(clippy::too_many_arguments)]
-fn attention_bwd(
-    att: Att,
-    q: &[f32],
-    k: &[f32],
-    v: &[f32],
-    w: &[f32],
-    dx: &[f32],
-    g: AttGrads<'_>,
-    par: Parallelism,
-) {
-    if !twins_in_parallel(&att, par) {
-        return simd::attention_bwd(att, q, k, v, w, dx, g);
-    }
-    let one = Att { twins: 1, ..att };
-    let (rows, weights) = (
-        att.agents * att.batch * att.dim,
-        att.batch * att.agents * att.agents,
-    );
-    let (q0, q1) = q.split_at(rows);
-    let (k0, k1) = k.split_at(rows);
-    let (v0, v1) = v.split_at(rows);
-    let (w0, w1) = w.split_at(weights);
-    let (dx0, dx1) = dx.split_at(rows);
-    let (dq0, dq1) = g.dq.split_at_mut(rows);
-    let (g0, g1) = match g.dkv {
-        Some((dk, dv)) => {
-            let (dk0, dk1) = dk.split_at_mut(rows);
-            let (dv0, dv1) = dv.split_at_mut(rows);
-            (
-                AttGrads {
-                    dq: dq0,
-                    dkv: Some((dk0, dv0)),
-                },
-                AttGrads {
-                    dq: dq1,
-                    dkv: Some((dk1, dv1)),
-                },
-            )
-        }
-        None => (
-            AttGrads { dq: dq0, dkv: None },
-            AttGrads { dq: dq1, dkv: None },
-        ),
-    };
-    rayon::join(
-        || simd::attention_bwd(one, q0, k0, v0, w0, dx0, g0),
-        || simd::attention_bwd(one, q1, k1, v1, w1, dx1, g1),
-    );
-}
-
 /// Q of every copy (in `w.qv`, `[N, B]`) for state `s` `[B, S]`, `own` and `others`
 /// `[A, B, D]` (agent-major).
 #[allow(clippy::too_many_arguments)]
@@ -304,7 +216,7 @@ pub fn forward(
             dim: kd,
             scale,
         };
-        attention_fwd(att, &w.q, &w.k, &w.v, &mut w.w, &mut w.x, par);
+        simd::attention_fwd(att, &w.q, &w.k, &w.v, &mut w.w, &mut w.x);
     } else {
         w.x.fill(0.0);
         w.w.fill(0.0);
@@ -417,7 +329,7 @@ fn backward_to_e(
             None
         },
     };
-    attention_bwd(att, &w.q, &w.k, &w.v, &w.w, &w.dx, grads, par);
+    simd::attention_bwd(att, &w.q, &w.k, &w.v, &w.w, &w.dx, grads);
     let ab = na * b;
     for j in 0..d.twins {
         let dqj = &w.dq[j * ab * kd..(j + 1) * ab * kd];

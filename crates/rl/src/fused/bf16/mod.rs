@@ -592,33 +592,20 @@ fn mm_packed_rows(
                     ct.stride[t] = TM * 4;
                 }
             }
+            // The A tile rows i, i + 1 and the B tile columns j, j + 1, each `kt` tiles long.
+            let tiles_a = [a.buf.ptr(i * kt), a.buf.ptr((i + 1) * kt)];
+            let tiles_b = [b.buf.ptr(j * kt), b.buf.ptr((j + 1) * kt)];
             match kern.0 {
                 #[cfg(target_arch = "x86_64")]
                 // SAFETY: AMX is usable (see above) and configured; the A/B pointers start
                 // `kt` consecutive tiles inside their buffers; each C pointer addresses 16
                 // rows of 64 bytes at its stride, inside dst (interior tiles) or a scratch
                 // tile.
-                Kind::Amx => unsafe {
-                    amx::kernel_2x2(
-                        &ct,
-                        [a.buf.ptr(i * kt), a.buf.ptr((i + 1) * kt)],
-                        [b.buf.ptr(j * kt), b.buf.ptr((j + 1) * kt)],
-                        kt,
-                        acc,
-                    );
-                },
+                Kind::Amx => unsafe { amx::kernel_2x2(&ct, tiles_a, tiles_b, kt, acc) },
                 #[cfg(target_arch = "x86_64")]
                 // SAFETY: `Kernel::avx512` exists only where the CPU has AVX-512-BF16 (which
                 // implies AVX-512F); pointers as for AMX; tile buffers are 64-byte aligned.
-                Kind::Avx512 => unsafe {
-                    avx512::kernel_2x2(
-                        &ct,
-                        [a.buf.ptr(i * kt), a.buf.ptr((i + 1) * kt)],
-                        [b.buf.ptr(j * kt), b.buf.ptr((j + 1) * kt)],
-                        kt,
-                        acc,
-                    );
-                },
+                Kind::Avx512 => unsafe { avx512::kernel_2x2(&ct, tiles_a, tiles_b, kt, acc) },
                 #[cfg(not(target_arch = "x86_64"))]
                 Kind::Amx | Kind::Avx512 => unreachable!("x86 kernel on a non-x86 build"),
                 Kind::Portable | Kind::Emulated => portable_2x2(&ct, a, b, i, j, acc),

@@ -366,7 +366,30 @@ impl RunConfig {
         self.scenario
             .validate()
             .map_err(|e| crate::RlError::Config(e.to_string()))?;
-        self.train.validate()
+        self.train.validate()?;
+        self.validate_residual()
+    }
+
+    /// Under a residual prior the policy's actions are corrections to the heuristic's, so
+    /// whatever writes whole actions into them would apply the heuristic twice or rescale a
+    /// correction as if it were a speed.
+    fn validate_residual(&self) -> Result<(), crate::RlError> {
+        if self.scenario.uav.residual_scale == 0.0 {
+            return Ok(());
+        }
+        let clash = if self.train.algo == Algo::Heuristic {
+            "algo = heuristic (the prior already flies it; set residual_scale = 0)"
+        } else if self.train.guide_fraction > 0.0 {
+            "guide_fraction > 0 (guidance writes whole heuristic actions)"
+        } else if self.train.uses_gravity() {
+            "gravity exploration (it rewrites the action's speed; set train.gravity = \"off\")"
+        } else {
+            return Ok(());
+        };
+        Err(crate::RlError::Config(format!(
+            "scenario.uav.residual_scale > 0 makes actions corrections to the heuristic's; \
+             it cannot be combined with {clash}"
+        )))
     }
     /// Stable 64-bit FNV-1a hash of the canonical TOML: the identity a worker must match.
     pub fn hash(&self) -> u64 {
@@ -401,5 +424,20 @@ mod tests {
                 .to_string()
                 .contains("lr must be positive")
         );
+    }
+
+    #[test]
+    fn a_residual_prior_refuses_what_would_write_whole_actions() {
+        let base = "[scenario.uav]\nresidual_scale = 0.5\n[train]\n";
+        for (extra, named) in [
+            ("algo = \"heuristic\"\n", "algo = heuristic"),
+            ("algo = \"sal\"\nguide_fraction = 0.3\n", "guide_fraction"),
+            ("algo = \"hmca\"\n", "gravity"),
+        ] {
+            let err = RunConfig::from_toml_str(&format!("{base}{extra}")).unwrap_err();
+            assert!(err.to_string().contains(named), "{extra}: {err}");
+        }
+        let ok = format!("{base}algo = \"hmca\"\ngravity = \"off\"\n");
+        assert!(RunConfig::from_toml_str(&ok).is_ok());
     }
 }

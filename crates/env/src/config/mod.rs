@@ -66,6 +66,12 @@ pub struct UavConfig {
     /// What stops a UAV at the box's walls: the paper's penalty or an autopilot geofence
     /// (docs/model.md §5) **[choice]**.
     pub boundary: Boundary,
+    /// Residual control on the scripted controller (docs/model.md §5; not in the paper): with
+    /// β > 0 a UAV executes clip(h(s) + β a, −1, 1), where h(s) is the `heuristic`'s
+    /// normalised action for the current positions and a the policy's. A policy then learns a
+    /// correction to the heuristic instead of the whole controller; a = 0 flies the heuristic.
+    /// 0 (the default) executes the policy's action as it is.
+    pub residual_scale: f64,
 }
 
 /// How the first normalised output x_1 ∈ [−1, 1] maps onto the transmit weight I_m ∈ [0, 1]
@@ -166,6 +172,7 @@ impl Default for UavConfig {
             action_mapping: ActionMapping::SpeedHeading,
             weight_mapping: WeightMapping::Affine,
             boundary: Boundary::Penalty,
+            residual_scale: 0.0,
         }
     }
 }

@@ -59,6 +59,7 @@ impl UavConfig {
         positive("uav.power_per_uav_w", self.power_per_uav_w)?;
         non_negative("uav.v_max", self.v_max)?;
         non_negative("uav.l_max", self.l_max)?;
+        non_negative("uav.residual_scale", self.residual_scale)?;
         if self.start_attempts == 0 {
             return bad("uav.start_attempts must be at least 1".into());
         }

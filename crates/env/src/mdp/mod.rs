@@ -8,6 +8,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::channel::{Channels, IrsGeometry, LinkParams, SecrecyRates};
 use crate::config::{Boundary, DirectLink, DirectionTerm, IrsPolicyKind, ScenarioConfig};
+use crate::heuristic::Heuristic;
 use crate::irs;
 use crate::math::{V3, dot, norm, sub};
 use crate::mobility::{GroundNode, UavAction, collision_pairs, move_uav, sample_start};
@@ -102,6 +103,8 @@ pub struct Env {
     scratch: Scratch,
     /// The `csi` IRS policy's view of the user's channel.
     csi: irs::CsiEstimator,
+    /// The scripted controller the actions are residuals on (`uav.residual_scale` > 0).
+    prior: Option<Heuristic>,
 }
 
 #[derive(Debug, Clone, Default)]
@@ -115,6 +118,8 @@ struct Scratch {
     close: Vec<u32>,
     old: Vec<V3>,
     amp: Vec<Complex64>,
+    /// The executed actions under a residual prior.
+    executed: Vec<f32>,
 }
 
 /// What one slot produced, before it is written into the caller's buffers.
@@ -145,11 +150,13 @@ impl Env {
             sums: EpisodeSums::default(),
             scratch: Scratch::default(),
             csi: irs::CsiEstimator::new(&cfg.irs, cfg.irs.rows * cfg.irs.cols, seed, copy),
+            prior: (cfg.uav.residual_scale > 0.0).then(|| Heuristic::new(cfg)),
         };
         let n_s = env.irs.elements();
         env.scratch.phases = vec![0.0; n_s];
         env.scratch.clipped = vec![false; cfg.num_uavs()];
         env.scratch.close = vec![0; cfg.num_uavs()];
+        env.scratch.executed = vec![0.0; cfg.num_uavs() * cfg.action_dim()];
         env.reset();
         env
     }
@@ -261,6 +268,20 @@ impl Env {
 
     /// Apply the actions: move, clip, flag, and return the swarm's slot energy Σ_m E_m.
     fn move_swarm(&mut self, actions: &[f32]) -> f64 {
+        let mut executed = std::mem::take(&mut self.scratch.executed);
+        let actions = match &mut self.prior {
+            Some(heuristic) => {
+                compose_residual(heuristic, &self.uavs, actions, &self.cfg, &mut executed);
+                &executed[..]
+            }
+            None => actions,
+        };
+        let energy = self.apply_moves(actions);
+        self.scratch.executed = executed;
+        energy
+    }
+
+    fn apply_moves(&mut self, actions: &[f32]) -> f64 {
         let dt = self.cfg.episode.dt;
         let s = &mut self.scratch;
         s.old.clear();
@@ -454,6 +475,21 @@ impl Env {
 /// cos(w_mR, d_m) of the heading incentive (Eq. (23)): w_mR from where the UAV started the
 /// slot to the IRS, d_m its displacement; 0 when either vanishes. `Horizontal` drops the z
 /// components first (docs/model.md §7).
+/// The executed actions under a residual prior: clip(h(s) + β a, −1, 1) per coordinate.
+fn compose_residual(
+    heuristic: &mut Heuristic,
+    uavs: &[V3],
+    actions: &[f32],
+    cfg: &ScenarioConfig,
+    executed: &mut [f32],
+) {
+    heuristic.act(uavs, executed);
+    let beta = cfg.uav.residual_scale as f32;
+    for (x, &a) in executed.iter_mut().zip(actions) {
+        *x = (*x + beta * a).clamp(-1.0, 1.0);
+    }
+}
+
 pub(crate) fn heading_cosine(irs: V3, from: V3, to: V3, term: DirectionTerm) -> f64 {
     let mut to_irs = sub(irs, from);
     let mut moved = sub(to, from);

@@ -270,3 +270,41 @@ fn silent_swarm_gets_no_rate() {
     let (m, _) = env.step(&silent, &mut rewards, &mut obs);
     assert_eq!((m.rate_user, m.max_sll), (0.0, 1.0));
 }
+
+#[test]
+fn a_zero_residual_flies_the_heuristic_and_others_shift_it() {
+    let mut plain_cfg = ScenarioConfig::default();
+    plain_cfg.uav.boundary = Boundary::Geofence;
+    let mut residual_cfg = plain_cfg.clone();
+    residual_cfg.uav.residual_scale = 1.0;
+    let (mut plain, mut residual) = (Env::new(&plain_cfg, 5, 0), Env::new(&residual_cfg, 5, 0));
+    let mut heuristic = Heuristic::new(&plain_cfg);
+    let n = plain_cfg.num_uavs() * plain_cfg.action_dim();
+    let (mut scripted, zeros) = (vec![0.0; n], vec![0.0; n]);
+    let mut rewards = [
+        vec![0.0; plain_cfg.num_uavs()],
+        vec![0.0; plain_cfg.num_uavs()],
+    ];
+    let mut obs = [
+        vec![0.0; plain_cfg.state_dim()],
+        vec![0.0; plain_cfg.state_dim()],
+    ];
+    for _ in 0..10 {
+        heuristic.act(plain.uav_positions(), &mut scripted);
+        let (p, _) = plain.step(&scripted, &mut rewards[0], &mut obs[0]);
+        let (r, _) = residual.step(&zeros, &mut rewards[1], &mut obs[1]);
+        assert_eq!(plain.uav_positions(), residual.uav_positions());
+        assert_eq!(
+            (p.energy_j, &rewards[0], &obs[0]),
+            (r.energy_j, &rewards[1], &obs[1])
+        );
+    }
+    // a = −1 on the weight output with β = 1 moves the heuristic's output 1 (I = 1) to 0:
+    // I = 0.5 under the affine weight mapping.
+    let mut silence = zeros.clone();
+    for chunk in silence.chunks_exact_mut(residual_cfg.action_dim()) {
+        chunk[0] = -1.0;
+    }
+    residual.step(&silence, &mut rewards[1], &mut obs[1]);
+    assert!(residual.uav_weights().iter().all(|&w| w == 0.5));
+}

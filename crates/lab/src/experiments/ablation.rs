@@ -196,6 +196,42 @@ pub const SWITCHES: &[Variant] = &[
             c.scenario.reward.energy_weight = 8.0;
         },
     ),
+    v("sal-residual-geofence-secrecy5-velocity", Algo::Sal, |c| {
+        residual_geofence_secrecy5_velocity(c, 1.0);
+    }),
+    v(
+        "sal-residual-geofence-secrecy5-velocity-energy8",
+        Algo::Sal,
+        |c| {
+            residual_geofence_secrecy5_velocity(c, 1.0);
+            c.scenario.reward.energy_weight = 8.0;
+        },
+    ),
+    v(
+        "sal-residual-half-geofence-secrecy5-velocity-energy8",
+        Algo::Sal,
+        |c| {
+            residual_geofence_secrecy5_velocity(c, 0.5);
+            c.scenario.reward.energy_weight = 8.0;
+        },
+    ),
+    v(
+        "hmca-no-gravity-residual-geofence-secrecy5-velocity-energy8",
+        Algo::Hmca,
+        |c| {
+            residual_geofence_secrecy5_velocity(c, 1.0);
+            c.train.gravity = Switch::Off;
+            c.scenario.reward.energy_weight = 8.0;
+        },
+    ),
+    v(
+        "masac-residual-geofence-secrecy5-velocity-energy8",
+        Algo::Masac,
+        |c| {
+            residual_geofence_secrecy5_velocity(c, 1.0);
+            c.scenario.reward.energy_weight = 8.0;
+        },
+    ),
     v("heuristic-secrecy5-energy8", Algo::Heuristic, |c| {
         c.scenario.reward.secrecy_weight = 5.0;
         c.scenario.reward.energy_weight = 8.0;
@@ -299,9 +335,18 @@ fn guided_geofence_secrecy5_velocity(c: &mut RunConfig) {
     c.scenario.observation.velocity = true;
 }
 
+/// Round 7's best setting with the velocity observation, but residual control on the
+/// heuristic (scale β) in place of guided exploration.
+fn residual_geofence_secrecy5_velocity(c: &mut RunConfig, beta: f64) {
+    guided_geofence_secrecy5_velocity(c);
+    c.train.guide_fraction = 0.0;
+    c.scenario.uav.residual_scale = beta;
+}
+
 /// What each variant id changes, for `--help` and the notes.
 pub const LEGEND: &str = "*-velocity: the state also holds each UAV's last velocity; \
-hmca-secrecy10 / *-secrecy5: reward ε₁ = 10 / 5; *-centre: ζ₂ = 0.5 (the default until \
+hmca-secrecy10 / *-secrecy5: reward ε₁ = 10 / 5; *-residual / *-residual-half: the \
+policy's actions are corrections on the heuristic's, scale β = 1 / 0.5 (no guidance); *-centre: ζ₂ = 0.5 (the default until \
 2026-12-22); *-guided: guided exploration (the heuristic flies a slot with \
 probability 1 − ζ/0.3 during the first 30 % of training; *-guided-long: over all of it, 1 − ζ); *-geofence: the autopilot stops UAVs at the walls \
 instead of the boundary penalty; *-energy2 / *-energy4 / *-energy8: reward ε₃ = 2 / 4 / 8; *-full-weight: I_m = min(1, x + 1) (an untrained policy radiates fully); *-no-gravity / *-gravity: \

@@ -416,6 +416,13 @@ pub enum DirectionTerm {
     /// The paper's 3-D cosine.
     #[serde(rename = "3d")]
     ThreeD,
+    /// Not a cosine but the horizontal distance to the IRS gained in the slot, over the
+    /// most one slot can gain (v_max Δt): (‖w_h(t−1)‖ − ‖w_h(t)‖) / (v_max Δt) ∈ [−1, 1].
+    /// Pays for progress, not for a direction: a UAV creeping or pressed against the wall
+    /// earns nothing, and over an episode the sum telescopes to the distance gained from
+    /// start to end (a potential-based shaping, Ng, Harada & Russell 1999, with γ = 1).
+    #[serde(rename = "progress")]
+    Progress,
 }
 
 impl Default for RewardConfig {

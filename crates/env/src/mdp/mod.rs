@@ -433,8 +433,13 @@ impl Env {
                 -r.boundary_penalty * f64::from(u8::from(clipped))
                     - r.collision_penalty * f64::from(close)
             } else {
-                let heading =
-                    heading_cosine(self.irs.position, s.old[m], self.uavs[m], r.direction_term);
+                let heading = direction_incentive(
+                    self.irs.position,
+                    s.old[m],
+                    self.uavs[m],
+                    r.direction_term,
+                    u.v_max * self.cfg.episode.dt,
+                );
                 psi + r.direction_weight * heading
                     - r.centre_weight * norm(sub(self.uavs[m], centre)) / l_ref
             };
@@ -487,6 +492,26 @@ fn compose_residual(
     let beta = cfg.uav.residual_scale as f32;
     for (x, &a) in executed.iter_mut().zip(actions) {
         *x = (*x + beta * a).clamp(-1.0, 1.0);
+    }
+}
+
+/// The factor of ζ_1 in b_m: the heading cosine, or the progress towards the IRS over `reach`
+/// (the most horizontal distance one slot can cover).
+pub(crate) fn direction_incentive(
+    irs: V3,
+    from: V3,
+    to: V3,
+    term: DirectionTerm,
+    reach: f64,
+) -> f64 {
+    if term != DirectionTerm::Progress {
+        return heading_cosine(irs, from, to, term);
+    }
+    let horizontal = |p: V3| (irs[0] - p[0]).hypot(irs[1] - p[1]);
+    if reach > 0.0 {
+        ((horizontal(from) - horizontal(to)) / reach).clamp(-1.0, 1.0)
+    } else {
+        0.0
     }
 }
 

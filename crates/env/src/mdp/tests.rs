@@ -92,6 +92,29 @@ fn heading_cosine_is_horizontal_by_default() {
 }
 
 #[test]
+fn the_progress_term_pays_for_distance_gained_not_for_heading() {
+    let irs = [110.0, 50.0, 20.0];
+    let from = [50.0, 50.0, 80.0];
+    let progress = |to: V3| direction_incentive(irs, from, to, DirectionTerm::Progress, 20.0);
+    // A full slot's flight straight at the IRS earns 1, half of it 0.5, away from it −1.
+    assert!((progress([70.0, 50.0, 80.0]) - 1.0).abs() < 1e-12);
+    assert!((progress([60.0, 50.0, 80.0]) - 0.5).abs() < 1e-12);
+    assert!((progress([30.0, 50.0, 80.0]) + 1.0).abs() < 1e-12);
+    // Creeping towards it earns almost nothing where the cosine pays in full; climbing nothing.
+    let creep = [50.01, 50.0, 80.0];
+    assert!(progress(creep) < 1e-3);
+    assert_eq!(
+        direction_incentive(irs, from, creep, DirectionTerm::Horizontal, 20.0),
+        1.0
+    );
+    assert_eq!(progress([50.0, 50.0, 90.0]), 0.0);
+    // Along a circle round the IRS's foot point: no progress.
+    let r = 60.0f64;
+    let on_circle = [110.0 - r * 0.1f64.cos(), 50.0 + r * 0.1f64.sin(), 80.0];
+    assert!(progress(on_circle).abs() < 1e-12);
+}
+
+#[test]
 fn velocity_observation_appends_the_last_displacement() {
     let mut cfg = cartesian();
     cfg.uav.count = 2;

@@ -232,6 +232,76 @@ pub const SWITCHES: &[Variant] = &[
             c.scenario.reward.energy_weight = 8.0;
         },
     ),
+    v(
+        "sal-guided-geofence-secrecy5-velocity-progress",
+        Algo::Sal,
+        |c| {
+            guided_geofence_secrecy5_velocity(c);
+            c.scenario.reward.direction_term = DirectionTerm::Progress;
+        },
+    ),
+    v(
+        "sal-guided-geofence-secrecy5-velocity-energy8-progress",
+        Algo::Sal,
+        |c| {
+            guided_geofence_secrecy5_velocity(c);
+            c.scenario.reward.energy_weight = 8.0;
+            c.scenario.reward.direction_term = DirectionTerm::Progress;
+        },
+    ),
+    v(
+        "sal-residual-geofence-secrecy5-velocity-progress",
+        Algo::Sal,
+        |c| {
+            residual_geofence_secrecy5_velocity(c, 1.0);
+            c.scenario.reward.direction_term = DirectionTerm::Progress;
+        },
+    ),
+    v(
+        "sal-residual-geofence-secrecy5-velocity-energy8-progress",
+        Algo::Sal,
+        |c| {
+            residual_geofence_secrecy5_velocity(c, 1.0);
+            c.scenario.reward.energy_weight = 8.0;
+            c.scenario.reward.direction_term = DirectionTerm::Progress;
+        },
+    ),
+    v(
+        "hmca-guided-geofence-secrecy5-velocity-progress",
+        Algo::Hmca,
+        |c| {
+            guided_geofence_secrecy5_velocity(c);
+            c.scenario.reward.direction_term = DirectionTerm::Progress;
+        },
+    ),
+    v("heuristic-secrecy5-progress", Algo::Heuristic, |c| {
+        c.scenario.reward.secrecy_weight = 5.0;
+        c.scenario.reward.direction_term = DirectionTerm::Progress;
+    }),
+    v("random-geofence-secrecy5-progress", Algo::Random, |c| {
+        c.scenario.uav.boundary = Boundary::Geofence;
+        c.scenario.reward.secrecy_weight = 5.0;
+        c.scenario.reward.direction_term = DirectionTerm::Progress;
+    }),
+    v(
+        "heuristic-secrecy5-energy8-progress",
+        Algo::Heuristic,
+        |c| {
+            c.scenario.reward.secrecy_weight = 5.0;
+            c.scenario.reward.energy_weight = 8.0;
+            c.scenario.reward.direction_term = DirectionTerm::Progress;
+        },
+    ),
+    v(
+        "random-geofence-secrecy5-energy8-progress",
+        Algo::Random,
+        |c| {
+            c.scenario.uav.boundary = Boundary::Geofence;
+            c.scenario.reward.secrecy_weight = 5.0;
+            c.scenario.reward.energy_weight = 8.0;
+            c.scenario.reward.direction_term = DirectionTerm::Progress;
+        },
+    ),
     v("heuristic-secrecy5-energy8", Algo::Heuristic, |c| {
         c.scenario.reward.secrecy_weight = 5.0;
         c.scenario.reward.energy_weight = 8.0;
@@ -346,7 +416,9 @@ fn residual_geofence_secrecy5_velocity(c: &mut RunConfig, beta: f64) {
 /// What each variant id changes, for `--help` and the notes.
 pub const LEGEND: &str = "*-velocity: the state also holds each UAV's last velocity; \
 hmca-secrecy10 / *-secrecy5: reward ε₁ = 10 / 5; *-residual / *-residual-half: the \
-policy's actions are corrections on the heuristic's, scale β = 1 / 0.5 (no guidance); *-centre: ζ₂ = 0.5 (the default until \
+policy's actions are corrections on the heuristic's, scale β = 1 / 0.5 (no guidance); \
+*-progress: the directional incentive pays for horizontal distance gained towards the IRS \
+(over v_max Δt) instead of the heading's cosine; *-centre: ζ₂ = 0.5 (the default until \
 2026-12-22); *-guided: guided exploration (the heuristic flies a slot with \
 probability 1 − ζ/0.3 during the first 30 % of training; *-guided-long: over all of it, 1 − ζ); *-geofence: the autopilot stops UAVs at the walls \
 instead of the boundary penalty; *-energy2 / *-energy4 / *-energy8: reward ε₃ = 2 / 4 / 8; *-full-weight: I_m = min(1, x + 1) (an untrained policy radiates fully); *-no-gravity / *-gravity: \

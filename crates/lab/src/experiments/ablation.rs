@@ -225,6 +225,47 @@ pub const SWITCHES: &[Variant] = &[
         },
     ),
     v(
+        "sal-residual-quarter-geofence-secrecy5-velocity-energy8",
+        Algo::Sal,
+        |c| {
+            residual_geofence_secrecy5_velocity(c, 0.25);
+            c.scenario.reward.energy_weight = 8.0;
+        },
+    ),
+    v(
+        "sal-residual-geofence-secrecy5-velocity-energy8-collision1",
+        Algo::Sal,
+        |c| {
+            residual_geofence_secrecy5_velocity(c, 1.0);
+            c.scenario.reward.energy_weight = 8.0;
+            c.scenario.reward.collision_penalty = 1.0;
+        },
+    ),
+    v("sal-residual-secrecy5-velocity-energy8", Algo::Sal, |c| {
+        residual_secrecy5_velocity(c, 1.0);
+        c.scenario.reward.energy_weight = 8.0;
+    }),
+    v(
+        "sal-residual-half-secrecy5-velocity-energy8",
+        Algo::Sal,
+        |c| {
+            residual_secrecy5_velocity(c, 0.5);
+            c.scenario.reward.energy_weight = 8.0;
+        },
+    ),
+    v("random-secrecy5-energy8", Algo::Random, |c| {
+        c.scenario.reward.secrecy_weight = 5.0;
+        c.scenario.reward.energy_weight = 8.0;
+    }),
+    v(
+        "maddpg-residual-geofence-secrecy5-velocity-energy8",
+        Algo::Maddpg,
+        |c| {
+            residual_geofence_secrecy5_velocity(c, 1.0);
+            c.scenario.reward.energy_weight = 8.0;
+        },
+    ),
+    v(
         "masac-residual-geofence-secrecy5-velocity-energy8",
         Algo::Masac,
         |c| {
@@ -408,16 +449,23 @@ fn guided_geofence_secrecy5_velocity(c: &mut RunConfig) {
 /// Round 7's best setting with the velocity observation, but residual control on the
 /// heuristic (scale β) in place of guided exploration.
 fn residual_geofence_secrecy5_velocity(c: &mut RunConfig, beta: f64) {
-    guided_geofence_secrecy5_velocity(c);
-    c.train.guide_fraction = 0.0;
+    residual_secrecy5_velocity(c, beta);
+    c.scenario.uav.boundary = Boundary::Geofence;
+}
+
+/// The same under the paper's boundary penalty.
+fn residual_secrecy5_velocity(c: &mut RunConfig, beta: f64) {
+    c.scenario.reward.secrecy_weight = 5.0;
+    c.scenario.observation.velocity = true;
     c.scenario.uav.residual_scale = beta;
 }
 
 /// What each variant id changes, for `--help` and the notes.
 pub const LEGEND: &str = "*-velocity: the state also holds each UAV's last velocity; \
-hmca-secrecy10 / *-secrecy5: reward ε₁ = 10 / 5; *-residual / *-residual-half: the \
-policy's actions are corrections on the heuristic's, scale β = 1 / 0.5 (no guidance); \
-*-progress: the directional incentive pays for horizontal distance gained towards the IRS \
+hmca-secrecy10 / *-secrecy5: reward ε₁ = 10 / 5; *-residual / *-residual-half / \
+*-residual-quarter: the policy's actions are corrections on the heuristic's, scale \
+β = 1 / 0.5 / 0.25 (no guidance); \
+*-collision1: collision penalty η₂ = 1 instead of 5; *-progress: the directional incentive pays for horizontal distance gained towards the IRS \
 (over v_max Δt) instead of the heading's cosine; *-centre: ζ₂ = 0.5 (the default until \
 2026-12-22); *-guided: guided exploration (the heuristic flies a slot with \
 probability 1 − ζ/0.3 during the first 30 % of training; *-guided-long: over all of it, 1 − ζ); *-geofence: the autopilot stops UAVs at the walls \

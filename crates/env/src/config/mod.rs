@@ -403,6 +403,21 @@ pub struct RewardConfig {
     pub centre_weight: f64,
     /// In which space the heading incentive's cosine is taken (docs/model.md §7) **[choice]**.
     pub direction_term: DirectionTerm,
+    /// Whose energy each UAV's reward pays for (docs/model.md §7).
+    pub energy_credit: EnergyCredit,
+}
+
+/// How the energy term of the reward is split among the UAVs (docs/model.md §7).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EnergyCredit {
+    /// The paper's: the swarm's mean normalised energy, in the shared Ψ.
+    #[default]
+    Shared,
+    /// Each UAV pays its own, −ε_3 E_m / (P(0) Δt), in b_m. The agents' mean reward is the
+    /// same whenever no UAV is penalised; an agent's own hover no longer costs it 1/N_M of
+    /// what it costs the swarm.
+    Own,
 }
 
 /// The space of the heading incentive ζ_1 cos(w_mR, d_m) (docs/model.md §7).
@@ -436,6 +451,7 @@ impl Default for RewardConfig {
             direction_weight: 0.5,
             centre_weight: 0.0,
             direction_term: DirectionTerm::Horizontal,
+            energy_credit: EnergyCredit::Shared,
         }
     }
 }

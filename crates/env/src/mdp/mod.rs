@@ -7,7 +7,9 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::channel::{Channels, IrsGeometry, LinkParams, SecrecyRates};
-use crate::config::{Boundary, DirectLink, DirectionTerm, IrsPolicyKind, ScenarioConfig};
+use crate::config::{
+    Boundary, DirectLink, DirectionTerm, EnergyCredit, IrsPolicyKind, ScenarioConfig,
+};
 use crate::heuristic::Heuristic;
 use crate::irs;
 use crate::math::{V3, dot, norm, sub};
@@ -120,6 +122,8 @@ struct Scratch {
     amp: Vec<Complex64>,
     /// The executed actions under a residual prior.
     executed: Vec<f32>,
+    /// Each UAV's slot energy E_m (J).
+    energy: Vec<f64>,
 }
 
 /// What one slot produced, before it is written into the caller's buffers.
@@ -157,6 +161,7 @@ impl Env {
         env.scratch.clipped = vec![false; cfg.num_uavs()];
         env.scratch.close = vec![0; cfg.num_uavs()];
         env.scratch.executed = vec![0.0; cfg.num_uavs() * cfg.action_dim()];
+        env.scratch.energy = vec![0.0; cfg.num_uavs()];
         env.reset();
         env
     }
@@ -294,9 +299,10 @@ impl Env {
             let moved = sub(p, s.old[m]);
             self.velocity[m] = [moved[0] / dt, moved[1] / dt, moved[2] / dt];
             let v_bar = norm(moved) / dt;
-            energy += self
+            s.energy[m] = self
                 .power
                 .slot_energy(v_bar, self.prev_speed[m], p[2] - s.old[m][2], dt);
+            energy += s.energy[m];
             self.prev_speed[m] = v_bar;
             self.uavs[m] = p;
             self.weights[m] = a.weight;
@@ -346,9 +352,13 @@ impl Env {
         }
         let r = &self.cfg.reward;
         let n = self.uavs.len() as f64;
+        let shared_energy = match r.energy_credit {
+            EnergyCredit::Shared => energy / (n * self.hover_power * self.cfg.episode.dt),
+            EnergyCredit::Own => 0.0,
+        };
         let psi = r.secrecy_weight * metrics.secrecy_rate / self.params.bandwidth
             - r.sll_weight * metrics.max_sll
-            - r.energy_weight * energy / (n * self.hover_power * self.cfg.episode.dt);
+            - r.energy_weight * shared_energy;
         SlotOutcome { metrics, psi }
     }
 
@@ -425,6 +435,10 @@ impl Env {
         let side = u.area_max - u.area_min;
         let l_ref = 0.5 * (2.0 * side * side + (u.h_max - u.h_min).powi(2)).sqrt();
         let s = &self.scratch;
+        let own_energy = match r.energy_credit {
+            EnergyCredit::Shared => 0.0,
+            EnergyCredit::Own => r.energy_weight / (self.hover_power * self.cfg.episode.dt),
+        };
         let mut total = 0.0;
         for m in 0..self.uavs.len() {
             let clipped = s.clipped[m];
@@ -442,6 +456,7 @@ impl Env {
                 );
                 psi + r.direction_weight * heading
                     - r.centre_weight * norm(sub(self.uavs[m], centre)) / l_ref
+                    - own_energy * s.energy[m]
             };
             out[m] = value as f32;
             total += value;

@@ -331,3 +331,37 @@ fn a_zero_residual_flies_the_heuristic_and_others_shift_it() {
     residual.step(&silence, &mut rewards[1], &mut obs[1]);
     assert!(residual.uav_weights().iter().all(|&w| w == 0.5));
 }
+
+#[test]
+fn own_energy_credit_keeps_the_mean_reward_and_charges_each_uav_its_own() {
+    let start = [[20.0, 20.0, 80.0], [60.0, 70.0, 90.0], [40.0, 40.0, 85.0]];
+    let mut shared = env_with(&start);
+    let mut own = env_with(&start);
+    own.cfg.reward.energy_credit = EnergyCredit::Own;
+    // UAV 0 cruises east at v_max/2, the others hover (the most expensive way to stay up).
+    let mut actions = HOVER.repeat(3);
+    actions[1] = 0.5;
+    let mut rewards = [vec![0.0; 3], vec![0.0; 3]];
+    let mut obs = vec![0.0; shared.cfg.state_dim()];
+    // Slot 1 includes the cruiser's acceleration (½ m v²); slot 2 is steady flight.
+    for _ in 0..2 {
+        let (s, _) = shared.step(&actions, &mut rewards[0], &mut obs);
+        let (o, _) = own.step(&actions, &mut rewards[1], &mut obs);
+        assert_eq!((s.boundary_violations + s.collisions, o.collisions), (0, 0));
+        assert!((s.mean_reward - o.mean_reward).abs() < 1e-6);
+        // Each UAV's difference is ε₃ (mean E − E_m) / (P(0) Δt).
+        let unit = shared.hover_power * shared.cfg.episode.dt;
+        let energies = own.scratch.energy.clone();
+        let mean = energies.iter().sum::<f64>() / 3.0;
+        for m in 0..3 {
+            let expected = (mean - energies[m]) / unit;
+            let got = f64::from(rewards[1][m] - rewards[0][m]);
+            assert!(
+                (got - expected).abs() < 1e-5,
+                "UAV {m}: {got} vs {expected}"
+            );
+        }
+    }
+    // Cruising at 10 m/s draws less than hovering: under its own credit the cruiser gains.
+    assert!(rewards[1][0] > rewards[0][0]);
+}

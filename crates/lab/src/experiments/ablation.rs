@@ -11,7 +11,7 @@ use super::context::{Context, Outputs};
 use super::draw::{Corner, Figure, Mark, Panel, Series};
 use super::final_eval::{Row, evaluate_runs, tables};
 use anyhow::Result;
-use uavirs_env::config::{ActionMapping, Boundary, DirectionTerm, WeightMapping};
+use uavirs_env::config::{ActionMapping, Boundary, DirectionTerm, EnergyCredit, WeightMapping};
 use uavirs_rl::config::{Algo, AttentionInput, NextActions, Precision, RunConfig, Switch};
 
 /// One configuration of the ablation: a name, an algorithm, and what it changes.
@@ -222,6 +222,41 @@ pub const SWITCHES: &[Variant] = &[
             residual_geofence_secrecy5_velocity(c, 1.0);
             c.train.gravity = Switch::Off;
             c.scenario.reward.energy_weight = 8.0;
+        },
+    ),
+    v(
+        "sal-guided-geofence-secrecy5-velocity-own-energy",
+        Algo::Sal,
+        |c| {
+            guided_geofence_secrecy5_velocity(c);
+            c.scenario.reward.energy_credit = EnergyCredit::Own;
+        },
+    ),
+    v(
+        "sal-guided-geofence-secrecy5-velocity-energy8-own-energy",
+        Algo::Sal,
+        |c| {
+            guided_geofence_secrecy5_velocity(c);
+            c.scenario.reward.energy_weight = 8.0;
+            c.scenario.reward.energy_credit = EnergyCredit::Own;
+        },
+    ),
+    v(
+        "sal-guided-geofence-secrecy5-velocity-energy4-own-energy",
+        Algo::Sal,
+        |c| {
+            guided_geofence_secrecy5_velocity(c);
+            c.scenario.reward.energy_weight = 4.0;
+            c.scenario.reward.energy_credit = EnergyCredit::Own;
+        },
+    ),
+    v(
+        "hmca-guided-geofence-secrecy5-velocity-energy8-own-energy",
+        Algo::Hmca,
+        |c| {
+            guided_geofence_secrecy5_velocity(c);
+            c.scenario.reward.energy_weight = 8.0;
+            c.scenario.reward.energy_credit = EnergyCredit::Own;
         },
     ),
     v(
@@ -465,7 +500,7 @@ pub const LEGEND: &str = "*-velocity: the state also holds each UAV's last veloc
 hmca-secrecy10 / *-secrecy5: reward ε₁ = 10 / 5; *-residual / *-residual-half / \
 *-residual-quarter: the policy's actions are corrections on the heuristic's, scale \
 β = 1 / 0.5 / 0.25 (no guidance); \
-*-collision1: collision penalty η₂ = 1 instead of 5; *-progress: the directional incentive pays for horizontal distance gained towards the IRS \
+*-own-energy: each UAV's reward pays its own energy instead of the swarm's mean; *-collision1: collision penalty η₂ = 1 instead of 5; *-progress: the directional incentive pays for horizontal distance gained towards the IRS \
 (over v_max Δt) instead of the heading's cosine; *-centre: ζ₂ = 0.5 (the default until \
 2026-12-22); *-guided: guided exploration (the heuristic flies a slot with \
 probability 1 − ζ/0.3 during the first 30 % of training; *-guided-long: over all of it, 1 − ζ); *-geofence: the autopilot stops UAVs at the walls \

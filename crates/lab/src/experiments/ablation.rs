@@ -260,6 +260,15 @@ pub const SWITCHES: &[Variant] = &[
         },
     ),
     v(
+        "sal-residual-half-geofence-secrecy5-velocity-energy8-own-energy",
+        Algo::Sal,
+        |c| {
+            residual_geofence_secrecy5_velocity(c, 0.5);
+            c.scenario.reward.energy_weight = 8.0;
+            c.scenario.reward.energy_credit = EnergyCredit::Own;
+        },
+    ),
+    v(
         "sal-residual-quarter-geofence-secrecy5-velocity-energy8",
         Algo::Sal,
         |c| {

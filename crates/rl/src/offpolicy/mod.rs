@@ -238,7 +238,7 @@ impl ActorCritic {
         let actor_arch = crate::policy::actor_arch(cfg, layout);
         let critic_arch = CriticArch::for_algo(t, layout)?;
         // Same seed as the policy's init, so version 0 of both agree.
-        let actor = ParamSet::init(&actor_arch.shapes(), t.seed)?;
+        let actor = crate::policy::init_actor(cfg, actor_arch)?;
         let critic = ParamSet::init(&critic_arch.shapes(), t.seed.wrapping_add(1))?;
         // What the fused engine does not implement (more agents than it holds) runs on
         // candle.

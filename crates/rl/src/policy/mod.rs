@@ -74,6 +74,33 @@ pub fn actor_arch(cfg: &RunConfig, layout: TransitionLayout) -> TanhActorArch {
     }
 }
 
+/// The initial actor of every off-policy algorithm (the learner's and the policy's, so that
+/// version 0 of both agree): [`ParamSet::init`], except that under residual control
+/// (`scenario.uav.residual_scale` > 0) the mean head starts at zero. A residual policy then
+/// starts on the heuristic (a = 0) instead of on a random correction of it, as residual RL
+/// initialises it (Johannink et al. 2019); the log σ head keeps its init.
+pub fn init_actor(cfg: &RunConfig, arch: TanhActorArch) -> Result<ParamSet, RlError> {
+    let params = ParamSet::init(&arch.shapes(), cfg.train.seed)?;
+    if cfg.scenario.uav.residual_scale > 0.0 {
+        for name in ["actor.out.w", "actor.out.b"] {
+            zero_mean_columns(params.get(name)?, arch.action_dim)?;
+        }
+    }
+    Ok(params)
+}
+
+/// Zero the first `means` columns of an output layer's `[agents, rows, out]` tensor.
+fn zero_mean_columns(v: &candle_core::Var, means: usize) -> Result<(), RlError> {
+    let dims = v.dims().to_vec();
+    let out = dims[dims.len() - 1];
+    let mut data = v.as_tensor().flatten_all()?.to_vec1::<f32>()?;
+    for row in data.chunks_exact_mut(out) {
+        row[..means.min(out)].fill(0.0);
+    }
+    v.set(&Tensor::from_vec(data, dims.as_slice(), &Device::Cpu)?)?;
+    Ok(())
+}
+
 /// MAPPO's actor arch (the learner's and the policy's).
 pub fn mappo_actor_arch(cfg: &RunConfig, layout: TransitionLayout) -> GaussianActorArch {
     GaussianActorArch {
@@ -115,7 +142,7 @@ impl ActorPolicy {
         let mappo = (algo == Algo::Mappo).then(|| mappo_actor_arch(cfg, layout));
         let params = match mappo {
             Some(g) => g.init(cfg.train.seed)?,
-            None => ParamSet::init(&arch.shapes(), cfg.train.seed)?,
+            None => init_actor(cfg, arch)?,
         };
         Ok(Self {
             algo,

@@ -110,3 +110,36 @@ fn guided_exploration_follows_its_schedule() {
         "{half} of {n} copies guided at p = 0.5"
     );
 }
+
+/// Under residual control the learner's initial actor (what it publishes first) flies a = 0,
+/// the heuristic itself, in the deterministic mode, and still explores around it.
+#[test]
+fn a_residual_actor_starts_on_the_heuristic() {
+    for algo in [Algo::Sal, Algo::Maddpg] {
+        let mut cfg = RunConfig::default();
+        cfg.train.algo = algo;
+        cfg.train.hidden = 16;
+        cfg.scenario.uav.count = 3;
+        cfg.scenario.uav.residual_scale = 0.5;
+        let layout = crate::layout_of(&cfg.scenario);
+        let learner = crate::offpolicy::ActorCritic::new(&cfg, layout).unwrap();
+        let mut weights = learner.export_policy().unwrap();
+        weights.version = 1;
+        let mut policy = ActorPolicy::new(&cfg, layout).unwrap();
+        policy.load(&weights).unwrap();
+        let n = 4;
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let obs: Vec<f32> = (0..n * layout.state_dim)
+            .map(|_| rng.random_range(-0.9..0.9))
+            .collect();
+        let mut actions = vec![1.0; n * layout.agents * layout.action_dim];
+        let mut lp = vec![0.0; n * layout.agents];
+        policy
+            .act(&obs, n, ActMode::Deterministic, &mut actions, &mut lp)
+            .unwrap();
+        assert!(actions.iter().all(|&a| a == 0.0), "{algo:?}: {actions:?}");
+        let explore = ActMode::Explore { progress: 0.5 };
+        policy.act(&obs, n, explore, &mut actions, &mut lp).unwrap();
+        assert!(actions.iter().any(|&a| a != 0.0), "{algo:?} explores");
+    }
+}

@@ -405,6 +405,24 @@ pub struct RewardConfig {
     pub direction_term: DirectionTerm,
     /// Whose energy each UAV's reward pays for (docs/model.md §7).
     pub energy_credit: EnergyCredit,
+    /// Which terms of the slot energy E_m the reward charges (docs/model.md §7); the
+    /// reported energy is always the whole of Eq. (19).
+    pub energy_terms: EnergyTerms,
+}
+
+/// The terms of Eq. (19) the reward's energy term charges (docs/model.md §7).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EnergyTerms {
+    /// The paper's: P(v̄) Δt + ½ m (v̄² − v̄_prev²) + m g Δz.
+    #[default]
+    Full,
+    /// P(v̄) Δt alone. The kinetic and potential terms are differences of a function of the
+    /// state, so over an episode they sum to its end minus its start: leaving them out of the
+    /// reward is a potential-based change (Ng, Harada & Russell 1999) that keeps which
+    /// policies are best (exactly at γ = 1), and removes an immediate cost of accelerating
+    /// (up to 400 J, 2.4× a hover's slot) whose refund arrives only in the next slot.
+    Propulsion,
 }
 
 /// How the energy term of the reward is split among the UAVs (docs/model.md §7).
@@ -452,6 +470,7 @@ impl Default for RewardConfig {
             centre_weight: 0.0,
             direction_term: DirectionTerm::Horizontal,
             energy_credit: EnergyCredit::Shared,
+            energy_terms: EnergyTerms::Full,
         }
     }
 }

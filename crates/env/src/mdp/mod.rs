@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::channel::{Channels, IrsGeometry, LinkParams, SecrecyRates};
 use crate::config::{
-    Boundary, DirectLink, DirectionTerm, EnergyCredit, IrsPolicyKind, ScenarioConfig,
+    Boundary, DirectLink, DirectionTerm, EnergyCredit, EnergyTerms, IrsPolicyKind, ScenarioConfig,
 };
 use crate::heuristic::Heuristic;
 use crate::irs;
@@ -122,7 +122,7 @@ struct Scratch {
     amp: Vec<Complex64>,
     /// The executed actions under a residual prior.
     executed: Vec<f32>,
-    /// Each UAV's slot energy E_m (J).
+    /// Each UAV's slot energy as the reward charges it (`reward.energy_terms`, J).
     energy: Vec<f64>,
 }
 
@@ -299,10 +299,14 @@ impl Env {
             let moved = sub(p, s.old[m]);
             self.velocity[m] = [moved[0] / dt, moved[1] / dt, moved[2] / dt];
             let v_bar = norm(moved) / dt;
-            s.energy[m] = self
+            let e = self
                 .power
                 .slot_energy(v_bar, self.prev_speed[m], p[2] - s.old[m][2], dt);
-            energy += s.energy[m];
+            energy += e;
+            s.energy[m] = match self.cfg.reward.energy_terms {
+                EnergyTerms::Full => e,
+                EnergyTerms::Propulsion => self.power.power(v_bar) * dt,
+            };
             self.prev_speed[m] = v_bar;
             self.uavs[m] = p;
             self.weights[m] = a.weight;
@@ -352,8 +356,9 @@ impl Env {
         }
         let r = &self.cfg.reward;
         let n = self.uavs.len() as f64;
+        let charged: f64 = self.scratch.energy.iter().sum();
         let shared_energy = match r.energy_credit {
-            EnergyCredit::Shared => energy / (n * self.hover_power * self.cfg.episode.dt),
+            EnergyCredit::Shared => charged / (n * self.hover_power * self.cfg.episode.dt),
             EnergyCredit::Own => 0.0,
         };
         let psi = r.secrecy_weight * metrics.secrecy_rate / self.params.bandwidth

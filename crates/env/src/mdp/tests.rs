@@ -365,3 +365,32 @@ fn own_energy_credit_keeps_the_mean_reward_and_charges_each_uav_its_own() {
     // Cruising at 10 m/s draws less than hovering: under its own credit the cruiser gains.
     assert!(rewards[1][0] > rewards[0][0]);
 }
+
+#[test]
+fn propulsion_only_energy_terms_leave_the_kinetic_term_out_of_the_reward_only() {
+    let start = [[20.0, 20.0, 80.0], [60.0, 70.0, 90.0]];
+    let mut full = env_with(&start);
+    let mut propulsion = env_with(&start);
+    propulsion.cfg.reward.energy_terms = EnergyTerms::Propulsion;
+    // UAV 0 accelerates from rest to 10 m/s east and climbs 2 m; UAV 1 hovers.
+    let mut actions = HOVER.repeat(2);
+    actions[1] = 0.5;
+    actions[3] = 0.4;
+    let mut rewards = [vec![0.0; 2], vec![0.0; 2]];
+    let mut obs = vec![0.0; full.cfg.state_dim()];
+    let (f, _) = full.step(&actions, &mut rewards[0], &mut obs);
+    let (p, _) = propulsion.step(&actions, &mut rewards[1], &mut obs);
+    assert_eq!(f.energy_j, p.energy_j, "the metric is Eq. (19) either way");
+    let c = &full.cfg.propulsion;
+    let moved = norm(sub(full.uavs[0], start[0]));
+    let kinetic_and_potential = 0.5 * c.mass_kg * moved * moved + c.mass_kg * c.gravity * 2.0;
+    let unit = 2.0 * full.hover_power * full.cfg.episode.dt;
+    let expected = full.cfg.reward.energy_weight * kinetic_and_potential / unit;
+    for m in 0..2 {
+        let got = f64::from(rewards[1][m] - rewards[0][m]);
+        assert!(
+            (got - expected).abs() < 1e-5,
+            "UAV {m}: {got} vs {expected}"
+        );
+    }
+}

@@ -11,7 +11,9 @@ use super::context::{Context, Outputs};
 use super::draw::{Corner, Figure, Mark, Panel, Series};
 use super::final_eval::{Row, evaluate_runs, tables};
 use anyhow::Result;
-use uavirs_env::config::{ActionMapping, Boundary, DirectionTerm, EnergyCredit, WeightMapping};
+use uavirs_env::config::{
+    ActionMapping, Boundary, DirectionTerm, EnergyCredit, EnergyTerms, WeightMapping,
+};
 use uavirs_rl::config::{Algo, AttentionInput, NextActions, Precision, RunConfig, Switch};
 
 /// One configuration of the ablation: a name, an algorithm, and what it changes.
@@ -260,6 +262,75 @@ pub const SWITCHES: &[Variant] = &[
         },
     ),
     v(
+        "sal-guided-geofence-secrecy5-velocity-propulsion",
+        Algo::Sal,
+        |c| {
+            guided_geofence_secrecy5_velocity(c);
+            c.scenario.reward.energy_terms = EnergyTerms::Propulsion;
+        },
+    ),
+    v(
+        "sal-guided-geofence-secrecy5-velocity-energy8-propulsion",
+        Algo::Sal,
+        |c| {
+            guided_geofence_secrecy5_velocity(c);
+            energy8_propulsion(c);
+        },
+    ),
+    v(
+        "sal-guided-geofence-secrecy5-velocity-energy8-own-energy-propulsion",
+        Algo::Sal,
+        |c| {
+            guided_geofence_secrecy5_velocity(c);
+            energy8_propulsion(c);
+            c.scenario.reward.energy_credit = EnergyCredit::Own;
+        },
+    ),
+    v(
+        "hmca-guided-geofence-secrecy5-velocity-energy8-own-energy-propulsion",
+        Algo::Hmca,
+        |c| {
+            guided_geofence_secrecy5_velocity(c);
+            energy8_propulsion(c);
+            c.scenario.reward.energy_credit = EnergyCredit::Own;
+        },
+    ),
+    v(
+        "sal-residual-half-geofence-secrecy5-velocity-energy8-own-energy-propulsion",
+        Algo::Sal,
+        |c| {
+            residual_geofence_secrecy5_velocity(c, 0.5);
+            energy8_propulsion(c);
+            c.scenario.reward.energy_credit = EnergyCredit::Own;
+        },
+    ),
+    v("heuristic-secrecy5-propulsion", Algo::Heuristic, |c| {
+        c.scenario.reward.secrecy_weight = 5.0;
+        c.scenario.reward.energy_terms = EnergyTerms::Propulsion;
+    }),
+    v("random-geofence-secrecy5-propulsion", Algo::Random, |c| {
+        c.scenario.uav.boundary = Boundary::Geofence;
+        c.scenario.reward.secrecy_weight = 5.0;
+        c.scenario.reward.energy_terms = EnergyTerms::Propulsion;
+    }),
+    v(
+        "heuristic-secrecy5-energy8-propulsion",
+        Algo::Heuristic,
+        |c| {
+            c.scenario.reward.secrecy_weight = 5.0;
+            energy8_propulsion(c);
+        },
+    ),
+    v(
+        "random-geofence-secrecy5-energy8-propulsion",
+        Algo::Random,
+        |c| {
+            c.scenario.uav.boundary = Boundary::Geofence;
+            c.scenario.reward.secrecy_weight = 5.0;
+            energy8_propulsion(c);
+        },
+    ),
+    v(
         "sal-residual-half-geofence-secrecy5-velocity-energy8-own-energy",
         Algo::Sal,
         |c| {
@@ -497,6 +568,12 @@ fn residual_geofence_secrecy5_velocity(c: &mut RunConfig, beta: f64) {
     c.scenario.uav.boundary = Boundary::Geofence;
 }
 
+/// Energy weighted 8×, the reward charging propulsion power only (model §7).
+fn energy8_propulsion(c: &mut RunConfig) {
+    c.scenario.reward.energy_weight = 8.0;
+    c.scenario.reward.energy_terms = EnergyTerms::Propulsion;
+}
+
 /// The same under the paper's boundary penalty.
 fn residual_secrecy5_velocity(c: &mut RunConfig, beta: f64) {
     c.scenario.reward.secrecy_weight = 5.0;
@@ -509,7 +586,7 @@ pub const LEGEND: &str = "*-velocity: the state also holds each UAV's last veloc
 hmca-secrecy10 / *-secrecy5: reward ε₁ = 10 / 5; *-residual / *-residual-half / \
 *-residual-quarter: the policy's actions are corrections on the heuristic's, scale \
 β = 1 / 0.5 / 0.25 (no guidance); \
-*-own-energy: each UAV's reward pays its own energy instead of the swarm's mean; *-collision1: collision penalty η₂ = 1 instead of 5; *-progress: the directional incentive pays for horizontal distance gained towards the IRS \
+*-propulsion: the reward charges P(v̄)Δt only, not the kinetic and potential terms; *-own-energy: each UAV's reward pays its own energy instead of the swarm's mean; *-collision1: collision penalty η₂ = 1 instead of 5; *-progress: the directional incentive pays for horizontal distance gained towards the IRS \
 (over v_max Δt) instead of the heading's cosine; *-centre: ζ₂ = 0.5 (the default until \
 2026-12-22); *-guided: guided exploration (the heuristic flies a slot with \
 probability 1 − ζ/0.3 during the first 30 % of training; *-guided-long: over all of it, 1 − ζ); *-geofence: the autopilot stops UAVs at the walls \

@@ -304,6 +304,15 @@ pub const SWITCHES: &[Variant] = &[
             c.scenario.reward.energy_credit = EnergyCredit::Own;
         },
     ),
+    v(
+        "sal-residual-quarter-geofence-secrecy5-velocity-energy8-own-energy-propulsion",
+        Algo::Sal,
+        |c| {
+            residual_geofence_secrecy5_velocity(c, 0.25);
+            energy8_propulsion(c);
+            c.scenario.reward.energy_credit = EnergyCredit::Own;
+        },
+    ),
     v("heuristic-secrecy5-propulsion", Algo::Heuristic, |c| {
         c.scenario.reward.secrecy_weight = 5.0;
         c.scenario.reward.energy_terms = EnergyTerms::Propulsion;

@@ -313,6 +313,24 @@ pub const SWITCHES: &[Variant] = &[
             c.scenario.reward.energy_credit = EnergyCredit::Own;
         },
     ),
+    v(
+        "sal-residual-quarter-geofence-secrecy5-velocity-own-energy-propulsion",
+        Algo::Sal,
+        |c| {
+            residual_geofence_secrecy5_velocity(c, 0.25);
+            c.scenario.reward.energy_terms = EnergyTerms::Propulsion;
+            c.scenario.reward.energy_credit = EnergyCredit::Own;
+        },
+    ),
+    v(
+        "sal-residual-tenth-geofence-secrecy5-velocity-energy8-own-energy-propulsion",
+        Algo::Sal,
+        |c| {
+            residual_geofence_secrecy5_velocity(c, 0.1);
+            energy8_propulsion(c);
+            c.scenario.reward.energy_credit = EnergyCredit::Own;
+        },
+    ),
     v("heuristic-secrecy5-propulsion", Algo::Heuristic, |c| {
         c.scenario.reward.secrecy_weight = 5.0;
         c.scenario.reward.energy_terms = EnergyTerms::Propulsion;
@@ -593,8 +611,8 @@ fn residual_secrecy5_velocity(c: &mut RunConfig, beta: f64) {
 /// What each variant id changes, for `--help` and the notes.
 pub const LEGEND: &str = "*-velocity: the state also holds each UAV's last velocity; \
 hmca-secrecy10 / *-secrecy5: reward ε₁ = 10 / 5; *-residual / *-residual-half / \
-*-residual-quarter: the policy's actions are corrections on the heuristic's, scale \
-β = 1 / 0.5 / 0.25 (no guidance); \
+*-residual-quarter / *-residual-tenth: the policy's actions are corrections on the \
+heuristic's, scale β = 1 / 0.5 / 0.25 / 0.1 (no guidance); \
 *-propulsion: the reward charges P(v̄)Δt only, not the kinetic and potential terms; *-own-energy: each UAV's reward pays its own energy instead of the swarm's mean; *-collision1: collision penalty η₂ = 1 instead of 5; *-progress: the directional incentive pays for horizontal distance gained towards the IRS \
 (over v_max Δt) instead of the heading's cosine; *-centre: ζ₂ = 0.5 (the default until \
 2026-12-22); *-guided: guided exploration (the heuristic flies a slot with \

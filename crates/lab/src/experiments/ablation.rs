@@ -331,6 +331,22 @@ pub const SWITCHES: &[Variant] = &[
             c.scenario.reward.energy_credit = EnergyCredit::Own;
         },
     ),
+    v(
+        "sal-own-energy-propulsion",
+        Algo::Sal,
+        own_energy_propulsion,
+    ),
+    v(
+        "hmca-own-energy-propulsion",
+        Algo::Hmca,
+        own_energy_propulsion,
+    ),
+    v("heuristic-propulsion", Algo::Heuristic, |c| {
+        c.scenario.reward.energy_terms = EnergyTerms::Propulsion;
+    }),
+    v("random-propulsion", Algo::Random, |c| {
+        c.scenario.reward.energy_terms = EnergyTerms::Propulsion;
+    }),
     v("heuristic-secrecy5-propulsion", Algo::Heuristic, |c| {
         c.scenario.reward.secrecy_weight = 5.0;
         c.scenario.reward.energy_terms = EnergyTerms::Propulsion;
@@ -593,6 +609,12 @@ fn guided_geofence_secrecy5_velocity(c: &mut RunConfig) {
 fn residual_geofence_secrecy5_velocity(c: &mut RunConfig, beta: f64) {
     residual_secrecy5_velocity(c, beta);
     c.scenario.uav.boundary = Boundary::Geofence;
+}
+
+/// Each UAV charged its own propulsion energy (model §7), nothing else changed.
+fn own_energy_propulsion(c: &mut RunConfig) {
+    c.scenario.reward.energy_terms = EnergyTerms::Propulsion;
+    c.scenario.reward.energy_credit = EnergyCredit::Own;
 }
 
 /// Energy weighted 8×, the reward charging propulsion power only (model §7).

@@ -341,6 +341,10 @@ pub const SWITCHES: &[Variant] = &[
         Algo::Hmca,
         own_energy_propulsion,
     ),
+    v("sal-residual-tenth-own-energy-propulsion", Algo::Sal, |c| {
+        own_energy_propulsion(c);
+        c.scenario.uav.residual_scale = 0.1;
+    }),
     v("heuristic-propulsion", Algo::Heuristic, |c| {
         c.scenario.reward.energy_terms = EnergyTerms::Propulsion;
     }),

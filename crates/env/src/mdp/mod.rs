@@ -276,7 +276,8 @@ impl Env {
         let mut executed = std::mem::take(&mut self.scratch.executed);
         let actions = match &mut self.prior {
             Some(heuristic) => {
-                compose_residual(heuristic, &self.uavs, actions, &self.cfg, &mut executed);
+                let beta = self.cfg.uav.residual_scale as f32;
+                compose_residual(heuristic, &self.uavs, actions, beta, &mut executed);
                 &executed[..]
             }
             None => actions,
@@ -286,6 +287,7 @@ impl Env {
         energy
     }
 
+    /// Move every UAV by its executed action; per-UAV charged energy into `scratch.energy`.
     fn apply_moves(&mut self, actions: &[f32]) -> f64 {
         let dt = self.cfg.episode.dt;
         let s = &mut self.scratch;
@@ -497,19 +499,15 @@ impl Env {
     }
 }
 
-/// cos(w_mR, d_m) of the heading incentive (Eq. (23)): w_mR from where the UAV started the
-/// slot to the IRS, d_m its displacement; 0 when either vanishes. `Horizontal` drops the z
-/// components first (docs/model.md §7).
 /// The executed actions under a residual prior: clip(h(s) + β a, −1, 1) per coordinate.
 fn compose_residual(
     heuristic: &mut Heuristic,
     uavs: &[V3],
     actions: &[f32],
-    cfg: &ScenarioConfig,
+    beta: f32,
     executed: &mut [f32],
 ) {
     heuristic.act(uavs, executed);
-    let beta = cfg.uav.residual_scale as f32;
     for (x, &a) in executed.iter_mut().zip(actions) {
         *x = (*x + beta * a).clamp(-1.0, 1.0);
     }
@@ -535,6 +533,9 @@ pub(crate) fn direction_incentive(
     }
 }
 
+/// cos(w_mR, d_m) of the heading incentive (Eq. (23)): w_mR from where the UAV started the
+/// slot to the IRS, d_m its displacement; 0 when either vanishes. `Horizontal` drops the z
+/// components first (docs/model.md §7).
 pub(crate) fn heading_cosine(irs: V3, from: V3, to: V3, term: DirectionTerm) -> f64 {
     let mut to_irs = sub(irs, from);
     let mut moved = sub(to, from);

@@ -47,8 +47,10 @@ pub struct Args {
     /// Stop a training run that takes longer than this many minutes.
     #[arg(long, default_value_t = 600)]
     pub run_timeout_min: u64,
-    /// `ablation` only: run just these variants (comma-separated ids, e.g.
-    /// `hmca,hmca-no-gravity,sal`; default: all). Runs are cached, so a later full run reuses them.
+    /// `ablation` only: run just these variants (comma-separated, e.g.
+    /// `hmca,hmca-no-gravity,sal`; default: the preset's list). A name is a recipe: an
+    /// algorithm, then switches joined by `-` in any order (`sal-geofence-secrecy5-velocity`);
+    /// the table's legend lists every switch. Runs are cached, so a later full run reuses them.
     #[arg(long, value_delimiter = ',')]
     pub variants: Vec<String>,
     /// Max-SLL budget of the deterministic evaluation episodes (default: the training

@@ -43,16 +43,10 @@ pub fn run_one(ctx: &Context, e: Experiment) -> Result<Outputs> {
     }
 }
 
-/// Refuse `ctx.variants` that name no ablation variant (only `ablation` reads them).
+/// Refuse `ctx.variants` whose names spell no valid run (only `ablation` reads them).
 pub fn check_variants(ctx: &Context, e: Experiment) -> Result<()> {
     if e == Experiment::Ablation {
-        let known = ablation::names(ctx);
-        if let Some(bad) = ctx.variants.iter().find(|v| !known.contains(v)) {
-            anyhow::bail!(
-                "unknown ablation variant '{bad}' (known: {})",
-                known.join(", ")
-            );
-        }
+        ablation::configs(ctx)?;
     }
     Ok(())
 }

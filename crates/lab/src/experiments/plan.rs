@@ -97,7 +97,9 @@ pub fn runs(ctx: &Context, experiment: Experiment) -> Vec<RunConfig> {
             lrs.chain(gammas).flat_map(seeds).collect()
         }
         Experiment::Reward => Vec::new(),
+        // `check_variants` has refused names that spell no run.
         Experiment::Ablation => ablation::configs(ctx)
+            .unwrap_or_default()
             .into_iter()
             .flat_map(|(_, c)| seeds(c))
             .collect(),

@@ -420,3 +420,39 @@ fn random_rows_for(layout: TransitionLayout, rng: &mut impl Rng, n: usize) -> Ve
         .map(|_| rng.random_range(-1.0f32..1.0))
         .collect()
 }
+
+/// `train.actor_delay`: during the first N updates the critics learn and the actors (and
+/// their targets) stay exactly as initialised, on the fused engine and on candle's path;
+/// from update N + 1 the actors move.
+#[test]
+fn an_actor_delay_holds_the_actors_while_the_critics_learn() {
+    for algo in [Algo::Hmca, Algo::Masac, Algo::Maddpg, Algo::Sal] {
+        for fused in [true, false] {
+            let mut cfg = small_cfg(algo);
+            cfg.train.actor_delay = 2;
+            cfg.train.fused_update = fused;
+            let mut net = ActorCritic::new(&cfg, LAYOUT).unwrap();
+            let bt = random_batch(3, 8);
+            let actor0 = values(net.actor().unwrap());
+            let actor_t0 = values(net.actor_target().unwrap());
+            let critic0 = values(net.critic().unwrap());
+            for _ in 0..2 {
+                net.update_on(&bt).unwrap();
+            }
+            let what = format!("{algo}, fused {fused}");
+            assert_eq!(values(net.actor().unwrap()), actor0, "{what}: actor moved");
+            assert_eq!(values(net.actor_target().unwrap()), actor_t0, "{what}");
+            assert_ne!(
+                values(net.critic().unwrap()),
+                critic0,
+                "{what}: critic idle"
+            );
+            net.update_on(&bt).unwrap();
+            assert_ne!(
+                values(net.actor().unwrap()),
+                actor0,
+                "{what}: actor still held"
+            );
+        }
+    }
+}

@@ -182,6 +182,12 @@ pub struct TrainConfig {
     pub mappo_max_staleness: u64,
     /// Publish actor weights every this many updates.
     pub publish_every: u64,
+    /// Off-policy learners: the actors (and the SAC temperature) take no step during the
+    /// first this many updates, so the critics first learn the value of the behaviour the
+    /// actors start with (under residual control, the heuristic's). Beyond the paper; 0 = off.
+    /// Left out of the canonical TOML at 0, so configs without it keep their hash.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub actor_delay: u64,
     /// Checkpoint every this many episodes (0: only at the end).
     pub checkpoint_every: u64,
     /// Off-policy learners (HMCA, MASAC, SAL, MADDPG): run the update with the hand-fused
@@ -195,6 +201,10 @@ pub struct TrainConfig {
     /// `bf16-emulated` gives bf16's numerics on f32 GEMMs anywhere (for checking learning).
     pub precision: Precision,
     pub seed: u64,
+}
+
+fn is_zero(x: &u64) -> bool {
+    *x == 0
 }
 
 /// Arithmetic of the fused engine's large GEMMs.
@@ -269,6 +279,7 @@ impl Default for TrainConfig {
             mappo_entropy: 0.01,
             mappo_max_staleness: 1,
             publish_every: 100,
+            actor_delay: 0,
             checkpoint_every: 50,
             fused_update: true,
             precision: Precision::default(),
@@ -324,6 +335,11 @@ impl TrainConfig {
         }
         if self.replay_capacity < self.batch || self.learning_starts > self.replay_capacity {
             return bad("replay_capacity must hold at least one batch and learning_starts");
+        }
+        if self.actor_delay > 0 && !self.algo.off_policy() {
+            return bad(
+                "actor_delay applies to the off-policy learners (hmca, masac, maddpg, sal) only",
+            );
         }
         if self.mappo_rollout == 0 || self.mappo_minibatch == 0 || self.mappo_epochs == 0 {
             return bad("mappo_rollout, mappo_minibatch and mappo_epochs must be positive");
@@ -439,5 +455,22 @@ mod tests {
         }
         let ok = format!("{base}algo = \"hmca\"\ngravity = \"off\"\n");
         assert!(RunConfig::from_toml_str(&ok).is_ok());
+    }
+
+    /// The actors' delay is left out of the canonical TOML when off (old configs keep their
+    /// hash), round-trips when on, and is refused where no actor-critic update runs.
+    #[test]
+    fn actor_delay_keeps_old_hashes_and_is_refused_for_mappo() {
+        let off = RunConfig::default();
+        assert!(!off.to_toml_string().contains("actor_delay"));
+        let mut on = off.clone();
+        on.train.actor_delay = 500;
+        let back = RunConfig::from_toml_str(&on.to_toml_string()).unwrap();
+        assert_eq!(back.train.actor_delay, 500);
+        assert_ne!(on.hash(), off.hash());
+        let err = RunConfig::from_toml_str("[train]\nalgo = \"mappo\"\nactor_delay = 5\n")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("actor_delay"), "{err}");
     }
 }

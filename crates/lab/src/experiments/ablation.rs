@@ -185,6 +185,12 @@ pub const NUMBERED: &[Numbered] = &[
         c.train.publish_every = x as u64;
     }),
     n(
+        "actor-delay",
+        "the actors take no step in the first X updates: the critics learn the starting \
+         behaviour's value first",
+        |c, x| c.train.actor_delay = x as u64,
+    ),
+    n(
         "action-reg",
         "MADDPG's pre-activation penalty X (default 1e-3; under residual control, a pull \
          towards the heuristic)",

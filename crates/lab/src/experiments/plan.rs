@@ -176,6 +176,7 @@ pub fn estimate_hours(ctx: &Context, configs: &[RunConfig], seconds_per_update_n
         .iter()
         .filter(|c| c.train.algo.learns())
         .map(|c| updates * seconds_per_update_n8 * c.scenario.uav.count as f64 / 8.0)
-        .sum::<f64>()
+        // A fold from +0, not `sum` (which starts at −0 and prints "-0.0 h" for no runs).
+        .fold(0.0, |total, h| total + h)
         / 3600.0
 }

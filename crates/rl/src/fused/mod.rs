@@ -341,6 +341,7 @@ impl FusedEngine {
         tau: f32,
         actor_opt: &mut Adam,
         critic_opt: &mut Adam,
+        actors_learn: bool,
     ) -> FusedStats {
         let cx = self.ctx();
         let two = matches!(cx.par, Parallelism::Rayon(n) if n > 1);
@@ -448,6 +449,19 @@ impl FusedEngine {
             lap.lap(&mut times.critic_adam);
             actor::forward(ad, &cx.al, actor, &batch.s, eps, aw, cx.par);
             lap.lap(&mut times.actor_fwd);
+        }
+
+        // During the actors' delay (`train.actor_delay`) only the critics learn.
+        if !actors_learn {
+            adam::polyak(critic_target, critic, tau);
+            lap.lap(&mut times.polyak);
+            self.times = times;
+            return FusedStats {
+                critic_loss,
+                actor_loss: 0.0,
+                mean_q,
+                mean_logp: Vec::new(),
+            };
         }
 
         // 3. Policy step through the updated critic; the critic's Polyak step meanwhile.

@@ -320,6 +320,7 @@ impl ActorCritic {
 
     /// One fused update on the engine's batch (already loaded).
     fn update_fused(&mut self) -> Result<UpdateStats, RlError> {
+        let actors_learn = self.actors_learn();
         let alphas = self.temperature.alphas();
         let (gamma, tau) = (self.cfg.gamma as f32, self.cfg.tau as f32);
         let f = self
@@ -333,8 +334,11 @@ impl ActorCritic {
             tau,
             &mut self.actor_opt,
             &mut self.critic_opt,
+            actors_learn,
         );
-        self.temperature.update(&st.mean_logp);
+        if actors_learn {
+            self.temperature.update(&st.mean_logp);
+        }
         self.updates += 1;
         let alphas = self.temperature.alphas();
         Ok(UpdateStats {
@@ -360,6 +364,36 @@ impl ActorCritic {
 
     fn sac(&self) -> bool {
         self.actor_arch.stochastic
+    }
+
+    /// False during the first `train.actor_delay` updates: the critics learn the behaviour's
+    /// value before the actors follow their gradient.
+    fn actors_learn(&self) -> bool {
+        self.updates >= self.cfg.actor_delay
+    }
+
+    /// The end of a critic-only update on candle's path: the policy noise drawn all the same
+    /// (so the random stream matches the fused engine's), the critic's Polyak step, no actor
+    /// or temperature step.
+    fn critic_only_tail(
+        &mut self,
+        bt: &BatchTensors,
+        critic_loss: f32,
+        mean_q: f32,
+    ) -> Result<UpdateStats, RlError> {
+        if self.sac() {
+            self.noise(bt.s.dim(0)?)?;
+        }
+        let p = self.engine.params_mut()?;
+        polyak(&p.critic_target, &p.critic, self.cfg.tau as f32)?;
+        self.updates += 1;
+        let alphas = self.temperature.alphas();
+        Ok(UpdateStats {
+            critic_loss,
+            actor_loss: 0.0,
+            alpha: alphas.iter().sum::<f32>() / alphas.len() as f32,
+            mean_q,
+        })
     }
 
     fn noise(&mut self, b: usize) -> Result<Tensor, RlError> {
@@ -460,6 +494,9 @@ impl ActorCritic {
         }
         let y = self.td_target(bt)?;
         let (critic_loss, mean_q) = self.critic_step(bt, &y)?;
+        if !self.actors_learn() {
+            return self.critic_only_tail(bt, critic_loss, mean_q);
+        }
         let (per_agent, mean_logp) = self.actor_loss_per_agent(bt)?;
         let loss = per_agent.sum_all()?;
         let grads = loss.backward()?;

@@ -181,6 +181,12 @@ pub const NUMBERED: &[Numbered] = &[
         },
     ),
     n("lr", "learning rate X", |c, x| c.train.lr = Some(x)),
+    n("hidden", "hidden width X of every network", |c, x| {
+        c.train.hidden = x as usize;
+    }),
+    n("batch", "minibatch X of every update", |c, x| {
+        c.train.batch = x as usize;
+    }),
     n("publish-", "workers get weights every X updates", |c, x| {
         c.train.publish_every = x as u64;
     }),
@@ -559,6 +565,8 @@ mod tests {
             0.5
         );
         assert_eq!(c("hmca-publish-1").train.publish_every, 1);
+        let wide = c("sal-hidden256-batch128");
+        assert_eq!((wide.train.hidden, wide.train.batch), (256, 128));
         assert_eq!(c("hmca-no-gravity").train.gravity, Switch::Off);
     }
 
@@ -572,5 +580,6 @@ mod tests {
         assert!(err("hmca-velocity-velocity").contains("'velocity' given twice"));
         // Valid words, invalid run: validation of the composed config speaks.
         assert!(err("heuristic-residual").contains("residual"));
+        assert!(err("sal-hidden0").contains("hidden"));
     }
 }

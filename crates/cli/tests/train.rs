@@ -137,6 +137,25 @@ fn train_resume_and_eval_write_the_run_directory() {
     let s: serde_json::Value = serde_json::from_str(sampled.trim()).unwrap();
     assert_eq!(s["episodes"], 2);
     assert_ne!(s["energy_j"], v["energy_j"], "--sample changed nothing");
+    // The critic check flies the policy, then a = 0, and reports both.
+    let checked = uavirs(&[
+        "eval",
+        "--checkpoint",
+        run_s,
+        "--episodes",
+        "1",
+        "--json",
+        "--critic",
+    ]);
+    let c: serde_json::Value = serde_json::from_str(checked.trim()).unwrap();
+    let checks = c["critic"]
+        .as_array()
+        .expect("eval --critic lacks 'critic'");
+    assert_eq!(checks.len(), 2);
+    assert_eq!(checks[0]["flown"], "policy");
+    assert_eq!(checks[1]["flown"], "zero");
+    // 1 episode × 5 first-half slots × 2 agents.
+    assert_eq!(checks[0]["compared"], 10);
     let json = uavirs(&[
         "eval",
         "--algo",

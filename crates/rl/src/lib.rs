@@ -12,6 +12,7 @@ pub mod checkpoint;
 #[cfg(test)]
 mod classic_tests;
 pub mod config;
+pub mod critic_check;
 mod error;
 pub mod evaluation;
 pub(crate) mod fused;

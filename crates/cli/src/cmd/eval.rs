@@ -9,6 +9,7 @@ use serde::Serialize;
 use uavirs_env::config::BudgetName;
 use uavirs_rl::api::ActMode;
 use uavirs_rl::config::Algo;
+use uavirs_rl::critic_check::{CriticCheck, Flown, check_critic};
 use uavirs_rl::evaluation::{EvalPlan, fly, trained_policy};
 use uavirs_rl::run_dir::MeanMetrics;
 
@@ -48,6 +49,13 @@ pub struct Args {
     /// policy's mean does from what its distribution does.
     #[arg(long)]
     pub sample: bool,
+    /// Also check the checkpoint's critic (off-policy learners): on deterministic episodes
+    /// flown by the policy, and again by a = 0 (the heuristic under residual control), its
+    /// min-over-twins Q at the actions flown against the discounted return that followed
+    /// (first half of each episode, the training reward's SLL budget), and whether it rates
+    /// the policy's actions above a = 0.
+    #[arg(long)]
+    pub critic: bool,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -72,9 +80,15 @@ struct EvalOut {
     seed: u64,
     #[serde(flatten)]
     metrics: MeanMetrics,
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    critic: Vec<CriticCheck>,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        !args.critic || args.checkpoint.is_some(),
+        "--critic needs --checkpoint (a trained off-policy learner's critic)"
+    );
     let (cfg, mut policy) = match (&args.checkpoint, &args.algo) {
         (Some(dir), _) => {
             let dir = uavirs_rl::checkpoint::locate(dir);
@@ -101,6 +115,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         (None, None) => anyhow::bail!("give --checkpoint DIR, or --algo random|heuristic"),
     };
+    // The critic learned the training reward, so it is checked on that reward's budget.
+    let critic = match &args.checkpoint {
+        Some(dir) if args.critic => check_both(&cfg, &uavirs_rl::checkpoint::locate(dir), &args)?,
+        _ => Vec::new(),
+    };
     // The policy was trained on the fast budget's reward; evaluation reports R_SL (and the
     // reward, which contains it) with the budget asked for, thorough by default (docs/model.md §2).
     let mut cfg = cfg;
@@ -120,6 +139,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         policy_version: policy.version(),
         seed: args.seed,
         metrics: MeanMetrics::of(&episodes),
+        critic,
     };
     let json = serde_json::to_string(&out)?;
     if let Some(path) = &args.write {
@@ -142,6 +162,42 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             m.violations,
             m.mean_reward
         );
+        for c in &out.critic {
+            println!(
+                "critic on episodes flown by {} ({} slot-agent pairs): Q {:.2} against return {:.2} (bias {:+.2}, rmse {:.2}, correlation {:.3}); Q(s, π(s)) − Q(s, 0) {:+.3}, π preferred in {:.1} %",
+                c.flown,
+                c.compared,
+                c.mean_q,
+                c.mean_return,
+                c.bias,
+                c.rmse,
+                c.correlation,
+                c.policy_over_zero,
+                100.0 * c.prefers_policy
+            );
+            println!(
+                "  branched at {} (state, agent) pairs: the critic's advantage of π(s) over a = 0 {:+.3}, the true one {:+.3}; the sign agrees in {:.1} %",
+                c.branch_pairs,
+                c.branch_predicted,
+                c.branch_true,
+                100.0 * c.branch_sign_agreement
+            );
+        }
     }
     Ok(())
+}
+
+/// The critic check on episodes flown by the policy, then by a = 0.
+fn check_both(
+    cfg: &uavirs_rl::config::RunConfig,
+    dir: &std::path::Path,
+    args: &Args,
+) -> anyhow::Result<Vec<CriticCheck>> {
+    [Flown::Policy, Flown::Zero]
+        .into_iter()
+        .map(|flown| {
+            check_critic(cfg, dir, args.episodes, args.seed, flown)
+                .with_context(|| format!("checking the critic of {}", dir.display()))
+        })
+        .collect()
 }

@@ -52,6 +52,8 @@ pub struct CriticCheck {
     pub branch_true: f64,
     /// Share of branch pairs where the critic's sign of the advantage is the true one.
     pub branch_sign_agreement: f64,
+    /// The same share for a myopic yardstick: the sign of the first slot's reward difference.
+    pub branch_myopic_agreement: f64,
 }
 
 /// Flies `episodes` deterministic episodes of the checkpoint in `dir` (trained with `cfg`)
@@ -107,11 +109,13 @@ pub fn check_critic(
         let policy_first =
             &roll.policy[row * a * layout.action_dim..(row + 1) * a * layout.action_dim];
         let zero_first = vec![0.0; policy_first.len()];
-        let g_policy = branch_return(env, policy.as_mut(), policy_first, &q, cfg.train.gamma)?;
-        let g_zero = branch_return(env, policy.as_mut(), &zero_first, &q, cfg.train.gamma)?;
+        let (g_policy, r_policy) =
+            branch_return(env, policy.as_mut(), policy_first, &q, cfg.train.gamma)?;
+        let (g_zero, r_zero) =
+            branch_return(env, policy.as_mut(), &zero_first, &q, cfg.train.gamma)?;
         for m in 0..a {
             let predicted = f64::from(q_policy[m * n + row] - q_zero[m * n + row]);
-            branch.push((predicted, g_policy[m] - g_zero[m]));
+            branch.push((predicted, g_policy[m] - g_zero[m], r_policy[m] - r_zero[m]));
         }
     }
     let k = branch.len().max(1) as f64;
@@ -120,18 +124,20 @@ pub fn check_critic(
     check.branch_true = branch.iter().map(|b| b.1).sum::<f64>() / k;
     check.branch_sign_agreement =
         branch.iter().filter(|b| (b.0 > 0.0) == (b.1 > 0.0)).count() as f64 / k;
+    check.branch_myopic_agreement =
+        branch.iter().filter(|b| (b.2 > 0.0) == (b.1 > 0.0)).count() as f64 / k;
     Ok(check)
 }
 
 /// Per-agent discounted return of `first` in `env` (a copy), then the policy's deterministic
-/// actions to the time limit, bootstrapped there from the critic.
+/// actions to the time limit, bootstrapped there from the critic; and the first slot's reward.
 fn branch_return(
     env: &VecEnv,
     policy: &mut dyn Policy,
     first: &[f32],
     q: &Critic,
     gamma: f64,
-) -> Result<Vec<f64>, RlError> {
+) -> Result<(Vec<f64>, Vec<f64>), RlError> {
     let mut env = env.clone();
     let agents = q.dims.0;
     let mut step = StepOut::new(&env);
@@ -139,8 +145,9 @@ fn branch_return(
     let mut act = first.to_vec();
     let mut logp = vec![0.0; agents];
     let (mut g, mut weight) = (vec![0.0f64; agents], 1.0f64);
+    env.step(&act, &mut step)?;
+    let first_reward: Vec<f64> = step.rewards.iter().map(|&r| f64::from(r)).collect();
     loop {
-        env.step(&act, &mut step)?;
         for (m, gm) in g.iter_mut().enumerate() {
             *gm += weight * f64::from(step.rewards[m]);
         }
@@ -157,10 +164,11 @@ fn branch_return(
             for (gm, vm) in g.iter_mut().zip(v) {
                 *gm += weight * f64::from(vm);
             }
-            return Ok(g);
+            return Ok((g, first_reward));
         }
         env.observe(&mut obs);
         policy.act(&obs, 1, ActMode::Deterministic, &mut act, &mut logp)?;
+        env.step(&act, &mut step)?;
     }
 }
 
@@ -321,6 +329,7 @@ fn summarise(flown: Flown, pairs: &[(f64, f64)], advantage: &[f64]) -> CriticChe
         branch_predicted: 0.0,
         branch_true: 0.0,
         branch_sign_agreement: 0.0,
+        branch_myopic_agreement: 0.0,
     }
 }
 
@@ -389,7 +398,7 @@ mod tests {
         assert_eq!(roll.branches.len(), 2);
         for (row, env) in &roll.branches {
             let first = &roll.policy[row * d..(row + 1) * d];
-            let b = branch_return(env, policy.as_mut(), first, &q, cfg.train.gamma).unwrap();
+            let (b, _) = branch_return(env, policy.as_mut(), first, &q, cfg.train.gamma).unwrap();
             for m in 0..layout.agents {
                 let want = g[row * layout.agents + m];
                 assert!(

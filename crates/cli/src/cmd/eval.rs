@@ -176,11 +176,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 100.0 * c.prefers_policy
             );
             println!(
-                "  branched at {} (state, agent) pairs: the critic's advantage of π(s) over a = 0 {:+.3}, the true one {:+.3}; the sign agrees in {:.1} %",
+                "  branched at {} (state, agent) pairs: the critic's advantage of π(s) over a = 0 {:+.3}, the true one {:+.3}; the sign agrees in {:.1} % (the first slot's reward difference's: {:.1} %)",
                 c.branch_pairs,
                 c.branch_predicted,
                 c.branch_true,
-                100.0 * c.branch_sign_agreement
+                100.0 * c.branch_sign_agreement,
+                100.0 * c.branch_myopic_agreement
             );
         }
     }

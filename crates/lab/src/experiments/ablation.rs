@@ -187,6 +187,7 @@ pub const NUMBERED: &[Numbered] = &[
     n("batch", "minibatch X of every update", |c, x| {
         c.train.batch = x as usize;
     }),
+    n("gamma", "discount γ = X", |c, x| c.train.gamma = x),
     n("publish-", "workers get weights every X updates", |c, x| {
         c.train.publish_every = x as u64;
     }),
@@ -567,6 +568,7 @@ mod tests {
         assert_eq!(c("hmca-publish-1").train.publish_every, 1);
         let wide = c("sal-hidden256-batch128");
         assert_eq!((wide.train.hidden, wide.train.batch), (256, 128));
+        assert_eq!(c("sal-gamma0.8").train.gamma, 0.8);
         assert_eq!(c("hmca-no-gravity").train.gravity, Switch::Off);
     }
 
@@ -581,5 +583,6 @@ mod tests {
         // Valid words, invalid run: validation of the composed config speaks.
         assert!(err("heuristic-residual").contains("residual"));
         assert!(err("sal-hidden0").contains("hidden"));
+        assert!(err("sal-gamma2").contains("gamma"));
     }
 }

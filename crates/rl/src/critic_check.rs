@@ -26,7 +26,9 @@ pub enum Flown {
 
 /// The critic against the returns of one set of episodes. Compared are (slot, agent) pairs of
 /// each episode's first half, whose returns are bootstrapped from the critic at the time
-/// limit with weight at most γ^(T/2), as the learner bootstraps through it.
+/// limit with weight at most γ^(T/2), as the learner bootstraps through it. (SAC's soft Q
+/// also counts the entropy bonus −α log π, which deterministic episodes do not collect; at
+/// the default α = 0.01 it is a small share of the bias.)
 #[derive(Debug, Clone, Serialize)]
 pub struct CriticCheck {
     pub flown: &'static str,
@@ -104,29 +106,57 @@ pub fn check_critic(
         }
     }
     let mut check = summarise(flown, &pairs, &advantage);
+    let per_row = |qs: &[f32], row: usize| (0..a).map(|m| qs[m * n + row]).collect::<Vec<_>>();
     let mut branch = Vec::new();
     for (row, env) in &roll.branches {
-        let policy_first =
-            &roll.policy[row * a * layout.action_dim..(row + 1) * a * layout.action_dim];
-        let zero_first = vec![0.0; policy_first.len()];
-        let (g_policy, r_policy) =
-            branch_return(env, policy.as_mut(), policy_first, &q, cfg.train.gamma)?;
-        let (g_zero, r_zero) =
-            branch_return(env, policy.as_mut(), &zero_first, &q, cfg.train.gamma)?;
-        for m in 0..a {
-            let predicted = f64::from(q_policy[m * n + row] - q_zero[m * n + row]);
-            branch.push((predicted, g_policy[m] - g_zero[m], r_policy[m] - r_zero[m]));
-        }
+        let critic_says: Vec<f64> = per_row(&q_policy, *row)
+            .iter()
+            .zip(per_row(&q_zero, *row))
+            .map(|(p, z)| f64::from(p - z))
+            .collect();
+        let first = &roll.policy[row * a * layout.action_dim..(row + 1) * a * layout.action_dim];
+        let truth = branch_pair(env, policy.as_mut(), first, &q, cfg.train.gamma)?;
+        branch.extend(
+            critic_says
+                .into_iter()
+                .zip(truth)
+                .map(|(c, (g, r))| (c, g, r)),
+        );
     }
-    let k = branch.len().max(1) as f64;
-    check.branch_pairs = branch.len();
-    check.branch_predicted = branch.iter().map(|b| b.0).sum::<f64>() / k;
-    check.branch_true = branch.iter().map(|b| b.1).sum::<f64>() / k;
-    check.branch_sign_agreement =
-        branch.iter().filter(|b| (b.0 > 0.0) == (b.1 > 0.0)).count() as f64 / k;
-    check.branch_myopic_agreement =
-        branch.iter().filter(|b| (b.2 > 0.0) == (b.1 > 0.0)).count() as f64 / k;
+    check.add_branches(&branch);
     Ok(check)
+}
+
+/// Per agent: the true return difference of flying `first` (the policy's actions) rather
+/// than a = 0 for one slot from `env`, then π in both, and the first slot's reward difference.
+fn branch_pair(
+    env: &VecEnv,
+    policy: &mut dyn Policy,
+    first: &[f32],
+    q: &Critic,
+    gamma: f64,
+) -> Result<Vec<(f64, f64)>, RlError> {
+    let (g_policy, r_policy) = branch_return(env, policy, first, q, gamma)?;
+    let (g_zero, r_zero) = branch_return(env, policy, &vec![0.0; first.len()], q, gamma)?;
+    Ok((0..g_policy.len())
+        .map(|m| (g_policy[m] - g_zero[m], r_policy[m] - r_zero[m]))
+        .collect())
+}
+
+impl CriticCheck {
+    /// The branch statistics from (critic's advantage, true advantage, first-slot reward
+    /// difference) per (state, agent) pair.
+    fn add_branches(&mut self, branch: &[(f64, f64, f64)]) {
+        let k = branch.len().max(1) as f64;
+        let share = |agree: &dyn Fn(&(f64, f64, f64)) -> bool| {
+            branch.iter().filter(|b| agree(b)).count() as f64 / k
+        };
+        self.branch_pairs = branch.len();
+        self.branch_predicted = branch.iter().map(|b| b.0).sum::<f64>() / k;
+        self.branch_true = branch.iter().map(|b| b.1).sum::<f64>() / k;
+        self.branch_sign_agreement = share(&|b| (b.0 > 0.0) == (b.1 > 0.0));
+        self.branch_myopic_agreement = share(&|b| (b.2 > 0.0) == (b.1 > 0.0));
+    }
 }
 
 /// Per-agent discounted return of `first` in `env` (a copy), then the policy's deterministic

@@ -183,13 +183,7 @@ fn branch_return(
         }
         weight *= gamma;
         if step.episode_end[0] {
-            policy.act(
-                &step.next_obs,
-                1,
-                ActMode::Deterministic,
-                &mut act,
-                &mut logp,
-            )?;
+            act_deterministic(policy, &step.next_obs, &mut act, &mut logp)?;
             let v = q.min_q(&step.next_obs, &act)?;
             for (gm, vm) in g.iter_mut().zip(v) {
                 *gm += weight * f64::from(vm);
@@ -197,7 +191,7 @@ fn branch_return(
             return Ok((g, first_reward));
         }
         env.observe(&mut obs);
-        policy.act(&obs, 1, ActMode::Deterministic, &mut act, &mut logp)?;
+        act_deterministic(policy, &obs, &mut act, &mut logp)?;
         env.step(&act, &mut step)?;
     }
 }
@@ -249,7 +243,7 @@ fn rollout(
     let (mut episode, mut slot) = (0, 0);
     while (episode as u64) < episodes {
         env.observe(&mut obs);
-        policy.act(&obs, 1, ActMode::Deterministic, &mut act, &mut logp)?;
+        act_deterministic(policy, &obs, &mut act, &mut logp)?;
         r.states.extend_from_slice(&obs);
         r.policy.extend_from_slice(&act);
         if flown == Flown::Zero {
@@ -265,19 +259,23 @@ fn rollout(
         slot += 1;
         if step.episode_end[0] {
             r.end_states.extend_from_slice(&step.next_obs);
-            policy.act(
-                &step.next_obs,
-                1,
-                ActMode::Deterministic,
-                &mut act,
-                &mut logp,
-            )?;
+            act_deterministic(policy, &step.next_obs, &mut act, &mut logp)?;
             r.end_policy.extend_from_slice(&act);
             episode += 1;
             slot = 0;
         }
     }
     Ok(r)
+}
+
+/// The policy's deterministic actions for one state into `act`.
+fn act_deterministic(
+    policy: &mut dyn Policy,
+    obs: &[f32],
+    act: &mut [f32],
+    logp: &mut [f32],
+) -> Result<(), RlError> {
+    policy.act(obs, 1, ActMode::Deterministic, act, logp)
 }
 
 /// G_t = r_t + γ G_{t+1} per agent, from the critic's value at the time limit; `[n, A]`.

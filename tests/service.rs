@@ -46,6 +46,35 @@ fn end_to_end_three_workers_train_to_the_budget() {
     assert!(run.join("config.toml").is_file());
 }
 
+/// n-step rows travel from workers as one-step rows do. Batches of 2 slots with n = 4 start
+/// every episode with batches that complete no window: the workers skip them and the run still
+/// reaches its budget with every episode counted once.
+#[test]
+fn n_step_rows_from_workers_train_to_the_budget() {
+    let dir = scratch("nstep");
+    let cfg = small_config(&dir, 24, 0);
+    let mut text = std::fs::read_to_string(&cfg).unwrap();
+    text.push_str("n_step = 4\n");
+    std::fs::write(&cfg, text).unwrap();
+    let run = dir.join("run");
+    let mut learner = start_learner(&run, &cfg, 0, &[]);
+    let mut workers: Vec<Proc> = (0..2)
+        .map(|i| start_worker(&learner.grpc, &format!("w{i}"), &["--batch-slots", "2"]))
+        .collect();
+    assert!(learner.proc.wait_exit().success(), "{}", learner.proc.log());
+    for w in &mut workers {
+        let ok = w.wait_exit().success();
+        let log = w.log();
+        assert!(ok, "{} failed:\n{log}", w.name);
+    }
+    let c = counters(&run);
+    assert_eq!(c["episodes"], 24);
+    assert!(c["updates"].as_u64().unwrap() > 0, "{c}");
+    assert_eq!(episode_numbers(&run), (0..24).collect::<Vec<_>>());
+    let saved = std::fs::read_to_string(run.join("config.toml")).unwrap();
+    assert!(saved.contains("n_step = 4"), "{saved}");
+}
+
 #[test]
 fn local_workers_run_the_whole_job_from_one_command() {
     let dir = scratch("local");

@@ -188,6 +188,11 @@ pub struct TrainConfig {
     /// Left out of the canonical TOML at 0, so configs without it keep their hash.
     #[serde(skip_serializing_if = "is_zero")]
     pub actor_delay: u64,
+    /// Off-policy learners: the critics' targets sum this many discounted rewards before they
+    /// bootstrap with γⁿ (`crate::nstep`). Beyond the paper; 1 = its one-step target. Left out
+    /// of the canonical TOML at 1, so configs without it keep their hash.
+    #[serde(skip_serializing_if = "is_one")]
+    pub n_step: usize,
     /// Checkpoint every this many episodes (0: only at the end).
     pub checkpoint_every: u64,
     /// Off-policy learners (HMCA, MASAC, SAL, MADDPG): run the update with the hand-fused
@@ -205,6 +210,10 @@ pub struct TrainConfig {
 
 fn is_zero(x: &u64) -> bool {
     *x == 0
+}
+
+fn is_one(x: &usize) -> bool {
+    *x == 1
 }
 
 /// Arithmetic of the fused engine's large GEMMs.
@@ -280,6 +289,7 @@ impl Default for TrainConfig {
             mappo_max_staleness: 1,
             publish_every: 100,
             actor_delay: 0,
+            n_step: 1,
             checkpoint_every: 50,
             fused_update: true,
             precision: Precision::default(),
@@ -298,6 +308,11 @@ impl TrainConfig {
     /// give it to (or take it from) any off-policy algorithm.
     pub fn uses_gravity(&self) -> bool {
         self.algo.off_policy() && self.gravity.resolve(self.algo == Algo::Hmca)
+    }
+
+    /// The discount of the critics' bootstrap: γⁿ for n-step targets.
+    pub fn bootstrap_discount(&self) -> f64 {
+        self.gamma.powi(self.n_step as i32)
     }
 
     pub fn validate(&self) -> Result<(), crate::RlError> {
@@ -339,6 +354,14 @@ impl TrainConfig {
         if self.actor_delay > 0 && !self.algo.off_policy() {
             return bad(
                 "actor_delay applies to the off-policy learners (hmca, masac, maddpg, sal) only",
+            );
+        }
+        if self.n_step == 0 {
+            return bad("n_step must be at least 1");
+        }
+        if self.n_step > 1 && !self.algo.off_policy() {
+            return bad(
+                "n_step applies to the off-policy learners (hmca, masac, maddpg, sal) only",
             );
         }
         if self.mappo_rollout == 0 || self.mappo_minibatch == 0 || self.mappo_epochs == 0 {
@@ -383,6 +406,13 @@ impl RunConfig {
             .validate()
             .map_err(|e| crate::RlError::Config(e.to_string()))?;
         self.train.validate()?;
+        if self.train.n_step > self.scenario.episode.slots {
+            return Err(crate::RlError::Config(format!(
+                "n_step = {} exceeds the episode's {} slots (an n-step window never spans an \
+                 episode's end)",
+                self.train.n_step, self.scenario.episode.slots
+            )));
+        }
         self.validate_residual()
     }
 
@@ -459,6 +489,29 @@ mod tests {
 
     /// The actors' delay is left out of the canonical TOML when off (old configs keep their
     /// hash), round-trips when on, and is refused where no actor-critic update runs.
+    #[test]
+    fn n_step_keeps_old_hashes_and_is_refused_where_it_cannot_apply() {
+        let off = RunConfig::default();
+        assert!(!off.to_toml_string().contains("n_step"));
+        assert_eq!(off.train.bootstrap_discount(), off.train.gamma);
+        let mut on = off.clone();
+        on.train.n_step = 3;
+        let back = RunConfig::from_toml_str(&on.to_toml_string()).unwrap();
+        assert_eq!(back.train.n_step, 3);
+        assert!((back.train.bootstrap_discount() - 0.95f64.powi(3)).abs() < 1e-15);
+        for (text, needle) in [
+            ("[train]\nalgo = \"mappo\"\nn_step = 3\n", "off-policy"),
+            ("[train]\nn_step = 0\n", "at least 1"),
+            (
+                "[scenario.episode]\nslots = 4\n[train]\nn_step = 5\n",
+                "exceeds",
+            ),
+        ] {
+            let err = RunConfig::from_toml_str(text).unwrap_err().to_string();
+            assert!(err.contains(needle), "{text}: {err}");
+        }
+    }
+
     #[test]
     fn actor_delay_keeps_old_hashes_and_is_refused_for_mappo() {
         let off = RunConfig::default();

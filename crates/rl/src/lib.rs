@@ -19,6 +19,7 @@ pub(crate) mod fused;
 pub(crate) mod gae;
 pub(crate) mod mappo;
 pub(crate) mod nets;
+pub mod nstep;
 pub(crate) mod offpolicy;
 pub(crate) mod optim;
 pub mod policy;

@@ -1,7 +1,7 @@
 //! The single-process trainer: VecEnv + Policy + [`Training`], the loop `learner serve`
 //! drives too.
 //!
-//! act → step → pack rows ([`TransitionLayout`]) → [`Training::insert`] → the updates the
+//! act → step → pack rows ([`TransitionLayout`]; n-step ones with [`NStep`]) → [`Training::insert`] → the updates the
 //! replay ratio asks for → refresh the policy when [`Training::publish_due`]. Writes the run
 //! directory: `config.toml`, `metrics.jsonl` (one line per finished episode), `checkpoint/`
 //! (at the start, every `checkpoint_every` episodes and at the end) and `summary.json`.
@@ -14,6 +14,7 @@ use crate::RlError;
 use crate::api::{ActMode, Learner, Policy, TransitionLayout};
 use crate::checkpoint::{self, Counters};
 use crate::config::RunConfig;
+use crate::nstep::NStep;
 use crate::run_dir::{EpisodeRecord, Summary};
 use crate::training::{Export, Training, TrainingOptions, Update};
 
@@ -53,6 +54,8 @@ pub struct Trainer {
     logp: Vec<f32>,
     rows: Vec<f32>,
     step: StepOut,
+    /// Turns the step's one-step rows into `train.n_step`-step rows.
+    nstep: NStep,
 }
 
 impl Trainer {
@@ -85,6 +88,7 @@ impl Trainer {
         policy.set_seed(seed ^ 0x5eed_0001);
         let env = VecEnv::new(&cfg.scenario, seed, copies)?;
         let step = StepOut::new(&env);
+        let nstep = NStep::new(layout, copies, cfg.train.n_step, cfg.train.gamma)?;
         let training = TrainingOptions {
             out: opts.out,
             save_replay: opts.checkpoint_replay,
@@ -101,6 +105,7 @@ impl Trainer {
             logp: vec![0.0; copies * layout.agents],
             rows: vec![0.0; copies * layout.width()],
             step,
+            nstep,
             env,
             layout,
             policy,
@@ -157,7 +162,10 @@ impl Trainer {
             progress,
             &mut self.rows,
         );
-        self.run.insert(&self.rows, self.policy.version())?;
+        let rows = self.nstep.push(&self.rows);
+        if !rows.is_empty() {
+            self.run.insert(rows, self.policy.version())?;
+        }
         Ok(())
     }
 
@@ -295,6 +303,28 @@ pub fn pack_row_parts(l: TransitionLayout, p: &RowParts<'_>, rows: &mut [f32]) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// With n = 3 each copy stores slots − 2 rows per 10-slot episode; with n = 1, all 10.
+    #[test]
+    fn n_step_runs_store_one_row_per_complete_window() {
+        for (n, per_episode) in [(1, 10), (3, 8)] {
+            let text = format!(
+                "[scenario.uav]\ncount = 2\n[scenario.episode]\nslots = 10\n\
+                 [train]\nalgo = \"sal\"\nepisodes = 4\nhidden = 16\nbatch = 8\n\
+                 learning_starts = 16\nn_step = {n}\n"
+            );
+            let cfg = RunConfig::from_toml_str(&text).unwrap();
+            let opts = TrainerOptions {
+                copies: 2,
+                ..TrainerOptions::default()
+            };
+            let mut trainer = Trainer::new(cfg, opts).unwrap();
+            let summary = trainer.run(&mut |_, _| {}).unwrap();
+            assert_eq!(summary.episodes, 4);
+            assert_eq!(trainer.learner().stored(), 4 * per_episode, "n = {n}");
+            assert!(trainer.learner().updates() > 0);
+        }
+    }
 
     /// A learning rate of 1e30 makes the first update overflow: the trainer rolls back to the
     /// checkpoint it wrote at the start, every time, and the run still ends with a finite

@@ -188,6 +188,11 @@ pub const NUMBERED: &[Numbered] = &[
         c.train.batch = x as usize;
     }),
     n("gamma", "discount γ = X", |c, x| c.train.gamma = x),
+    n(
+        "nstep",
+        "the critics' targets sum X discounted rewards, then bootstrap with γ^X",
+        |c, x| c.train.n_step = x as usize,
+    ),
     n("publish-", "workers get weights every X updates", |c, x| {
         c.train.publish_every = x as u64;
     }),
@@ -569,6 +574,7 @@ mod tests {
         let wide = c("sal-hidden256-batch128");
         assert_eq!((wide.train.hidden, wide.train.batch), (256, 128));
         assert_eq!(c("sal-gamma0.8").train.gamma, 0.8);
+        assert_eq!(c("sal-nstep3").train.n_step, 3);
         assert_eq!(c("hmca-no-gravity").train.gravity, Switch::Off);
     }
 
@@ -584,5 +590,6 @@ mod tests {
         assert!(err("heuristic-residual").contains("residual"));
         assert!(err("sal-hidden0").contains("hidden"));
         assert!(err("sal-gamma2").contains("gamma"));
+        assert!(err("mappo-nstep3").contains("n_step"));
     }
 }

@@ -322,7 +322,7 @@ impl ActorCritic {
     fn update_fused(&mut self) -> Result<UpdateStats, RlError> {
         let actors_learn = self.actors_learn();
         let alphas = self.temperature.alphas();
-        let (gamma, tau) = (self.cfg.gamma as f32, self.cfg.tau as f32);
+        let (gamma, tau) = (self.cfg.bootstrap_discount() as f32, self.cfg.tau as f32);
         let f = self
             .engine
             .fused_mut()?
@@ -415,7 +415,7 @@ impl ActorCritic {
             NextActions::Current => self.actor()?.detached(),
         };
         let pc = self.critic_target()?.detached();
-        let gamma = self.cfg.gamma;
+        let gamma = self.cfg.bootstrap_discount();
         let next_v = if self.sac() {
             let (mean, log_std) = self.actor_arch.mean_log_std(&pa, &bt.s2)?;
             let eps = self.noise(b)?;
@@ -426,7 +426,8 @@ impl ActorCritic {
             let a2 = self.actor_arch.deterministic(&pa, &bt.s2)?;
             self.critic_arch.min_q(&pc, &bt.s2, &a2, &a2, true)?
         };
-        // No (1 − done): the slot-T end is a time limit, so we bootstrap through it.
+        // No (1 − done): the slot-T end is a time limit, so we bootstrap through it. With
+        // n-step rows (`crate::nstep`) r is already the discounted n-reward sum and gamma γⁿ.
         Ok((&bt.r + (next_v * gamma)?)?.detach())
     }
 

@@ -33,6 +33,7 @@ use uavirs_proto::v1::{
 };
 use uavirs_rl::api::TransitionLayout;
 use uavirs_rl::config::RunConfig;
+use uavirs_rl::nstep::NStep;
 
 mod stepper;
 use stepper::{Buffers, SharedProgress, Stepper};
@@ -154,7 +155,9 @@ pub async fn run(
         budget: reply.episode_budget.max(1),
         stop: AtomicBool::new(false),
     });
+    let nstep = NStep::new(layout, env.copies(), cfg.train.n_step, cfg.train.gamma)?;
     let stepper = Stepper {
+        nstep,
         buf: Buffers::new(layout, env.copies()),
         env,
         policy,

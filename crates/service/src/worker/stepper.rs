@@ -10,6 +10,7 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use tokio::sync::{mpsc, watch};
 use uavirs_proto::v1::{EpisodeReport, WeightsUpdate};
 use uavirs_rl::api::{ActMode, Policy, PolicyWeights, TransitionLayout};
+use uavirs_rl::nstep::NStep;
 use uavirs_rl::trainer::{RowParts, pack_row_parts};
 
 /// Shared between the network loop and the stepping thread.
@@ -30,6 +31,9 @@ pub(super) struct Stepper {
     pub(super) shared: Arc<SharedProgress>,
     pub(super) outbox: mpsc::Sender<Outgoing>,
     pub(super) buf: Buffers,
+    /// Turns each slot's one-step rows into `train.n_step`-step rows. A window may span two
+    /// batches, so a row's actions can be up to n − 1 slots older than its batch's version.
+    pub(super) nstep: NStep,
     /// Epoch of the learner that published the loaded weights.
     pub(super) epoch: u64,
 }
@@ -66,9 +70,15 @@ impl Stepper {
             for _ in 0..self.batch_slots {
                 self.step_slot(&mut payload, &mut episodes)?;
             }
+            let rows = payload.len() / (self.layout.width() * 4);
+            if rows == 0 {
+                // n-step windows still filling (a batch shorter than n slots at an episode's
+                // start): no row, and so no episode end, to send.
+                continue;
+            }
             let batch = Outgoing {
                 policy_version: self.policy.version(),
-                rows: (self.batch_slots * k) as u32,
+                rows: rows as u32,
                 payload: payload.into(),
                 episodes,
             };
@@ -139,7 +149,7 @@ impl Stepper {
             progress,
         };
         pack_row_parts(l, &parts, &mut b.rows);
-        wire::encode_f32(&b.rows, payload);
+        wire::encode_f32(self.nstep.push(&b.rows), payload);
         episodes.extend(b.step.finished.iter().map(wire::report));
         Ok(())
     }

@@ -193,6 +193,12 @@ pub struct TrainConfig {
     /// of the canonical TOML at 1, so configs without it keep their hash.
     #[serde(skip_serializing_if = "is_one")]
     pub n_step: usize,
+    /// Off-policy learners: how many critics learn side by side, every target and the actor's
+    /// objective taking the minimum over all of them (Maxmin Q-learning's pessimism against
+    /// an actor that seeks out its critics' errors). Unset: the algorithm's own, 2 (the
+    /// paper's twins) or 1 for MADDPG. Read it through `critic_count()`. Beyond the paper.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub critics: Option<usize>,
     /// Checkpoint every this many episodes (0: only at the end).
     pub checkpoint_every: u64,
     /// Off-policy learners (HMCA, MASAC, SAL, MADDPG): run the update with the hand-fused
@@ -211,6 +217,9 @@ pub struct TrainConfig {
 fn is_zero(x: &u64) -> bool {
     *x == 0
 }
+
+/// The most critics `train.critics` accepts (each one costs a critic's update).
+pub const MAX_CRITICS: usize = 8;
 
 fn is_one(x: &usize) -> bool {
     *x == 1
@@ -290,6 +299,7 @@ impl Default for TrainConfig {
             publish_every: 100,
             actor_delay: 0,
             n_step: 1,
+            critics: None,
             checkpoint_every: 50,
             fused_update: true,
             precision: Precision::default(),
@@ -308,6 +318,12 @@ impl TrainConfig {
     /// give it to (or take it from) any off-policy algorithm.
     pub fn uses_gravity(&self) -> bool {
         self.algo.off_policy() && self.gravity.resolve(self.algo == Algo::Hmca)
+    }
+
+    /// Critics per agent: `critics` if set, else 1 for MADDPG and 2 (twins) for the others.
+    pub fn critic_count(&self) -> usize {
+        self.critics
+            .unwrap_or(if self.algo == Algo::Maddpg { 1 } else { 2 })
     }
 
     /// The discount of the critics' bootstrap: γⁿ for n-step targets.
@@ -355,6 +371,18 @@ impl TrainConfig {
             return bad(
                 "actor_delay applies to the off-policy learners (hmca, masac, maddpg, sal) only",
             );
+        }
+        if let Some(n) = self.critics {
+            if !(1..=MAX_CRITICS).contains(&n) {
+                return Err(crate::RlError::Config(format!(
+                    "critics must lie in 1..={MAX_CRITICS}, got {n}"
+                )));
+            }
+            if !self.algo.off_policy() {
+                return bad(
+                    "critics applies to the off-policy learners (hmca, masac, maddpg, sal) only",
+                );
+            }
         }
         if self.n_step == 0 {
             return bad("n_step must be at least 1");
@@ -510,6 +538,26 @@ mod tests {
             let err = RunConfig::from_toml_str(text).unwrap_err().to_string();
             assert!(err.contains(needle), "{text}: {err}");
         }
+    }
+
+    #[test]
+    fn critics_default_by_algorithm_and_keep_old_hashes() {
+        let mut c = RunConfig::default();
+        assert!(!c.to_toml_string().contains("critics"));
+        assert_eq!(c.train.critic_count(), 2);
+        c.train.algo = Algo::Maddpg;
+        assert_eq!(c.train.critic_count(), 1);
+        c.train.critics = Some(4);
+        let back = RunConfig::from_toml_str(&c.to_toml_string()).unwrap();
+        assert_eq!(back.train.critic_count(), 4);
+        for text in ["[train]\ncritics = 0\n", "[train]\ncritics = 9\n"] {
+            let err = RunConfig::from_toml_str(text).unwrap_err().to_string();
+            assert!(err.contains("critics must lie"), "{err}");
+        }
+        let err = RunConfig::from_toml_str("[train]\nalgo = \"mappo\"\ncritics = 2\n")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("off-policy"), "{err}");
     }
 
     #[test]

@@ -189,6 +189,11 @@ pub const NUMBERED: &[Numbered] = &[
     }),
     n("gamma", "discount γ = X", |c, x| c.train.gamma = x),
     n(
+        "critics",
+        "X critics per agent, the minimum over all of them (default 2; MADDPG 1)",
+        |c, x| c.train.critics = Some(x as usize),
+    ),
+    n(
         "nstep",
         "the critics' targets sum X discounted rewards, then bootstrap with γ^X",
         |c, x| c.train.n_step = x as usize,
@@ -575,6 +580,7 @@ mod tests {
         assert_eq!((wide.train.hidden, wide.train.batch), (256, 128));
         assert_eq!(c("sal-gamma0.8").train.gamma, 0.8);
         assert_eq!(c("sal-nstep3").train.n_step, 3);
+        assert_eq!(c("sal-critics4").train.critic_count(), 4);
         assert_eq!(c("hmca-no-gravity").train.gravity, Switch::Off);
     }
 

@@ -596,6 +596,19 @@ fn kv_embeddings_critic_matches_candle() {
     check_gradients_with(c, MEDIUM, true);
 }
 
+/// More critics than twins (`train.critics`): the minimum over all of them, gradients and
+/// three updates against candle, attention and MLP critics.
+#[test]
+fn more_critics_match_candle() {
+    let three = |c: &mut RunConfig| c.train.critics = Some(3);
+    for algo in [Algo::Hmca, Algo::Sal] {
+        let mut c = cfg_of(algo, SMALL, false, false);
+        three(&mut c);
+        check_gradients_with(c, SMALL, false);
+        check_updates_with(algo, SMALL, true, three);
+    }
+}
+
 #[test]
 fn fused_update_is_deterministic() {
     for algo in [Algo::Hmca, Algo::Masac, Algo::Maddpg] {

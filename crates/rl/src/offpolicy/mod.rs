@@ -39,7 +39,7 @@ pub enum CriticArch {
 
 impl CriticArch {
     pub fn for_algo(cfg: &TrainConfig, layout: TransitionLayout) -> Result<Self, RlError> {
-        let twins = if cfg.algo == Algo::Maddpg { 1 } else { 2 };
+        let twins = cfg.critic_count();
         let mlp = |centralised| {
             CriticArch::Mlp(MlpCriticArch {
                 agents: layout.agents,

@@ -75,6 +75,98 @@ impl CriticLayout {
     }
 }
 
+impl CriticLayout {
+    /// Twin `j` of a critic with dims `d` as a one-twin critic in the same flat buffer: every
+    /// offset moved to that twin's first copy (copies are twin-major, `c = j·A + m`).
+    fn twin(&self, d: CriticDims, j: usize) -> Self {
+        let (na, h, kd, inp, kvi) = (d.agents, d.hidden, d.att, d.input(), d.kv_input());
+        Self {
+            gw: self.gw + j * na * inp * h,
+            gb: self.gb + j * na * h,
+            wq: self.wq + j * h * kd,
+            wk: self.wk + j * kvi * kd,
+            wv: self.wv + j * kvi * kd,
+            f1w: self.f1w + j * na * (h + kd) * h,
+            f1b: self.f1b + j * na * h,
+            f2w: self.f2w + j * na * h,
+            f2b: self.f2b + j * na,
+        }
+    }
+
+    /// (offset, length) of every tensor's share of one twin, at this (one-twin) layout.
+    fn twin_ranges(&self, d: CriticDims) -> [(usize, usize); 9] {
+        let (na, h, kd, inp, kvi) = (d.agents, d.hidden, d.att, d.input(), d.kv_input());
+        [
+            (self.gw, na * inp * h),
+            (self.gb, na * h),
+            (self.wq, h * kd),
+            (self.wk, kvi * kd),
+            (self.wv, kvi * kd),
+            (self.f1w, na * (h + kd) * h),
+            (self.f1b, na * h),
+            (self.f2w, na * h),
+            (self.f2b, na),
+        ]
+    }
+}
+
+/// The two twins of a critic as two one-twin critics, run side by side on two threads: each
+/// has its own activations and bf16 packing buffers, and its GEMMs run whole on one thread
+/// instead of split over both. The arithmetic per twin is the one-pass arithmetic, so the
+/// results are bit-identical to one thread's.
+pub struct TwinSplit {
+    /// The dims with `twins` = 1.
+    d: CriticDims,
+    layouts: [CriticLayout; 2],
+    acts: [CriticAct; 2],
+    /// Twin 1's weight gradients, at the flat layout's offsets (twin 0 writes the caller's
+    /// buffer); copied over after the pass.
+    g1: Vec<f32>,
+    /// Twin 1's share of ∂L/∂own in the policy step.
+    down1: Vec<f32>,
+}
+
+impl TwinSplit {
+    fn new(
+        d: CriticDims,
+        l: &CriticLayout,
+        batch: usize,
+        kern: Option<super::bf16::Kernel>,
+    ) -> Self {
+        let one = CriticDims { twins: 1, ..d };
+        let act = || {
+            let mut a = CriticAct::new(one, batch);
+            a.bf.kern = kern;
+            a
+        };
+        Self {
+            d: one,
+            layouts: [l.twin(d, 0), l.twin(d, 1)],
+            acts: [act(), act()],
+            g1: Vec::new(),
+            down1: vec![0.0; d.agents * batch * d.action],
+        }
+    }
+}
+
+/// Whether a pass with `par` runs the twins side by side.
+fn splits(d: CriticDims, par: Parallelism) -> bool {
+    d.twins == 2 && matches!(par, Parallelism::Rayon(n) if n > 1)
+}
+
+/// The workspace's twin split, made on first use, and its combined Q `[N, B]`.
+fn twin_split<'a>(
+    d: CriticDims,
+    l: &CriticLayout,
+    w: &'a mut CriticAct,
+) -> (&'a mut TwinSplit, &'a mut [f32]) {
+    let (batch, kern) = (w.batch, w.bf.kern);
+    let h = w
+        .halves
+        .get_or_insert_with(|| Box::new(TwinSplit::new(d, l, batch, kern)));
+    (h, &mut w.qv)
+}
+
 /// Activations and gradient scratch of one critic pass.
 pub struct CriticAct {
     pub batch: usize,
@@ -109,6 +201,8 @@ pub struct CriticAct {
     pub de: Vec<f32>,
     /// GEMM precision switch and bf16 packing buffers of this workspace.
     pub bf: Bf16Ws,
+    /// With two threads: the twins as two one-twin workspaces ([`TwinSplit`]).
+    pub halves: Option<Box<TwinSplit>>,
 }
 
 impl CriticAct {
@@ -137,6 +231,7 @@ impl CriticAct {
             dv: vec![0.0; ta * batch * k],
             de: vec![0.0; nc * batch * h],
             bf: Bf16Ws::default(),
+            halves: None,
         }
     }
 }
@@ -145,6 +240,33 @@ impl CriticAct {
 /// `[A, B, D]` (agent-major).
 #[allow(clippy::too_many_arguments)]
 pub fn forward(
+    d: CriticDims,
+    l: &CriticLayout,
+    p: &[f32],
+    s: &[f32],
+    own: &[f32],
+    others: &[f32],
+    w: &mut CriticAct,
+    par: Parallelism,
+) {
+    if !splits(d, par) {
+        return forward_pass(d, l, p, s, own, others, w, par);
+    }
+    let (h, qv) = twin_split(d, l, w);
+    let (one, [l0, l1]) = (h.d, &h.layouts);
+    let [a0, a1] = &mut h.acts;
+    let none = Parallelism::None;
+    rayon::join(
+        || forward_pass(one, l0, p, s, own, others, a0, none),
+        || forward_pass(one, l1, p, s, own, others, a1, none),
+    );
+    let half = a0.qv.len();
+    qv[..half].copy_from_slice(&a0.qv);
+    qv[half..].copy_from_slice(&a1.qv);
+}
+
+#[allow(clippy::too_many_arguments)]
+fn forward_pass(
     d: CriticDims,
     l: &CriticLayout,
     p: &[f32],
@@ -404,6 +526,39 @@ pub fn backward(
     g: &mut [f32],
     par: Parallelism,
 ) {
+    if !splits(d, par) {
+        return backward_pass(d, l, p, others, dqv, w, g, par);
+    }
+    let (h, _) = twin_split(d, l, w);
+    h.g1.resize(g.len(), 0.0);
+    let (one, [l0, l1]) = (h.d, &h.layouts);
+    let [a0, a1] = &mut h.acts;
+    let (dq0, dq1) = dqv.split_at(dqv.len() / 2);
+    let none = Parallelism::None;
+    let g1 = &mut h.g1;
+    rayon::join(
+        || backward_pass(one, l0, p, others, dq0, a0, g, none),
+        || backward_pass(one, l1, p, others, dq1, a1, g1, none),
+    );
+    // Twin 1's gradients into the caller's buffer; with one agent wq, wk, wv have none.
+    for (i, (off, len)) in l1.twin_ranges(one).into_iter().enumerate() {
+        if d.agents > 1 || !(2..=4).contains(&i) {
+            g[off..off + len].copy_from_slice(&h.g1[off..off + len]);
+        }
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn backward_pass(
+    d: CriticDims,
+    l: &CriticLayout,
+    p: &[f32],
+    others: &[f32],
+    dqv: &[f32],
+    w: &mut CriticAct,
+    g: &mut [f32],
+    par: Parallelism,
+) {
     let (na, h, kd, b) = (d.agents, d.hidden, d.att, w.batch);
     backward_to_e(d, l, p, others, dqv, w, Some(g), par);
     relu_mask(&mut w.de, &w.e);
@@ -499,6 +654,35 @@ fn embed_backward(
 /// the critic weights are constants here.
 #[allow(clippy::too_many_arguments)]
 pub fn backward_to_own(
+    d: CriticDims,
+    l: &CriticLayout,
+    p: &[f32],
+    others: &[f32],
+    dqv: &[f32],
+    w: &mut CriticAct,
+    down: &mut [f32],
+    par: Parallelism,
+) {
+    if !splits(d, par) {
+        return backward_to_own_pass(d, l, p, others, dqv, w, down, par);
+    }
+    let (h, _) = twin_split(d, l, w);
+    let (one, [l0, l1]) = (h.d, &h.layouts);
+    let [a0, a1] = &mut h.acts;
+    let (dq0, dq1) = dqv.split_at(dqv.len() / 2);
+    let none = Parallelism::None;
+    let down1 = &mut h.down1;
+    rayon::join(
+        || backward_to_own_pass(one, l0, p, others, dq0, a0, down, none),
+        || backward_to_own_pass(one, l1, p, others, dq1, a1, down1, none),
+    );
+    for (x, y) in down.iter_mut().zip(down1.iter()) {
+        *x += y;
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn backward_to_own_pass(
     d: CriticDims,
     l: &CriticLayout,
     p: &[f32],

@@ -643,16 +643,25 @@ fn check_deterministic(algo: Algo) {
 #[test]
 fn one_and_two_threads_give_bit_identical_updates() {
     for algo in [Algo::Hmca, Algo::Masac, Algo::Maddpg] {
-        check_threads(algo, None);
+        check_threads(algo, None, |_| {});
     }
+    // The twins side by side with keys and values from the embeddings (their gradients
+    // accumulate into the g layers'), and with one agent (no attention).
+    check_threads(Algo::Hmca, None, kv_embeddings);
+    check_threads_at(Algo::Hmca, SINGLE, None, |_| {});
     // The bf16 path too (its row-split GEMMs): the machine's kernel, or the portable one.
-    check_threads(Algo::Hmca, Some(bf16::Kernel::best()));
+    check_threads(Algo::Hmca, Some(bf16::Kernel::best()), |_| {});
 }
 
-fn check_threads(algo: Algo, kern: Option<bf16::Kernel>) {
-    let sz = MEDIUM;
+fn check_threads(algo: Algo, kern: Option<bf16::Kernel>, tweak: fn(&mut RunConfig)) {
+    check_threads_at(algo, MEDIUM, kern, tweak);
+}
+
+fn check_threads_at(algo: Algo, sz: Size, kern: Option<bf16::Kernel>, tweak: fn(&mut RunConfig)) {
     let run = |par: Parallelism| {
-        let mut net = ActorCritic::new(&cfg_of(algo, sz, true, true), layout(sz)).unwrap();
+        let mut cfg = cfg_of(algo, sz, true, true);
+        tweak(&mut cfg);
+        let mut net = ActorCritic::new(&cfg, layout(sz)).unwrap();
         net.fused_mut().unwrap().par = par;
         net.fused_mut().unwrap().set_bf16_kernel(kern);
         let mut stats = Vec::new();

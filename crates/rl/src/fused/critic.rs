@@ -12,6 +12,7 @@
 use super::gemm::{Bf16Ws, Parallelism, n, t};
 use super::layout::Layout;
 use super::simd::{self, Att, AttGrads, bias_relu, col_sums, col_sums_add, relu_mask};
+use super::twins::{self, Halves};
 use crate::RlError;
 
 #[derive(Debug, Clone, Copy)]
@@ -110,61 +111,32 @@ impl CriticLayout {
     }
 }
 
-/// The two twins of a critic as two one-twin critics, run side by side on two threads: each
-/// has its own activations and bf16 packing buffers, and its GEMMs run whole on one thread
-/// instead of split over both. The arithmetic per twin is the one-pass arithmetic, so the
-/// results are bit-identical to one thread's.
-pub struct TwinSplit {
-    /// The dims with `twins` = 1.
-    d: CriticDims,
-    layouts: [CriticLayout; 2],
-    acts: [CriticAct; 2],
-    /// Twin 1's weight gradients, at the flat layout's offsets (twin 0 writes the caller's
-    /// buffer); copied over after the pass.
-    g1: Vec<f32>,
-    /// Twin 1's share of ∂L/∂own in the policy step.
-    down1: Vec<f32>,
-}
+/// The twins as two one-twin critics ([`super::twins`]).
+pub type TwinSplit = Halves<CriticLayout, CriticAct>;
 
-impl TwinSplit {
-    fn new(
-        d: CriticDims,
-        l: &CriticLayout,
-        batch: usize,
-        kern: Option<super::bf16::Kernel>,
-    ) -> Self {
-        let one = CriticDims { twins: 1, ..d };
+/// The workspace's twin split (made on first use) and its combined Q `[N, B]`, with the
+/// one-twin dims.
+fn twin_split<'a>(
+    d: CriticDims,
+    l: &CriticLayout,
+    w: &'a mut CriticAct,
+) -> (&'a mut TwinSplit, &'a mut [f32], CriticDims) {
+    let one = CriticDims { twins: 1, ..d };
+    let (batch, kern) = (w.batch, w.bf.kern);
+    let h = w.halves.get_or_insert_with(|| {
         let act = || {
             let mut a = CriticAct::new(one, batch);
             a.bf.kern = kern;
             a
         };
-        Self {
-            d: one,
-            layouts: [l.twin(d, 0), l.twin(d, 1)],
-            acts: [act(), act()],
-            g1: Vec::new(),
-            down1: vec![0.0; d.agents * batch * d.action],
-        }
-    }
-}
-
-/// Whether a pass with `par` runs the twins side by side.
-fn splits(d: CriticDims, par: Parallelism) -> bool {
-    d.twins == 2 && matches!(par, Parallelism::Rayon(n) if n > 1)
-}
-
-/// The workspace's twin split, made on first use, and its combined Q `[N, B]`.
-fn twin_split<'a>(
-    d: CriticDims,
-    l: &CriticLayout,
-    w: &'a mut CriticAct,
-) -> (&'a mut TwinSplit, &'a mut [f32]) {
-    let (batch, kern) = (w.batch, w.bf.kern);
-    let h = w
-        .halves
-        .get_or_insert_with(|| Box::new(TwinSplit::new(d, l, batch, kern)));
-    (h, &mut w.qv)
+        let down_len = d.agents * batch * d.action;
+        Box::new(Halves::new(
+            [l.twin(d, 0), l.twin(d, 1)],
+            [act(), act()],
+            down_len,
+        ))
+    });
+    (h, &mut w.qv, one)
 }
 
 /// Activations and gradient scratch of one critic pass.
@@ -249,20 +221,16 @@ pub fn forward(
     w: &mut CriticAct,
     par: Parallelism,
 ) {
-    if !splits(d, par) {
+    if !twins::splits(d.twins, par) {
         return forward_pass(d, l, p, s, own, others, w, par);
     }
-    let (h, qv) = twin_split(d, l, w);
-    let (one, [l0, l1]) = (h.d, &h.layouts);
-    let [a0, a1] = &mut h.acts;
+    let (h, qv, one) = twin_split(d, l, w);
     let none = Parallelism::None;
-    rayon::join(
-        || forward_pass(one, l0, p, s, own, others, a0, none),
-        || forward_pass(one, l1, p, s, own, others, a1, none),
+    h.forward(
+        qv,
+        |l, a| forward_pass(one, l, p, s, own, others, a, none),
+        |a| &a.qv,
     );
-    let half = a0.qv.len();
-    qv[..half].copy_from_slice(&a0.qv);
-    qv[half..].copy_from_slice(&a1.qv);
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -526,26 +494,21 @@ pub fn backward(
     g: &mut [f32],
     par: Parallelism,
 ) {
-    if !splits(d, par) {
+    if !twins::splits(d.twins, par) {
         return backward_pass(d, l, p, others, dqv, w, g, par);
     }
-    let (h, _) = twin_split(d, l, w);
-    h.g1.resize(g.len(), 0.0);
-    let (one, [l0, l1]) = (h.d, &h.layouts);
-    let [a0, a1] = &mut h.acts;
-    let (dq0, dq1) = dqv.split_at(dqv.len() / 2);
-    let none = Parallelism::None;
-    let g1 = &mut h.g1;
-    rayon::join(
-        || backward_pass(one, l0, p, others, dq0, a0, g, none),
-        || backward_pass(one, l1, p, others, dq1, a1, g1, none),
-    );
-    // Twin 1's gradients into the caller's buffer; with one agent wq, wk, wv have none.
-    for (i, (off, len)) in l1.twin_ranges(one).into_iter().enumerate() {
-        if d.agents > 1 || !(2..=4).contains(&i) {
-            g[off..off + len].copy_from_slice(&h.g1[off..off + len]);
+    let (h, _, one) = twin_split(d, l, w);
+    // With one agent wq, wk, wv get no gradient (tensors 2..=4 of the ranges).
+    let mut ranges = h.layouts[1].twin_ranges(one);
+    if d.agents == 1 {
+        for r in &mut ranges[2..=4] {
+            r.1 = 0;
         }
     }
+    let none = Parallelism::None;
+    h.backward(dqv, g, &ranges, |l, dq, a, g| {
+        backward_pass(one, l, p, others, dq, a, g, none);
+    });
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -663,22 +626,14 @@ pub fn backward_to_own(
     down: &mut [f32],
     par: Parallelism,
 ) {
-    if !splits(d, par) {
+    if !twins::splits(d.twins, par) {
         return backward_to_own_pass(d, l, p, others, dqv, w, down, par);
     }
-    let (h, _) = twin_split(d, l, w);
-    let (one, [l0, l1]) = (h.d, &h.layouts);
-    let [a0, a1] = &mut h.acts;
-    let (dq0, dq1) = dqv.split_at(dqv.len() / 2);
+    let (h, _, one) = twin_split(d, l, w);
     let none = Parallelism::None;
-    let down1 = &mut h.down1;
-    rayon::join(
-        || backward_to_own_pass(one, l0, p, others, dq0, a0, down, none),
-        || backward_to_own_pass(one, l1, p, others, dq1, a1, down1, none),
-    );
-    for (x, y) in down.iter_mut().zip(down1.iter()) {
-        *x += y;
-    }
+    h.backward_to_own(dqv, down, |l, dq, a, down| {
+        backward_to_own_pass(one, l, p, others, dq, a, down, none);
+    });
 }
 
 #[allow(clippy::too_many_arguments)]

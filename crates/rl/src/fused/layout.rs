@@ -70,6 +70,34 @@ pub struct MlpLayout {
 }
 
 impl MlpLayout {
+    /// Twin `j` of an MLP critic (`agents` copies per twin, input width `input`, `hidden`
+    /// wide) as a one-twin critic in the same flat buffer: every offset at the twin's first
+    /// copy (copies are twin-major).
+    pub fn twin(&self, agents: usize, input: usize, hidden: usize, j: usize) -> Self {
+        let c = j * agents;
+        Self {
+            w1: self.w1 + c * input * hidden,
+            b1: self.b1 + c * hidden,
+            w2: self.w2 + c * hidden * hidden,
+            b2: self.b2 + c * hidden,
+            w3: self.w3 + c * hidden,
+            b3: self.b3 + c,
+        }
+    }
+
+    /// (offset, length) of every tensor's share of one twin at this one-twin layout.
+    pub fn twin_ranges(&self, agents: usize, input: usize, hidden: usize) -> [(usize, usize); 6] {
+        let (a, h) = (agents, hidden);
+        [
+            (self.w1, a * input * h),
+            (self.b1, a * h),
+            (self.w2, a * h * h),
+            (self.b2, a * h),
+            (self.w3, a * h),
+            (self.b3, a),
+        ]
+    }
+
     /// The MLP named `prefix` (`"actor"`, `"critic"`) in `l`.
     pub fn new(l: &Layout, prefix: &str) -> Result<Self, RlError> {
         let o = |t: &str| l.offset(&format!("{prefix}.{t}"));

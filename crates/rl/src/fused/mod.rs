@@ -28,6 +28,7 @@ pub mod layout;
 pub mod mlp_critic;
 pub mod simd;
 mod timing;
+pub mod twins;
 
 use timing::Lap;
 pub use timing::PhaseTimes;
@@ -433,11 +434,14 @@ impl FusedEngine {
         // 2. Critic backward + Adam; the actor's forward pass needs neither. The backward is
         // 6× the actor's forward, so its GEMMs also split over the pool: the thread that
         // finishes the actor first steals from them instead of idling.
+        let critic_step = |opt: &mut Adam, p: &mut [f32], g: &[f32]| {
+            adam::adam_step(opt, p, g, critic_layout, has_grad, cx.par);
+        };
         if two {
             rayon::join(
                 || {
                     cw.backward(critic, &batch.a, dqv, g_critic, cx.par);
-                    adam::adam_step(critic_opt, critic, g_critic, critic_layout, has_grad);
+                    critic_step(critic_opt, critic, g_critic);
                 },
                 || actor::forward(ad, &cx.al, actor, &batch.s, eps, aw, Parallelism::None),
             );
@@ -445,7 +449,7 @@ impl FusedEngine {
         } else {
             cw.backward(critic, &batch.a, dqv, g_critic, cx.par);
             lap.lap(&mut times.critic_bwd);
-            adam::adam_step(critic_opt, critic, g_critic, critic_layout, has_grad);
+            critic_step(critic_opt, critic, g_critic);
             lap.lap(&mut times.critic_adam);
             actor::forward(ad, &cx.al, actor, &batch.s, eps, aw, cx.par);
             lap.lap(&mut times.actor_fwd);
@@ -453,7 +457,7 @@ impl FusedEngine {
 
         // During the actors' delay (`train.actor_delay`) only the critics learn.
         if !actors_learn {
-            adam::polyak(critic_target, critic, tau);
+            adam::polyak(critic_target, critic, tau, cx.par);
             lap.lap(&mut times.polyak);
             self.times = times;
             return FusedStats {
@@ -483,19 +487,19 @@ impl FusedEngine {
             let mut l2 = Lap(Instant::now());
             let (r, ()) = rayon::join(
                 || policy_grad(cx, &mut pg, alphas, &mut t2, &mut l2),
-                || adam::polyak(critic_target, critic, tau),
+                || adam::polyak(critic_target, critic, tau, Parallelism::None),
             );
             lap.lap(&mut times.actor_critic_bwd);
             r
         } else {
             policy_grad(cx, &mut pg, alphas, &mut times, &mut lap)
         };
-        adam::adam_step(actor_opt, actor, g_actor, actor_layout, |_| true);
+        adam::adam_step(actor_opt, actor, g_actor, actor_layout, |_| true, cx.par);
         lap.lap(&mut times.actor_adam);
         if !two {
-            adam::polyak(critic_target, critic, tau);
+            adam::polyak(critic_target, critic, tau, cx.par);
         }
-        adam::polyak(actor_target, actor, tau);
+        adam::polyak(actor_target, actor, tau, cx.par);
         lap.lap(&mut times.polyak);
         self.times = times;
         FusedStats {

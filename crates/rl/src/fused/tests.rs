@@ -642,7 +642,7 @@ fn check_deterministic(algo: Algo) {
 
 #[test]
 fn one_and_two_threads_give_bit_identical_updates() {
-    for algo in [Algo::Hmca, Algo::Masac, Algo::Maddpg] {
+    for algo in [Algo::Hmca, Algo::Masac, Algo::Sal, Algo::Maddpg] {
         check_threads(algo, None, |_| {});
     }
     // The twins side by side with keys and values from the embeddings (their gradients
@@ -651,6 +651,7 @@ fn one_and_two_threads_give_bit_identical_updates() {
     check_threads_at(Algo::Hmca, SINGLE, None, |_| {});
     // The bf16 path too (its row-split GEMMs): the machine's kernel, or the portable one.
     check_threads(Algo::Hmca, Some(bf16::Kernel::best()), |_| {});
+    check_threads(Algo::Masac, Some(bf16::Kernel::best()), |_| {});
 }
 
 fn check_threads(algo: Algo, kern: Option<bf16::Kernel>, tweak: fn(&mut RunConfig)) {

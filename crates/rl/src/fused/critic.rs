@@ -12,7 +12,6 @@
 use super::gemm::{Bf16Ws, Parallelism, n, t};
 use super::layout::Layout;
 use super::simd::{self, Att, AttGrads, bias_relu, col_sums, col_sums_add, relu_mask};
-use super::twins::{self, Halves};
 use crate::RlError;
 
 #[derive(Debug, Clone, Copy)]
@@ -79,7 +78,7 @@ impl CriticLayout {
 impl CriticLayout {
     /// Twin `j` of a critic with dims `d` as a one-twin critic in the same flat buffer: every
     /// offset moved to that twin's first copy (copies are twin-major, `c = j·A + m`).
-    fn twin(&self, d: CriticDims, j: usize) -> Self {
+    pub fn twin(&self, d: CriticDims, j: usize) -> Self {
         let (na, h, kd, inp, kvi) = (d.agents, d.hidden, d.att, d.input(), d.kv_input());
         Self {
             gw: self.gw + j * na * inp * h,
@@ -95,7 +94,7 @@ impl CriticLayout {
     }
 
     /// (offset, length) of every tensor's share of one twin, at this (one-twin) layout.
-    fn twin_ranges(&self, d: CriticDims) -> [(usize, usize); 9] {
+    pub fn twin_ranges(&self, d: CriticDims) -> [(usize, usize); 9] {
         let (na, h, kd, inp, kvi) = (d.agents, d.hidden, d.att, d.input(), d.kv_input());
         [
             (self.gw, na * inp * h),
@@ -109,34 +108,6 @@ impl CriticLayout {
             (self.f2b, na),
         ]
     }
-}
-
-/// The twins as two one-twin critics ([`super::twins`]).
-pub type TwinSplit = Halves<CriticLayout, CriticAct>;
-
-/// The workspace's twin split (made on first use) and its combined Q `[N, B]`, with the
-/// one-twin dims.
-fn twin_split<'a>(
-    d: CriticDims,
-    l: &CriticLayout,
-    w: &'a mut CriticAct,
-) -> (&'a mut TwinSplit, &'a mut [f32], CriticDims) {
-    let one = CriticDims { twins: 1, ..d };
-    let (batch, kern) = (w.batch, w.bf.kern);
-    let h = w.halves.get_or_insert_with(|| {
-        let act = || {
-            let mut a = CriticAct::new(one, batch);
-            a.bf.kern = kern;
-            a
-        };
-        let down_len = d.agents * batch * d.action;
-        Box::new(Halves::new(
-            [l.twin(d, 0), l.twin(d, 1)],
-            [act(), act()],
-            down_len,
-        ))
-    });
-    (h, &mut w.qv, one)
 }
 
 /// Activations and gradient scratch of one critic pass.
@@ -173,8 +144,6 @@ pub struct CriticAct {
     pub de: Vec<f32>,
     /// GEMM precision switch and bf16 packing buffers of this workspace.
     pub bf: Bf16Ws,
-    /// With two threads: the twins as two one-twin workspaces ([`TwinSplit`]).
-    pub halves: Option<Box<TwinSplit>>,
 }
 
 impl CriticAct {
@@ -203,7 +172,6 @@ impl CriticAct {
             dv: vec![0.0; ta * batch * k],
             de: vec![0.0; nc * batch * h],
             bf: Bf16Ws::default(),
-            halves: None,
         }
     }
 }
@@ -212,29 +180,6 @@ impl CriticAct {
 /// `[A, B, D]` (agent-major).
 #[allow(clippy::too_many_arguments)]
 pub fn forward(
-    d: CriticDims,
-    l: &CriticLayout,
-    p: &[f32],
-    s: &[f32],
-    own: &[f32],
-    others: &[f32],
-    w: &mut CriticAct,
-    par: Parallelism,
-) {
-    if !twins::splits(d.twins, par) {
-        return forward_pass(d, l, p, s, own, others, w, par);
-    }
-    let (h, qv, one) = twin_split(d, l, w);
-    let none = Parallelism::None;
-    h.forward(
-        qv,
-        |l, a| forward_pass(one, l, p, s, own, others, a, none),
-        |a| &a.qv,
-    );
-}
-
-#[allow(clippy::too_many_arguments)]
-fn forward_pass(
     d: CriticDims,
     l: &CriticLayout,
     p: &[f32],
@@ -494,34 +439,6 @@ pub fn backward(
     g: &mut [f32],
     par: Parallelism,
 ) {
-    if !twins::splits(d.twins, par) {
-        return backward_pass(d, l, p, others, dqv, w, g, par);
-    }
-    let (h, _, one) = twin_split(d, l, w);
-    // With one agent wq, wk, wv get no gradient (tensors 2..=4 of the ranges).
-    let mut ranges = h.layouts[1].twin_ranges(one);
-    if d.agents == 1 {
-        for r in &mut ranges[2..=4] {
-            r.1 = 0;
-        }
-    }
-    let none = Parallelism::None;
-    h.backward(dqv, g, &ranges, |l, dq, a, g| {
-        backward_pass(one, l, p, others, dq, a, g, none);
-    });
-}
-
-#[allow(clippy::too_many_arguments)]
-fn backward_pass(
-    d: CriticDims,
-    l: &CriticLayout,
-    p: &[f32],
-    others: &[f32],
-    dqv: &[f32],
-    w: &mut CriticAct,
-    g: &mut [f32],
-    par: Parallelism,
-) {
     let (na, h, kd, b) = (d.agents, d.hidden, d.att, w.batch);
     backward_to_e(d, l, p, others, dqv, w, Some(g), par);
     relu_mask(&mut w.de, &w.e);
@@ -617,27 +534,6 @@ fn embed_backward(
 /// the critic weights are constants here.
 #[allow(clippy::too_many_arguments)]
 pub fn backward_to_own(
-    d: CriticDims,
-    l: &CriticLayout,
-    p: &[f32],
-    others: &[f32],
-    dqv: &[f32],
-    w: &mut CriticAct,
-    down: &mut [f32],
-    par: Parallelism,
-) {
-    if !twins::splits(d.twins, par) {
-        return backward_to_own_pass(d, l, p, others, dqv, w, down, par);
-    }
-    let (h, _, one) = twin_split(d, l, w);
-    let none = Parallelism::None;
-    h.backward_to_own(dqv, down, |l, dq, a, down| {
-        backward_to_own_pass(one, l, p, others, dq, a, down, none);
-    });
-}
-
-#[allow(clippy::too_many_arguments)]
-fn backward_to_own_pass(
     d: CriticDims,
     l: &CriticLayout,
     p: &[f32],

@@ -7,6 +7,7 @@ use super::critic::{self, CriticAct, CriticDims, CriticLayout};
 use super::gemm::Parallelism;
 use super::layout::{Layout, MlpLayout};
 use super::mlp_critic::{self, MlpAct, MlpDims};
+use super::twins::{self, Halves};
 use crate::RlError;
 use crate::offpolicy::CriticArch;
 
@@ -103,50 +104,118 @@ impl CriticNet {
 
     /// A workspace for `batch` rows.
     pub fn workspace(&self, batch: usize) -> CriticWs {
-        match *self {
-            Self::Attention(d, l) => CriticWs::Attention(d, l, Box::new(CriticAct::new(d, batch))),
-            Self::Mlp(d, l) => CriticWs::Mlp(d, l, Box::new(MlpAct::new(d, batch))),
-        }
+        let pass = match *self {
+            Self::Attention(d, l) => Pass::Attention(d, l, Box::new(CriticAct::new(d, batch))),
+            Self::Mlp(d, l) => Pass::Mlp(d, l, Box::new(MlpAct::new(d, batch))),
+        };
+        CriticWs { pass, halves: None }
     }
 }
 
 /// Activations and scratch of one critic pass; it carries the sizes and layout it was made
-/// for, so a pass can never mix two critics.
-pub enum CriticWs {
+/// for, so a pass can never mix two critics. With two threads the twins run side by side
+/// ([`super::twins`]) in two one-twin passes made on first use.
+pub struct CriticWs {
+    pass: Pass,
+    halves: Option<Box<Halves<Pass>>>,
+}
+
+/// One pass over the critic of its dims and layout (all twins, or one twin's share).
+enum Pass {
     Attention(CriticDims, CriticLayout, Box<CriticAct>),
     Mlp(MlpDims, MlpLayout, Box<MlpAct>),
 }
 
-impl CriticWs {
-    /// Q `[N, B]` of the last forward pass.
-    pub fn qv(&self) -> &[f32] {
+impl Pass {
+    fn twins(&self) -> usize {
+        match self {
+            Self::Attention(d, ..) => d.twins,
+            Self::Mlp(d, ..) => d.twins,
+        }
+    }
+
+    fn qv(&self) -> &[f32] {
         match self {
             Self::Attention(.., w) => &w.qv,
             Self::Mlp(.., w) => &w.qv,
         }
     }
 
-    /// Route the large GEMMs of this workspace through a bf16 kernel (`None`: f32).
-    pub fn set_bf16_kernel(&mut self, kern: Option<super::bf16::Kernel>) {
+    fn qv_mut(&mut self) -> &mut [f32] {
+        match self {
+            Self::Attention(.., w) => &mut w.qv,
+            Self::Mlp(.., w) => &mut w.qv,
+        }
+    }
+
+    fn kernel(&self) -> Option<super::bf16::Kernel> {
+        match self {
+            Self::Attention(.., w) => w.bf.kern,
+            Self::Mlp(.., w) => w.bf.kern,
+        }
+    }
+
+    fn set_kernel(&mut self, kern: Option<super::bf16::Kernel>) {
         match self {
             Self::Attention(.., w) => w.bf.kern = kern,
             Self::Mlp(.., w) => w.bf.kern = kern,
         }
     }
 
-    /// Q of every copy for state `s` `[B, S]`, `own` and `others` `[A, B, D]`: agent m's
-    /// Q takes its own action from `own`, everybody else's from `others`.
-    pub fn forward(&mut self, p: &[f32], s: &[f32], own: &[f32], others: &[f32], par: Parallelism) {
+    /// Twin `j` of this (two-twin) pass as a one-twin pass into the same flat buffers.
+    fn twin(&self, j: usize) -> Self {
+        let mut half = match self {
+            Self::Attention(d, l, w) => {
+                let one = CriticDims { twins: 1, ..*d };
+                Self::Attention(one, l.twin(*d, j), Box::new(CriticAct::new(one, w.batch)))
+            }
+            Self::Mlp(d, l, w) => {
+                let one = MlpDims { twins: 1, ..*d };
+                let lj = l.twin(d.agents, d.input(), d.hidden, j);
+                Self::Mlp(one, lj, Box::new(MlpAct::new(one, w.batch)))
+            }
+        };
+        half.set_kernel(self.kernel());
+        half
+    }
+
+    /// Length of `down` `[A, B, D]`.
+    fn down_len(&self) -> usize {
+        match self {
+            Self::Attention(d, _, w) => d.agents * w.batch * d.action,
+            Self::Mlp(d, _, w) => d.agents * w.batch * d.action,
+        }
+    }
+
+    /// (offset, length) of each tensor's share of this one-twin pass that gets a gradient
+    /// (length 0: none; with one agent the attention's wq, wk, wv, and the MLP's unused tail).
+    fn grad_ranges(&self) -> [(usize, usize); 9] {
+        match self {
+            Self::Attention(d, l, _) => {
+                let mut r = l.twin_ranges(*d);
+                if d.agents == 1 {
+                    for x in &mut r[2..=4] {
+                        x.1 = 0;
+                    }
+                }
+                r
+            }
+            Self::Mlp(d, l, _) => {
+                let mut r = [(0, 0); 9];
+                r[..6].copy_from_slice(&l.twin_ranges(d.agents, d.input(), d.hidden));
+                r
+            }
+        }
+    }
+
+    fn forward(&mut self, p: &[f32], s: &[f32], own: &[f32], others: &[f32], par: Parallelism) {
         match self {
             Self::Attention(d, l, w) => critic::forward(*d, l, p, s, own, others, w, par),
             Self::Mlp(d, l, w) => mlp_critic::forward(*d, l, p, s, own, others, w, par),
         }
     }
 
-    /// Backward of the last forward pass from `dqv = ∂L/∂Q` `[N, B]` into the weight
-    /// gradients `g` (overwritten; tensors without a gradient, see
-    /// [`CriticNet::has_grad`], untouched).
-    pub fn backward(
+    fn backward(
         &mut self,
         p: &[f32],
         others: &[f32],
@@ -160,9 +229,7 @@ impl CriticWs {
         }
     }
 
-    /// Backward of the last forward pass to the own actions only: `down` `[A, B, D]` =
-    /// Σ_twins ∂L/∂own (overwritten); the critic weights are constants.
-    pub fn backward_to_own(
+    fn backward_to_own(
         &mut self,
         p: &[f32],
         others: &[f32],
@@ -176,5 +243,85 @@ impl CriticWs {
             }
             Self::Mlp(d, l, w) => mlp_critic::backward_to_own(*d, l, p, dqv, w, down, par),
         }
+    }
+}
+
+impl CriticWs {
+    /// Q `[N, B]` of the last forward pass.
+    pub fn qv(&self) -> &[f32] {
+        self.pass.qv()
+    }
+
+    /// Route the large GEMMs of this workspace through a bf16 kernel (`None`: f32).
+    pub fn set_bf16_kernel(&mut self, kern: Option<super::bf16::Kernel>) {
+        self.pass.set_kernel(kern);
+        self.halves = None;
+    }
+
+    /// The twin split of `par`, if it applies: the one-twin passes (made on first use) and
+    /// the whole pass whose Q they fill.
+    fn split(&mut self, par: Parallelism) -> Option<(&mut Halves<Pass>, &mut Pass)> {
+        if !twins::splits(self.pass.twins(), par) {
+            return None;
+        }
+        let pass = &mut self.pass;
+        let h = self.halves.get_or_insert_with(|| {
+            Box::new(Halves::new([pass.twin(0), pass.twin(1)], pass.down_len()))
+        });
+        Some((h, pass))
+    }
+
+    /// Q of every copy for state `s` `[B, S]`, `own` and `others` `[A, B, D]`: agent m's
+    /// Q takes its own action from `own`, everybody else's from `others`.
+    pub fn forward(&mut self, p: &[f32], s: &[f32], own: &[f32], others: &[f32], par: Parallelism) {
+        let Some((h, pass)) = self.split(par) else {
+            return self.pass.forward(p, s, own, others, par);
+        };
+        let none = Parallelism::None;
+        h.forward(
+            pass.qv_mut(),
+            |a| a.forward(p, s, own, others, none),
+            Pass::qv,
+        );
+    }
+
+    /// Backward of the last forward pass from `dqv = ∂L/∂Q` `[N, B]` into the weight
+    /// gradients `g` (overwritten; tensors without a gradient, see
+    /// [`CriticNet::has_grad`], untouched).
+    pub fn backward(
+        &mut self,
+        p: &[f32],
+        others: &[f32],
+        dqv: &[f32],
+        g: &mut [f32],
+        par: Parallelism,
+    ) {
+        let Some((h, _)) = self.split(par) else {
+            return self.pass.backward(p, others, dqv, g, par);
+        };
+        let ranges = h.acts[1].grad_ranges();
+        let none = Parallelism::None;
+        h.backward(dqv, g, &ranges, |dq, a, g| {
+            a.backward(p, others, dq, g, none);
+        });
+    }
+
+    /// Backward of the last forward pass to the own actions only: `down` `[A, B, D]` =
+    /// Σ_twins ∂L/∂own (overwritten); the critic weights are constants.
+    pub fn backward_to_own(
+        &mut self,
+        p: &[f32],
+        others: &[f32],
+        dqv: &[f32],
+        down: &mut [f32],
+        par: Parallelism,
+    ) {
+        let Some((h, _)) = self.split(par) else {
+            return self.pass.backward_to_own(p, others, dqv, down, par);
+        };
+        let none = Parallelism::None;
+        h.backward_to_own(dqv, down, |dq, a, d| {
+            a.backward_to_own(p, others, dq, d, none);
+        });
     }
 }

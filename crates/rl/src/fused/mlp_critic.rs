@@ -9,7 +9,6 @@
 use super::gemm::{Bf16Ws, Parallelism, n, t};
 use super::layout::MlpLayout;
 use super::simd::{self, bias_relu, col_sums, relu_mask};
-use super::twins::{self, Halves};
 
 #[derive(Debug, Clone, Copy)]
 pub struct MlpDims {
@@ -60,8 +59,6 @@ pub struct MlpAct {
     pub dz1: Vec<f32>,
     /// GEMM precision switch and bf16 packing buffers of this workspace.
     pub bf: Bf16Ws,
-    /// With two threads: the twins as two one-twin workspaces ([`super::twins`]).
-    pub halves: Option<Box<Halves<MlpLayout, MlpAct>>>,
 }
 
 impl MlpAct {
@@ -76,60 +73,13 @@ impl MlpAct {
             dz2: vec![0.0; nc * batch * h],
             dz1: vec![0.0; nc * batch * h],
             bf: Bf16Ws::default(),
-            halves: None,
         }
     }
 }
 
-/// The workspace's twin split (made on first use) and its combined Q `[N, B]`, with the
-/// one-twin dims.
-fn twin_split<'a>(
-    d: MlpDims,
-    l: &MlpLayout,
-    w: &'a mut MlpAct,
-) -> (&'a mut Halves<MlpLayout, MlpAct>, &'a mut [f32], MlpDims) {
-    let one = MlpDims { twins: 1, ..d };
-    let (batch, kern) = (w.batch, w.bf.kern);
-    let h = w.halves.get_or_insert_with(|| {
-        let act = || {
-            let mut a = MlpAct::new(one, batch);
-            a.bf.kern = kern;
-            a
-        };
-        let twin = |j| l.twin(d.agents, d.input(), d.hidden, j);
-        let down_len = d.agents * batch * d.action;
-        Box::new(Halves::new([twin(0), twin(1)], [act(), act()], down_len))
-    });
-    (h, &mut w.qv, one)
-}
-
 /// Q of every copy (in `w.qv`, `[N, B]`) for state `s` `[B, S]`, `own` and `others`
 /// `[A, B, D]` (agent-major).
-#[allow(clippy::too_many_arguments)]
 pub fn forward(
-    d: MlpDims,
-    l: &MlpLayout,
-    p: &[f32],
-    s: &[f32],
-    own: &[f32],
-    others: &[f32],
-    w: &mut MlpAct,
-    par: Parallelism,
-) {
-    if !twins::splits(d.twins, par) {
-        return forward_pass(d, l, p, s, own, others, w, par);
-    }
-    let (h, qv, one) = twin_split(d, l, w);
-    let none = Parallelism::None;
-    h.forward(
-        qv,
-        |l, a| forward_pass(one, l, p, s, own, others, a, none),
-        |a| &a.qv,
-    );
-}
-
-#[allow(clippy::too_many_arguments)]
-fn forward_pass(
     d: MlpDims,
     l: &MlpLayout,
     p: &[f32],
@@ -218,26 +168,6 @@ pub fn backward(
     g: &mut [f32],
     par: Parallelism,
 ) {
-    if !twins::splits(d.twins, par) {
-        return backward_pass(d, l, p, dqv, w, g, par);
-    }
-    let (h, _, one) = twin_split(d, l, w);
-    let ranges = h.layouts[1].twin_ranges(d.agents, d.input(), d.hidden);
-    let none = Parallelism::None;
-    h.backward(dqv, g, &ranges, |l, dq, a, g| {
-        backward_pass(one, l, p, dq, a, g, none);
-    });
-}
-
-fn backward_pass(
-    d: MlpDims,
-    l: &MlpLayout,
-    p: &[f32],
-    dqv: &[f32],
-    w: &mut MlpAct,
-    g: &mut [f32],
-    par: Parallelism,
-) {
     let (na, h, b) = (d.agents, d.hidden, w.batch);
     let inp = d.input();
     backward_to_z1(d, l, p, dqv, w, Some(g), par);
@@ -254,25 +184,6 @@ fn backward_pass(
 /// Backward to the own actions only: `down` `[A, B, D]` = Σ_twins ∂L/∂own (overwritten);
 /// the critic weights are constants here.
 pub fn backward_to_own(
-    d: MlpDims,
-    l: &MlpLayout,
-    p: &[f32],
-    dqv: &[f32],
-    w: &mut MlpAct,
-    down: &mut [f32],
-    par: Parallelism,
-) {
-    if !twins::splits(d.twins, par) {
-        return backward_to_own_pass(d, l, p, dqv, w, down, par);
-    }
-    let (h, _, one) = twin_split(d, l, w);
-    let none = Parallelism::None;
-    h.backward_to_own(dqv, down, |l, dq, a, down| {
-        backward_to_own_pass(one, l, p, dq, a, down, none);
-    });
-}
-
-fn backward_to_own_pass(
     d: MlpDims,
     l: &MlpLayout,
     p: &[f32],

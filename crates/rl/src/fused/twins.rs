@@ -11,10 +11,9 @@ pub fn splits(twins: usize, par: Parallelism) -> bool {
     twins == 2 && matches!(par, Parallelism::Rayon(n) if n > 1)
 }
 
-/// The two one-twin workspaces: `L` a one-twin layout into the full flat buffers (offsets at
-/// the twin's first copy), `A` its activations.
-pub struct Halves<L, A> {
-    pub layouts: [L; 2],
+/// The two one-twin workspaces (each knows its one-twin layout into the full flat buffers,
+/// offsets at the twin's first copy).
+pub struct Halves<A> {
     pub acts: [A; 2],
     /// Twin 1's weight gradients at the flat layout's offsets (twin 0 writes the caller's
     /// buffer), copied over after the pass.
@@ -23,10 +22,9 @@ pub struct Halves<L, A> {
     down1: Vec<f32>,
 }
 
-impl<L: Sync, A: Send> Halves<L, A> {
-    pub fn new(layouts: [L; 2], acts: [A; 2], down_len: usize) -> Self {
+impl<A: Send> Halves<A> {
+    pub fn new(acts: [A; 2], down_len: usize) -> Self {
         Self {
-            layouts,
             acts,
             g1: Vec::new(),
             down1: vec![0.0; down_len],
@@ -37,12 +35,11 @@ impl<L: Sync, A: Send> Halves<L, A> {
     pub fn forward(
         &mut self,
         qv: &mut [f32],
-        pass: impl Fn(&L, &mut A) + Sync,
+        pass: impl Fn(&mut A) + Sync,
         q_of: impl Fn(&A) -> &[f32],
     ) {
-        let [l0, l1] = &self.layouts;
         let [a0, a1] = &mut self.acts;
-        rayon::join(|| pass(l0, a0), || pass(l1, a1));
+        rayon::join(|| pass(a0), || pass(a1));
         let half = qv.len() / 2;
         qv[..half].copy_from_slice(q_of(a0));
         qv[half..].copy_from_slice(q_of(a1));
@@ -55,14 +52,13 @@ impl<L: Sync, A: Send> Halves<L, A> {
         dqv: &[f32],
         g: &mut [f32],
         twin1: &[(usize, usize)],
-        pass: impl Fn(&L, &[f32], &mut A, &mut [f32]) + Sync,
+        pass: impl Fn(&[f32], &mut A, &mut [f32]) + Sync,
     ) {
         self.g1.resize(g.len(), 0.0);
-        let [l0, l1] = &self.layouts;
         let [a0, a1] = &mut self.acts;
         let (dq0, dq1) = dqv.split_at(dqv.len() / 2);
         let g1 = &mut self.g1;
-        rayon::join(|| pass(l0, dq0, a0, g), || pass(l1, dq1, a1, g1));
+        rayon::join(|| pass(dq0, a0, g), || pass(dq1, a1, g1));
         for &(off, len) in twin1 {
             g[off..off + len].copy_from_slice(&self.g1[off..off + len]);
         }
@@ -73,13 +69,12 @@ impl<L: Sync, A: Send> Halves<L, A> {
         &mut self,
         dqv: &[f32],
         down: &mut [f32],
-        pass: impl Fn(&L, &[f32], &mut A, &mut [f32]) + Sync,
+        pass: impl Fn(&[f32], &mut A, &mut [f32]) + Sync,
     ) {
-        let [l0, l1] = &self.layouts;
         let [a0, a1] = &mut self.acts;
         let (dq0, dq1) = dqv.split_at(dqv.len() / 2);
         let down1 = &mut self.down1;
-        rayon::join(|| pass(l0, dq0, a0, down), || pass(l1, dq1, a1, down1));
+        rayon::join(|| pass(dq0, a0, down), || pass(dq1, a1, down1));
         for (x, y) in down.iter_mut().zip(self.down1.iter()) {
             *x += y;
         }

@@ -153,4 +153,9 @@ pub trait Learner: Send {
     /// `with_replay`) into `dir`; `load` restores them.
     fn save(&self, dir: &std::path::Path, with_replay: bool) -> Result<(), crate::RlError>;
     fn load(&mut self, dir: &std::path::Path) -> Result<(), crate::RlError>;
+    /// A population-based learner (`es`) that learns from whole episodes: the trainer asks
+    /// it for members and tells it their fitness instead of inserting transitions.
+    fn evolution(&mut self) -> Option<&mut dyn crate::es::Evolution> {
+        None
+    }
 }

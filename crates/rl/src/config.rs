@@ -18,6 +18,9 @@ pub enum Algo {
     Random,
     /// The scripted controller (`uavirs_env::Heuristic`): no learning.
     Heuristic,
+    /// Evolution strategies on deterministic actors (`crate::es`): beyond the paper, not in
+    /// [`Algo::ALL`] (the paper's experiments), trained by `uavirs train` only.
+    Es,
 }
 
 impl Algo {
@@ -30,6 +33,9 @@ impl Algo {
         Algo::Random,
         Algo::Heuristic,
     ];
+    /// The algorithms beyond the paper's comparison (parsed, trained and evaluated like the
+    /// others, but not swept by the experiments that iterate [`Algo::ALL`]).
+    pub const BEYOND_PAPER: [Algo; 1] = [Algo::Es];
     pub fn name(self) -> &'static str {
         match self {
             Algo::Hmca => "hmca",
@@ -39,6 +45,7 @@ impl Algo {
             Algo::Sal => "sal",
             Algo::Random => "random",
             Algo::Heuristic => "heuristic",
+            Algo::Es => "es",
         }
     }
 
@@ -76,6 +83,7 @@ impl std::str::FromStr for Algo {
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         Algo::ALL
             .into_iter()
+            .chain(Algo::BEYOND_PAPER)
             .find(|a| a.name() == s.to_ascii_lowercase())
             .ok_or_else(|| {
                 crate::RlError::Config(format!(
@@ -199,6 +207,10 @@ pub struct TrainConfig {
     /// paper's twins) or 1 for MADDPG. Read it through `critic_count()`. Beyond the paper.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub critics: Option<usize>,
+    /// `algo = "es"`: the evolution strategy's settings (`[train.es]`; unset: the defaults
+    /// of `crate::es::EsConfig`). Read it through `es_settings()`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub es: Option<crate::es::EsConfig>,
     /// Checkpoint every this many episodes (0: only at the end).
     pub checkpoint_every: u64,
     /// Off-policy learners (HMCA, MASAC, SAL, MADDPG): run the update with the hand-fused
@@ -243,6 +255,9 @@ pub enum Precision {
 }
 
 impl Precision {
+    /// The algorithms beyond the paper's comparison (parsed, trained and evaluated like the
+    /// others, but not swept by the experiments that iterate [`Algo::ALL`]).
+    pub const BEYOND_PAPER: [Algo; 1] = [Algo::Es];
     pub fn name(self) -> &'static str {
         match self {
             Precision::Fp32 => "fp32",
@@ -300,6 +315,7 @@ impl Default for TrainConfig {
             actor_delay: 0,
             n_step: 1,
             critics: None,
+            es: None,
             checkpoint_every: 50,
             fused_update: true,
             precision: Precision::default(),
@@ -324,6 +340,41 @@ impl TrainConfig {
     pub fn critic_count(&self) -> usize {
         self.critics
             .unwrap_or(if self.algo == Algo::Maddpg { 1 } else { 2 })
+    }
+
+    /// `[train.es]` only with `algo = "es"`, sane, and a budget of at least one pair.
+    fn validate_es(&self) -> Result<(), crate::RlError> {
+        if self.es.is_some() && self.algo != Algo::Es {
+            return Err(crate::RlError::Config(
+                "[train.es] applies to algo = \"es\" only".into(),
+            ));
+        }
+        if self.algo != Algo::Es {
+            return Ok(());
+        }
+        let es = self.es_settings();
+        es.validate()?;
+        let pair = 2 * es.episodes_per_member as u64;
+        if self.episodes < pair {
+            return Err(crate::RlError::Config(format!(
+                "episodes = {} is less than one antithetic pair's {pair} episodes \
+                 (2 × es.episodes_per_member)",
+                self.episodes
+            )));
+        }
+        if self.guide_fraction > 0.0 {
+            return Err(crate::RlError::Config(
+                "guide_fraction applies to learners that explore; es flies its members \
+                 deterministically"
+                    .into(),
+            ));
+        }
+        Ok(())
+    }
+
+    /// The evolution strategy's settings: `es` if set, else the defaults.
+    pub fn es_settings(&self) -> crate::es::EsConfig {
+        self.es.clone().unwrap_or_default()
     }
 
     /// The discount of the critics' bootstrap: γⁿ for n-step targets.
@@ -384,6 +435,7 @@ impl TrainConfig {
                 );
             }
         }
+        self.validate_es()?;
         if self.n_step == 0 {
             return bad("n_step must be at least 1");
         }
@@ -558,6 +610,51 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(err.contains("off-policy"), "{err}");
+    }
+
+    #[test]
+    fn es_settings_keep_old_hashes_and_are_checked() {
+        let c = RunConfig::default();
+        assert!(
+            !c.to_toml_string().contains("[train.es]"),
+            "none when unset"
+        );
+        let text = "[train]\nalgo = \"es\"\nepisodes = 64\n[train.es]\npairs = 4\nsigma = 0.05\n";
+        let c = RunConfig::from_toml_str(text).unwrap();
+        assert_eq!(c.train.algo, Algo::Es);
+        assert_eq!(c.train.es_settings().pairs, 4);
+        assert_eq!(
+            c.train.es_settings().episodes_per_member,
+            2,
+            "the rest defaults"
+        );
+        let back = RunConfig::from_toml_str(&c.to_toml_string()).unwrap();
+        assert_eq!(back, c);
+        for (text, needle) in [
+            (
+                "[train]\nalgo = \"sal\"\n[train.es]\npairs = 4\n",
+                "applies to",
+            ),
+            (
+                "[train]\nalgo = \"es\"\n[train.es]\npairs = 0\n",
+                "at least 1",
+            ),
+            (
+                "[train]\nalgo = \"es\"\n[train.es]\nsigma = 0.0\n",
+                "es.sigma",
+            ),
+            (
+                "[train]\nalgo = \"es\"\nepisodes = 3\n",
+                "one antithetic pair",
+            ),
+            (
+                "[train]\nalgo = \"es\"\n[train.es]\npopulation = 3\n",
+                "unknown field",
+            ),
+        ] {
+            let err = RunConfig::from_toml_str(text).unwrap_err().to_string();
+            assert!(err.contains(needle), "{text}: {err}");
+        }
     }
 
     #[test]

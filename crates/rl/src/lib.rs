@@ -14,6 +14,7 @@ mod classic_tests;
 pub mod config;
 pub mod critic_check;
 mod error;
+pub mod es;
 pub mod evaluation;
 pub(crate) mod fused;
 pub(crate) mod gae;
@@ -52,6 +53,7 @@ pub fn make_learner(
         }
         Algo::Mappo => Box::new(mappo::MappoLearner::new(cfg, layout)?),
         Algo::Random | Algo::Heuristic => Box::new(random::NoLearner::new(cfg, layout)?),
+        Algo::Es => Box::new(es::EsLearner::new(cfg, layout)?),
     })
 }
 

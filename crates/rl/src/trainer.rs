@@ -39,6 +39,9 @@ pub struct TrainerOptions {
     pub checkpoint_replay: bool,
     /// Continue from `out/checkpoint`.
     pub resume: bool,
+    /// Threads that fly an evolution strategy's members (`es`; 0 or 1: one). The numbers do
+    /// not depend on it.
+    pub threads: usize,
 }
 
 pub struct Trainer {
@@ -56,6 +59,8 @@ pub struct Trainer {
     step: StepOut,
     /// Turns the step's one-step rows into `train.n_step`-step rows.
     nstep: NStep,
+    /// Threads of an evolution strategy's flights.
+    threads: usize,
 }
 
 impl Trainer {
@@ -89,6 +94,7 @@ impl Trainer {
         let env = VecEnv::new(&cfg.scenario, seed, copies)?;
         let step = StepOut::new(&env);
         let nstep = NStep::new(layout, copies, cfg.train.n_step, cfg.train.gamma)?;
+        let threads = opts.threads.max(1);
         let training = TrainingOptions {
             out: opts.out,
             save_replay: opts.checkpoint_replay,
@@ -111,6 +117,7 @@ impl Trainer {
             policy,
             run,
             nonfinite: 0,
+            threads,
         })
     }
 
@@ -127,6 +134,9 @@ impl Trainer {
         &mut self,
         on_episode: &mut dyn FnMut(&EpisodeRecord, &Progress),
     ) -> Result<Summary, RlError> {
+        if self.run.learner_mut().evolution().is_some() {
+            return self.run_evolution(on_episode);
+        }
         self.env.reset();
         while !self.run.finished() {
             self.step_once()?;
@@ -138,6 +148,49 @@ impl Trainer {
         }
         self.checkpoint()?;
         self.run.write_summary()
+    }
+
+    /// A population-based learner's loop: ask for members, fly each on the generation's
+    /// common episodes, log every episode flown, tell the fitness. The last generation flies
+    /// only the pairs the budget has room for.
+    fn run_evolution(
+        &mut self,
+        on_episode: &mut dyn FnMut(&EpisodeRecord, &Progress),
+    ) -> Result<Summary, RlError> {
+        let cfg = self.run.config().clone();
+        while !self.run.finished() {
+            let left = (self.run.budget() - self.run.episodes()) as usize;
+            let evo = self.evolution()?;
+            let per_member = evo.settings().episodes_per_member;
+            let members = evo.ask(left.div_ceil(2 * per_member))?;
+            let seed = evo.episode_seed();
+            let flown = crate::es::fly_members(&cfg, &members, per_member, seed, self.threads)?;
+            for m in flown.iter().flatten() {
+                self.log_episode(m, on_episode)?;
+            }
+            let fitness: Vec<f64> = flown.iter().map(|e| crate::es::fitness(e)).collect();
+            let stats = self.evolution()?.tell(&fitness)?;
+            tracing::debug!(
+                generation = stats.generation,
+                mean = stats.mean,
+                best = stats.best,
+                worst = stats.worst,
+                step = stats.step_norm,
+                "es generation"
+            );
+            if self.run.take_checkpoint_due() {
+                self.checkpoint()?;
+            }
+        }
+        self.checkpoint()?;
+        self.run.write_summary()
+    }
+
+    fn evolution(&mut self) -> Result<&mut dyn crate::es::Evolution, RlError> {
+        self.run
+            .learner_mut()
+            .evolution()
+            .ok_or_else(|| RlError::Config("the learner is not population-based".into()))
     }
 
     /// act → step → pack → insert.
@@ -206,21 +259,30 @@ impl Trainer {
         on_episode: &mut dyn FnMut(&EpisodeRecord, &Progress),
     ) -> Result<(), RlError> {
         for i in 0..self.step.finished.len() {
-            let Some(m) = self.step.finished[i] else {
-                continue;
-            };
-            let Some(logged) = self.run.episode(&m) else {
-                continue;
-            };
-            logged.written?;
-            let progress = Progress {
-                episodes_done: self.run.episodes(),
-                episodes_total: self.run.budget(),
-                updates: self.run.learner().updates(),
-                updates_per_s: self.run.updates_per_s(),
-            };
-            on_episode(&logged.record, &progress);
+            if let Some(m) = self.step.finished[i] {
+                self.log_episode(&m, on_episode)?;
+            }
         }
+        Ok(())
+    }
+
+    /// Count and log one finished episode (a late one, past the budget, is not counted).
+    fn log_episode(
+        &mut self,
+        m: &uavirs_env::EpisodeMetrics,
+        on_episode: &mut dyn FnMut(&EpisodeRecord, &Progress),
+    ) -> Result<(), RlError> {
+        let Some(logged) = self.run.episode(m) else {
+            return Ok(());
+        };
+        logged.written?;
+        let progress = Progress {
+            episodes_done: self.run.episodes(),
+            episodes_total: self.run.budget(),
+            updates: self.run.learner().updates(),
+            updates_per_s: self.run.updates_per_s(),
+        };
+        on_episode(&logged.record, &progress);
         Ok(())
     }
 
@@ -324,6 +386,42 @@ mod tests {
             assert_eq!(trainer.learner().stored(), 4 * per_episode, "n = {n}");
             assert!(trainer.learner().updates() > 0);
         }
+    }
+
+    /// `algo = "es"` through the trainer: the budget is every member's episodes (the last
+    /// generation cut to the pairs that fit), each logged once; the generations are the
+    /// run's updates; the checkpoint is a policy `evaluation` can fly; and one or two threads
+    /// give the same run.
+    #[test]
+    fn an_evolution_strategy_trains_to_its_budget_on_any_thread_count() {
+        let text = "[scenario.uav]\ncount = 2\nresidual_scale = 0.5\n[scenario.episode]\n\
+             slots = 10\n[train]\nalgo = \"es\"\nepisodes = 28\nhidden = 8\n\
+             gravity = \"off\"\n[train.es]\npairs = 3\nepisodes_per_member = 2\n";
+        let cfg = RunConfig::from_toml_str(text).unwrap();
+        let mut runs = Vec::new();
+        for threads in [1, 2] {
+            let dir = std::env::temp_dir().join(format!(
+                "uavirs-trainer-es-{threads}-{}",
+                std::process::id()
+            ));
+            let _ = std::fs::remove_dir_all(&dir);
+            let opts = TrainerOptions {
+                out: Some(dir.clone()),
+                threads,
+                ..TrainerOptions::default()
+            };
+            let mut trainer = Trainer::new(cfg.clone(), opts).unwrap();
+            let summary = trainer.run(&mut |_, _| {}).unwrap();
+            // 12 episodes per generation: 12 + 12, then the 4 left take one pair of 2 × 2.
+            assert_eq!(summary.episodes, 28);
+            assert_eq!(summary.updates, 3);
+            let ckpt = dir.join(crate::run_dir::CHECKPOINT_DIR);
+            let mut policy = crate::evaluation::trained_policy(&cfg, &ckpt).unwrap();
+            let flown = crate::evaluation::evaluate(&cfg, policy.as_mut(), 2, 7, 1).unwrap();
+            runs.push((crate::run_dir::read_episodes(&dir), flown));
+            std::fs::remove_dir_all(&dir).unwrap();
+        }
+        assert_eq!(runs[0], runs[1]);
     }
 
     /// A learning rate of 1e30 makes the first update overflow: the trainer rolls back to the

@@ -128,6 +128,10 @@ impl Training {
         &self.cfg
     }
 
+    pub fn learner_mut(&mut self) -> &mut dyn Learner {
+        self.learner.as_mut()
+    }
+
     pub fn learner(&self) -> &dyn Learner {
         self.learner.as_ref()
     }

@@ -15,7 +15,15 @@ impl Backend for Real {
         Ok(uavirs_rl::layout_of(&cfg.scenario))
     }
     fn learner(&self, cfg: &RunConfig) -> Result<Box<dyn Learner>, ServiceError> {
-        Ok(uavirs_rl::make_learner(cfg, self.layout(cfg)?)?)
+        let mut learner = uavirs_rl::make_learner(cfg, self.layout(cfg)?)?;
+        if learner.evolution().is_some() {
+            return Err(ServiceError::Config(format!(
+                "algo = {} learns from whole episodes of its own members, not from streamed \
+                 transitions: train it with `uavirs train --algo {}`",
+                cfg.train.algo, cfg.train.algo
+            )));
+        }
+        Ok(learner)
     }
     fn policy(&self, cfg: &RunConfig) -> Result<Box<dyn Policy>, ServiceError> {
         Ok(uavirs_rl::make_policy(cfg, self.layout(cfg)?)?)
@@ -58,5 +66,21 @@ impl RolloutEnv for RealEnv {
         out.finished
             .extend(self.out.finished.iter().flatten().copied());
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The service streams transitions; a learner that learns from whole episodes of its own
+    /// members is refused with the command that trains it.
+    #[test]
+    fn an_evolution_strategy_is_refused_with_the_way_to_train_it() {
+        let cfg = RunConfig::from_toml_str("[train]\nalgo = \"es\"\n").unwrap();
+        let err = Real.learner(&cfg).err().expect("refused").to_string();
+        assert!(err.contains("uavirs train --algo es"), "{err}");
+        let sal = RunConfig::from_toml_str("[train]\nalgo = \"sal\"\n").unwrap();
+        assert!(Real.learner(&sal).is_ok());
     }
 }

@@ -10,7 +10,8 @@ use uavirs_rl::trainer::{Trainer, TrainerOptions};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Algorithm: hmca, masac, maddpg, mappo, sal, random or heuristic (default: the config's).
+    /// Algorithm: hmca, masac, maddpg, mappo, sal, random, heuristic, or es (evolution
+    /// strategies, beyond the paper) (default: the config's).
     #[arg(long)]
     pub algo: Option<String>,
     /// Run configuration TOML with [scenario] and [train] tables (default: the embedded one,
@@ -34,6 +35,10 @@ pub struct Args {
     /// Also store the replay buffer in checkpoints (large).
     #[arg(long)]
     pub checkpoint_replay: bool,
+    /// Threads that fly an evolution strategy's members (`--algo es`; the result does not
+    /// depend on it). The other learners step their copies on one thread.
+    #[arg(long, default_value_t = 1)]
+    pub threads: usize,
     /// No progress bar; print one line per episode instead.
     #[arg(long)]
     pub quiet: bool,
@@ -107,6 +112,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             copies: args.envs,
             checkpoint_replay: args.checkpoint_replay,
             resume: args.resume,
+            threads: args.threads,
         },
     )?;
     let bar = if args.quiet {

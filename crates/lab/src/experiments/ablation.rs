@@ -208,12 +208,40 @@ pub const NUMBERED: &[Numbered] = &[
         |c, x| c.train.actor_delay = x as u64,
     ),
     n(
+        "episodes",
+        "a training budget of X episodes (for es: every member's episodes)",
+        |c, x| c.train.episodes = x as u64,
+    ),
+    n(
+        "pairs",
+        "es: X antithetic pairs per generation (default 8)",
+        |c, x| {
+            es(c).pairs = x as usize;
+        },
+    ),
+    n("sigma", "es: perturbation σ = X (default 0.02)", |c, x| {
+        es(c).sigma = x;
+    }),
+    n(
+        "member-episodes",
+        "es: each member flies X common episodes per generation (default 2)",
+        |c, x| es(c).episodes_per_member = x as usize,
+    ),
+    n("es-lr", "es: Adam's step X on θ (default 0.01)", |c, x| {
+        es(c).lr = x;
+    }),
+    n(
         "action-reg",
         "MADDPG's pre-activation penalty X (default 1e-3; under residual control, a pull \
          towards the heuristic)",
         |c, x| c.train.maddpg_action_reg = x,
     ),
 ];
+
+/// The evolution strategy's settings of `c`, created at their defaults.
+fn es(c: &mut RunConfig) -> &mut uavirs_rl::es::EsConfig {
+    c.train.es.get_or_insert_with(Default::default)
+}
 
 /// What `uavirs experiment ablation` trains without `--variants`, in this order (most
 /// informative first); the learning-rate sweep of [`lr_sweep`] follows.

@@ -70,7 +70,7 @@ pub fn actor_arch(cfg: &RunConfig, layout: TransitionLayout) -> TanhActorArch {
         state_dim: layout.state_dim,
         hidden: cfg.train.hidden,
         action_dim: layout.action_dim,
-        stochastic: cfg.train.algo != Algo::Maddpg,
+        stochastic: !matches!(cfg.train.algo, Algo::Maddpg | Algo::Es),
     }
 }
 

@@ -74,7 +74,7 @@ impl PyPolicy {
         })
     }
 
-    /// `hmca`, `masac`, `maddpg`, `mappo`, `sal`, `random` or `heuristic`.
+    /// `hmca`, `masac`, `maddpg`, `mappo`, `sal`, `random`, `heuristic` or `es`.
     #[getter]
     fn algorithm(&self) -> &'static str {
         self.cfg.train.algo.name()

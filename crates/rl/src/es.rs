@@ -54,7 +54,10 @@ impl Default for EsConfig {
             pairs: 8,
             sigma: 0.02,
             episodes_per_member: 2,
-            lr: 0.01,
+            // 0.01 random-walks away from the heuristic: Adam moves every coordinate by ~lr
+            // per generation whatever the signal (round 13: 4 seeds at −0.010 to −0.020
+            // against +0.003 at 0.001, docs/notes/learning.md).
+            lr: 0.001,
             weight_decay: 0.0,
         }
     }

@@ -227,9 +227,13 @@ pub const NUMBERED: &[Numbered] = &[
         "es: each member flies X common episodes per generation (default 2)",
         |c, x| es(c).episodes_per_member = x as usize,
     ),
-    n("es-lr", "es: Adam's step X on θ (default 0.01)", |c, x| {
-        es(c).lr = x;
-    }),
+    n(
+        "es-lr",
+        "es: Adam's step X on θ (default 0.001)",
+        |c, x| {
+            es(c).lr = x;
+        },
+    ),
     n(
         "action-reg",
         "MADDPG's pre-activation penalty X (default 1e-3; under residual control, a pull \

@@ -29,7 +29,8 @@ use uavirs_env::EpisodeMetrics;
 use crate::RlError;
 use crate::api::{Learner, Policy, PolicyWeights, TransitionLayout, UpdateStats};
 use crate::config::{Algo, RunConfig};
-use crate::nets::{ParamSet, TanhActorArch};
+use crate::fused::simd;
+use crate::nets::ParamSet;
 use crate::optim::Adam;
 
 /// `[train.es]`: the search's settings (read only when `algo = "es"`).
@@ -130,16 +131,12 @@ pub struct EsLearner {
     noise: Vec<Vec<f32>>,
 }
 
-/// The deterministic actor ES perturbs (MADDPG's shape: one output per action dimension).
-pub fn es_actor_arch(cfg: &RunConfig, layout: TransitionLayout) -> TanhActorArch {
-    crate::policy::actor_arch(cfg, layout)
-}
-
 impl EsLearner {
     pub fn new(cfg: &RunConfig, layout: TransitionLayout) -> Result<Self, RlError> {
         let es = cfg.train.es_settings();
         es.validate()?;
-        let params = crate::policy::init_actor(cfg, es_actor_arch(cfg, layout))?;
+        // `actor_arch` gives es MADDPG's deterministic shape (one output per action dimension).
+        let params = crate::policy::init_actor(cfg, crate::policy::actor_arch(cfg, layout))?;
         let theta = flatten(&params)?;
         let adam = Adam::new(&params, es.lr);
         Ok(Self {
@@ -183,28 +180,26 @@ impl EsLearner {
         ChaCha8Rng::seed_from_u64(mixed ^ 0xe5_0001)
     }
 
-    /// Adam ascent on θ along `direction`; returns ‖Δθ‖.
-    fn step(&mut self, direction: &[f32]) -> f64 {
+    /// Adam ascent on θ along `direction` (turned in place into Adam's gradient, −direction
+    /// + decay · θ, and stepped by the fused engine's Adam kernel); returns ‖Δθ‖.
+    fn step(&mut self, mut direction: Vec<f32>) -> f64 {
+        let decay = self.es.weight_decay as f32;
+        for (g, &p) in direction.iter_mut().zip(&self.theta) {
+            *g = -*g + decay * p;
+        }
+        let grad = direction;
         let before = self.theta.clone();
         let a = &mut self.adam;
         a.step += 1;
         let t = a.step as i32;
-        let (b1, b2, eps) = (a.beta1, a.beta2, a.eps);
-        let step_size = a.lr / (1.0 - b1.powi(t));
-        let inv_sqrt_bc2 = 1.0 / (1.0 - b2.powi(t)).sqrt();
-        let decay = self.es.weight_decay as f32;
+        let step_size = a.lr / (1.0 - a.beta1.powi(t));
+        let inv_sqrt_bc2 = 1.0 / (1.0 - a.beta2.powi(t)).sqrt();
+        let c = [a.beta1, a.beta2, a.eps, step_size, inv_sqrt_bc2];
         let mut offset = 0;
         for (m, v) in a.m.iter_mut().zip(a.v.iter_mut()) {
             let range = offset..offset + m.len();
             offset = range.end;
-            let p = &mut self.theta[range.clone()];
-            for (((p, &d), m), v) in p.iter_mut().zip(&direction[range]).zip(m).zip(v) {
-                // Adam minimises: its gradient is the negative ascent direction.
-                let g = -d + decay * *p;
-                *m = b1 * *m + (1.0 - b1) * g;
-                *v = b2 * *v + (1.0 - b2) * g * g;
-                *p -= step_size * *m / ((*v).sqrt() * inv_sqrt_bc2 + eps);
-            }
+            simd::adam(&mut self.theta[range.clone()], &grad[range], m, v, c);
         }
         before
             .iter()
@@ -259,11 +254,9 @@ impl Evolution for EsLearner {
         let mut direction = vec![0.0f32; self.theta.len()];
         for (i, eps) in self.noise.iter().enumerate() {
             let w = ((ranks[2 * i] - ranks[2 * i + 1]) * scale) as f32;
-            for (d, &e) in direction.iter_mut().zip(eps) {
-                *d += w * e;
-            }
+            simd::axpy(&mut direction, w, eps);
         }
-        let step_norm = self.step(&direction);
+        let step_norm = self.step(direction);
         self.generation += 1;
         let n = fitness.len() as f64;
         Ok(GenerationStats {
@@ -475,7 +468,9 @@ mod tests {
             let fit: Vec<f64> = members
                 .iter()
                 .map(|w| {
-                    let p = crate::policy::init_actor(&cfg, es_actor_arch(&cfg, layout)).unwrap();
+                    let p =
+                        crate::policy::init_actor(&cfg, crate::policy::actor_arch(&cfg, layout))
+                            .unwrap();
                     p.load_safetensors(&w.bytes).unwrap();
                     f64::from(flatten(&p).unwrap()[0])
                 })
